@@ -1,0 +1,31 @@
+# Two entry points (see README): `make demo` and `make test`.
+# Both create .venv on first use and reinstall only when setup.cfg changes.
+PYTHON ?= python3
+VENV := .venv
+PY := $(VENV)/bin/python
+STAMP := $(VENV)/.installed
+# The official Go2 model for the comparison tests; they skip when it is absent.
+MENAGERIE_ROOT ?= $(abspath ../shared/menagerie)
+export MENAGERIE_ROOT
+export MUJOCO_GL ?= egl
+
+.PHONY: demo test install clean
+
+$(STAMP): setup.cfg pyproject.toml
+	test -x $(PY) || $(PYTHON) -m venv $(VENV)
+	$(PY) -m pip install --quiet --upgrade pip
+	# torch first: 2.13.0 is the CPU build on this disk; any other request pulls CUDA.
+	$(PY) -m pip install --quiet torch==2.13.0
+	$(PY) -m pip install --quiet -e ".[dev,video,menagerie]"
+	touch $(STAMP)
+
+install: $(STAMP)
+
+demo: $(STAMP)
+	$(PY) scripts/demo.py
+
+test: $(STAMP)
+	$(PY) -m pytest -q tests
+
+clean:
+	rm -rf $(VENV) runs logs videos

@@ -1,0 +1,198 @@
+"""Configuration of Go2Biped-v0 as data: dataclasses with documented defaults.
+
+Each dataclass can be passed to the environment as an instance or as a dict of overrides
+(``randomization={"friction": (0.5, 1.5)}``), which is what YAML configs give. Unknown keys and
+out-of-range values raise a ``ValueError`` that names them.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+from dataclasses import dataclass, field
+from typing import Any, Mapping, TypeVar
+
+Range = tuple[float, float]
+T = TypeVar("T")
+
+
+def _check_range(owner: str, name: str, value: Range, low: float = -math.inf, high: float = math.inf) -> None:
+    if len(value) != 2 or not (low <= value[0] <= value[1] <= high):
+        raise ValueError(f"{owner}.{name}={value!r} must be a (min, max) pair with {low} <= min <= max <= {high}")
+
+
+def merge(cls: type[T], value: T | Mapping[str, Any] | None) -> T:
+    """An instance of dataclass ``cls`` from an instance, a dict of overrides, or None (defaults)."""
+    if value is None:
+        return cls()
+    if isinstance(value, cls):
+        return value
+    if not isinstance(value, Mapping):
+        raise TypeError(f"expected {cls.__name__} or a dict of its fields, got {value!r}")
+    names = {f.name for f in dataclasses.fields(cls)}
+    unknown = sorted(set(value) - names)
+    if unknown:
+        raise ValueError(f"unknown {cls.__name__} field(s) {unknown}; known: {sorted(names)}")
+    return cls(**{k: tuple(v) if isinstance(v, list) else v for k, v in value.items()})
+
+
+@dataclass(frozen=True)
+class CommandConfig:
+    """Ranges of the command c = [vx, vy, wyaw, z^c, f^c], sampled uniformly (paper IV-A, V).
+
+    Velocities are in the heading frame (see :mod:`go2_biped_env.kinematics`). ``base_height``
+    brackets the trunk-centre height of a hind-leg stance (about 0.5 m for the Go2);
+    ``step_frequency`` is the rear-foot stepping frequency that the gait clock follows.
+    """
+
+    lin_vel_x: Range = (-0.8, 0.8)  # m/s, paper
+    lin_vel_y: Range = (-0.4, 0.4)  # m/s, paper
+    ang_vel_yaw: Range = (-1.0, 1.0)  # rad/s, paper
+    base_height: Range = (0.45, 0.55)  # m, ours
+    step_frequency: Range = (2.0, 3.0)  # Hz, ours (walk-these-ways samples 2-4 Hz for trotting)
+    resample_interval_s: float = 10.0  # walk-these-ways
+
+    def __post_init__(self) -> None:
+        for name in ("lin_vel_x", "lin_vel_y", "ang_vel_yaw"):
+            _check_range("CommandConfig", name, getattr(self, name))
+        _check_range("CommandConfig", "base_height", self.base_height, 0.1, 1.0)
+        _check_range("CommandConfig", "step_frequency", self.step_frequency, 0.0, 10.0)
+        if self.resample_interval_s <= 0:
+            raise ValueError(f"CommandConfig.resample_interval_s={self.resample_interval_s!r} must be > 0")
+
+
+@dataclass(frozen=True)
+class RandomizationConfig:
+    """Domain randomization, sampled per episode and written into the env's own MjModel.
+
+    Defaults are walk-these-ways' training ranges. The items it ships switched off (CoM shift
+    +-0.15 m, Kp factor [0.8, 1.3], Kd factor [0.5, 1.5]) default to no change here.
+    ``enabled=False`` switches all of it off in one place.
+    """
+
+    enabled: bool = True
+    friction: Range = (0.1, 3.0)  # sliding friction of every geom
+    restitution: Range = (0.0, 0.4)  # mapped to the contact damping ratio, see randomization.py
+    added_base_mass: Range = (-1.0, 3.0)  # kg
+    com_shift: Range = (0.0, 0.0)  # m, per axis of the base CoM
+    motor_strength: Range = (0.9, 1.1)  # factor on the PD torque
+    kp_factor: Range = (1.0, 1.0)
+    kd_factor: Range = (1.0, 1.0)
+    gravity_offset: Range = (-1.0, 1.0)  # m/s^2 per axis
+    gravity_resample_interval_s: float = 8.0
+
+    def __post_init__(self) -> None:
+        _check_range("RandomizationConfig", "friction", self.friction, 0.0)
+        _check_range("RandomizationConfig", "restitution", self.restitution, 0.0, 0.99)
+        _check_range("RandomizationConfig", "added_base_mass", self.added_base_mass, -5.0)
+        _check_range("RandomizationConfig", "com_shift", self.com_shift, -0.3, 0.3)
+        for name in ("motor_strength", "kp_factor", "kd_factor"):
+            _check_range("RandomizationConfig", name, getattr(self, name), 0.0)
+        _check_range("RandomizationConfig", "gravity_offset", self.gravity_offset, -9.0, 9.0)
+        if self.gravity_resample_interval_s <= 0:
+            raise ValueError("RandomizationConfig.gravity_resample_interval_s="
+                             f"{self.gravity_resample_interval_s!r} must be > 0")
+
+
+@dataclass(frozen=True)
+class PerturbationConfig:
+    """External forces, applied through ``xfrc_applied`` (world frame, at the body CoM).
+
+    - Random pushes on the base: every ``push_interval_s`` a horizontal force of uniform magnitude
+      in [0, ``push_force_max``] N and uniform direction, held for ``push_duration_s``. The default
+      impulse (up to 75 N x 0.2 s = 15 N s, i.e. about 1 m/s on the 15.2 kg robot) matches
+      walk-these-ways' pushes of up to 1 m/s every 15 s. ``push_force_max=0`` disables them.
+    - ``forearm_force``: a constant world-frame force on each front calf; the paper's robustness
+      test (Table IV) uses (0, 0, -10).
+    - ``scheduled_push_forces``: the paper's Fig. 7 protocol. The k-th push has magnitude
+      ``scheduled_push_forces[min(k, len - 1)]`` N, random horizontal direction, and lasts
+      ``scheduled_push_duration_s`` every ``scheduled_push_period_s``. Empty disables it; when set,
+      it replaces the random pushes.
+    """
+
+    push_interval_s: float = 15.0
+    push_duration_s: float = 0.2
+    push_force_max: float = 75.0
+    forearm_force: tuple[float, float, float] = (0.0, 0.0, 0.0)
+    scheduled_push_forces: tuple[float, ...] = ()
+    scheduled_push_period_s: float = 2.0
+    scheduled_push_duration_s: float = 0.5
+
+    def __post_init__(self) -> None:
+        for name in ("push_interval_s", "push_duration_s", "scheduled_push_period_s", "scheduled_push_duration_s"):
+            if getattr(self, name) <= 0:
+                raise ValueError(f"PerturbationConfig.{name}={getattr(self, name)!r} must be > 0")
+        if self.push_duration_s > self.push_interval_s or self.scheduled_push_duration_s > self.scheduled_push_period_s:
+            raise ValueError("PerturbationConfig: a push must not last longer than its period")
+        if self.push_force_max < 0 or any(f < 0 for f in self.scheduled_push_forces):
+            raise ValueError(f"PerturbationConfig: push forces must be >= 0, got {self.push_force_max!r}, "
+                             f"{self.scheduled_push_forces!r}")
+        if len(self.forearm_force) != 3:
+            raise ValueError(f"PerturbationConfig.forearm_force={self.forearm_force!r} must have 3 components")
+
+
+@dataclass(frozen=True)
+class NoiseConfig:
+    """Uniform sensor noise on the actor observation, in physical units (walk-these-ways' scales)."""
+
+    enabled: bool = False
+    joint_pos: float = 0.01  # rad
+    joint_vel: float = 1.5  # rad/s
+    gravity: float = 0.05
+
+    def __post_init__(self) -> None:
+        if min(self.joint_pos, self.joint_vel, self.gravity) < 0:
+            raise ValueError(f"NoiseConfig scales must be >= 0, got {self}")
+
+
+@dataclass(frozen=True)
+class RewardConfig:
+    """Reward weights and shaping constants; see :mod:`go2_biped_env.rewards` for every term.
+
+    ``scales`` maps term name to weight. Table I terms are written as in the paper, so Base Pitch
+    ``-cos(p^c - p)`` takes a negative weight (its contribution ``|w| cos(p^c - p)`` peaks upright).
+    Auxiliary terms, from walk-these-ways, return magnitudes and take negative weights.
+    A weight of 0 removes a term (the paper's ablations: ``{"support_polygon": 0}``,
+    ``{"upright_balance": 0}``).
+    """
+
+    scales: Mapping[str, float] = field(default_factory=lambda: dict(DEFAULT_REWARD_SCALES))
+    tracking_sigma: float = 0.25  # sigma of Linear Tracking and Upright Balance (walk-these-ways)
+    tracking_sigma_yaw: float = 0.25  # sigma_yaw of Angular Tracking and Upright Balance
+    negative_sigma: float = 0.02  # total = r+ * exp(r- / negative_sigma)
+    scale_by_dt: bool = True  # walk-these-ways multiplies every weight by the control dt
+    soft_joint_limit: float = 0.9  # fraction of the joint range past which joint_limits penalizes
+
+    def __post_init__(self) -> None:
+        unknown = sorted(set(self.scales) - set(DEFAULT_REWARD_SCALES))
+        if unknown:
+            raise ValueError(f"unknown reward term(s) {unknown}; known: {sorted(DEFAULT_REWARD_SCALES)}")
+        object.__setattr__(self, "scales", {**DEFAULT_REWARD_SCALES, **self.scales})
+        for name in ("tracking_sigma", "tracking_sigma_yaw", "negative_sigma"):
+            if getattr(self, name) <= 0:
+                raise ValueError(f"RewardConfig.{name}={getattr(self, name)!r} must be > 0")
+        if not 0 < self.soft_joint_limit <= 1:
+            raise ValueError(f"RewardConfig.soft_joint_limit={self.soft_joint_limit!r} must be in (0, 1]")
+
+
+#: Default weights. Table I terms (paper); auxiliary terms adapted from walk-these-ways (wtw).
+DEFAULT_REWARD_SCALES: dict[str, float] = {
+    # Table I
+    "base_height": 1.0,  # -(z - z^c)^2
+    "base_pitch": -1.0,  # -cos(p^c - p), negative weight: see RewardConfig
+    "upright_balance": 0.5,
+    "linear_tracking": 1.0,  # wtw tracking_lin_vel
+    "angular_tracking": 0.5,  # wtw tracking_ang_vel
+    "support_polygon": 1.0,
+    # auxiliary (wtw weights where wtw has the term)
+    "front_feet_contact": -0.5,  # ours; Playground Footstand uses -0.1 per step
+    "gait": 0.2,  # ours: rear feet follow the gait clock at f^c
+    "action_rate": -0.01,  # wtw
+    "action_smoothness": -0.1,  # wtw action_smoothness_2
+    "torques": -1e-4,  # wtw
+    "joint_vel": -1e-4,  # wtw dof_vel
+    "joint_acc": -2.5e-7,  # wtw dof_acc
+    "joint_limits": -10.0,  # wtw dof_pos_limits
+    "collision": -5.0,  # wtw, thighs and calves
+    "foot_slip": -0.04,  # wtw feet_slip
+}

@@ -1,0 +1,307 @@
+"""The Go2 biped task for a batch of N envs: resets, actions, observations, rewards, terminations.
+
+Everything per step is computed vectorized across envs from ``qpos``, ``qvel`` and ``sensordata``
+arrays; only resets and the draws of random events go env by env, each with its own generator,
+so that N envs stepped together equal N envs stepped apart. The physics itself is stepped by
+the caller (:class:`go2_biped_env.Go2BipedEnv` steps one MjData with ``mj_step``).
+"""
+
+from __future__ import annotations
+
+import math
+import os
+from dataclasses import dataclass
+from typing import Any, Mapping
+
+import mujoco
+import numpy as np
+
+from go2_biped_env import commands as cmd
+from go2_biped_env import perturbations as pert
+from go2_biped_env import randomization as dr
+from go2_biped_env.config import (CommandConfig, NoiseConfig, PerturbationConfig, RandomizationConfig, RewardConfig,
+                                  merge)
+from go2_biped_env.kinematics import RobotState, robot_state
+from go2_biped_env.rewards import RewardInputs, compute_reward
+from go2_biped_env.robot import JOINT_NAMES, NOMINAL_BASE_HEIGHT, NOMINAL_JOINT_POS, SensorLayout, compile_go2
+
+#: Actor observation scales (walk-these-ways): joint velocity 0.05, and per command component.
+JOINT_VEL_SCALE = 0.05
+COMMAND_SCALE = np.array([2.0, 2.0, 0.25, 2.0, 0.3])
+LIN_VEL_SCALE, ANG_VEL_SCALE, PUSH_FORCE_SCALE, FOREARM_FORCE_SCALE = 2.0, 0.25, 0.01, 0.1
+#: Hind-leg stance used for upright starts, per leg (hip, thigh, calf) [rad]: front legs folded.
+UPRIGHT_FRONT_LEG, UPRIGHT_REAR_LEG = (0.0, 0.3, -2.4), (0.0, 2.0, -1.4)
+TERMINATION_CAUSES = ("physics_diverged", "base_contact", "thigh_contact", "flipped", "low_base")
+PAPER_OBS_DIM = 44
+PRIVILEGED_OBS_DIM = 29
+
+
+@dataclass(frozen=True)
+class TaskSettings:
+    """Every setting of Go2Biped-v0 except rendering; the environment's kwargs, validated."""
+
+    robot_model: str | os.PathLike = "primitive"
+    sim_dt: float = 0.005
+    n_substeps: int = 4
+    kp: float = 25.0
+    kd: float = 0.6
+    action_scale: float = 1.0
+    hip_scale_reduction: float = 0.5
+    gait_clock: bool = True
+    privileged_obs: bool = False
+    command: tuple[float, ...] | None = None
+    commands: CommandConfig = CommandConfig()
+    reward: RewardConfig = RewardConfig()
+    randomization: RandomizationConfig = RandomizationConfig()
+    perturbations: PerturbationConfig = PerturbationConfig()
+    noise: NoiseConfig = NoiseConfig()
+    target_pitch: float = math.pi / 2
+    upright_threshold: float = 0.8
+    min_base_height: float = 0.12
+    flip_threshold: float = -0.5
+    upright_start_fraction: float = 0.0
+    init_joint_noise: float = 0.1
+
+    @classmethod
+    def from_kwargs(cls, reward_scales: Mapping[str, float] | None = None, **kwargs: Any) -> "TaskSettings":
+        """Validated settings; dataclass fields accept dicts of overrides, ``reward_scales`` is a shortcut."""
+        known = set(cls.__dataclass_fields__)
+        unknown = sorted(set(kwargs) - known)
+        if unknown:
+            raise TypeError(f"unknown Go2Biped setting(s) {unknown}; known: {sorted(known | {'reward_scales'})}")
+        for name, kind in (("commands", CommandConfig), ("reward", RewardConfig), ("randomization", RandomizationConfig),
+                           ("perturbations", PerturbationConfig), ("noise", NoiseConfig)):
+            kwargs[name] = merge(kind, kwargs.get(name))
+        if reward_scales is not None:
+            reward = kwargs["reward"]
+            kwargs["reward"] = RewardConfig(**{**reward.__dict__, "scales": {**reward.scales, **reward_scales}})
+        if kwargs.get("command") is not None:
+            kwargs["command"] = tuple(cmd.fixed_command(kwargs["command"]))
+        return cls(**kwargs)
+
+    def __post_init__(self) -> None:
+        positive = ("sim_dt", "kp", "action_scale")
+        for name in positive:
+            if not getattr(self, name) > 0:
+                raise ValueError(f"{name}={getattr(self, name)!r} must be > 0")
+        if not (isinstance(self.n_substeps, int) and self.n_substeps >= 1):
+            raise ValueError(f"n_substeps={self.n_substeps!r} must be an integer >= 1")
+        if self.kd < 0:
+            raise ValueError(f"kd={self.kd!r} must be >= 0")
+        for name in ("hip_scale_reduction", "upright_start_fraction"):
+            if not 0 <= getattr(self, name) <= 1:
+                raise ValueError(f"{name}={getattr(self, name)!r} must be in [0, 1]")
+        if not -1 < self.upright_threshold < 1:
+            raise ValueError(f"upright_threshold={self.upright_threshold!r} must be in (-1, 1)")
+        if not -1 <= self.flip_threshold < 1:
+            raise ValueError(f"flip_threshold={self.flip_threshold!r} must be in [-1, 1)")
+        if self.min_base_height < 0 or self.init_joint_noise < 0:
+            raise ValueError(f"min_base_height={self.min_base_height!r} and init_joint_noise="
+                             f"{self.init_joint_noise!r} must be >= 0")
+
+    @property
+    def control_dt(self) -> float:
+        return self.sim_dt * self.n_substeps
+
+    @property
+    def actor_obs_dim(self) -> int:
+        return PAPER_OBS_DIM + (2 if self.gait_clock else 0)
+
+
+class Go2BipedTask:
+    """State and logic of N Go2 biped envs; each env has its own MjModel (randomization) and MjData."""
+
+    def __init__(self, n_envs: int, settings: TaskSettings) -> None:
+        if n_envs < 1:
+            raise ValueError(f"n_envs={n_envs!r} must be >= 1")
+        self.n_envs, self.settings = n_envs, settings
+        template = compile_go2(settings.robot_model, kp=settings.kp, kd=settings.kd, sim_dt=settings.sim_dt)
+        self.models = [mujoco.MjModel(template) for _ in range(n_envs)] if n_envs > 1 else [template]
+        self.datas = [mujoco.MjData(m) for m in self.models]
+        self.layout = SensorLayout.from_model(template)
+        self.nominal = dr.NominalModel.of(template, self.layout.base_body)
+        self.control_dt = settings.control_dt
+        self.action_scale = settings.action_scale * np.tile(
+            [settings.hip_scale_reduction, 1.0, 1.0], 4)
+        joint_range = np.array([template.jnt_range[template.joint(name).id] for name in JOINT_NAMES])
+        mid, half = joint_range.mean(axis=1), 0.5 * (joint_range[:, 1] - joint_range[:, 0])
+        self.soft_joint_limits = np.stack([mid - half * settings.reward.soft_joint_limit,
+                                           mid + half * settings.reward.soft_joint_limit], axis=1)
+        self.push_period, self.push_duration, _ = pert.push_window(settings.perturbations, self.control_dt)
+        self.forearm_force = np.asarray(settings.perturbations.forearm_force, dtype=np.float64)
+        self.upright_height = self._upright_start_height(template)
+        n = n_envs
+        self.command = np.zeros((n, 5))
+        self.action = np.zeros((n, 12))
+        self.last_action = np.zeros((n, 12))
+        self.last_last_action = np.zeros((n, 12))
+        self.last_joint_vel = np.zeros((n, 12))
+        self.gait_phase = np.zeros(n)
+        self.episode_step = np.zeros(n, dtype=np.int64)
+        self.push_force = np.zeros((n, 3))
+        self.push_count = np.zeros(n, dtype=np.int64)
+        self.domain = [dr.DomainParams() for _ in range(n)]
+        self.rngs = [np.random.default_rng() for _ in range(n)]
+
+    # resets -----------------------------------------------------------------------------------
+
+    def _upright_start_height(self, model: mujoco.MjModel) -> float:
+        """Base height at which the upright start pose has its rear feet on the floor."""
+        data = mujoco.MjData(model)
+        self._set_upright_pose(data, height=1.0, yaw=0.0)
+        mujoco.mj_forward(model, data)
+        rear_z = data.sensordata[self.layout.foot_pos[2:4, 2]].min()
+        return 1.0 - rear_z + 0.022
+
+    def _set_upright_pose(self, data: mujoco.MjData, height: float, yaw: float) -> None:
+        nose_up = np.array([math.cos(-math.pi / 4), 0.0, math.sin(-math.pi / 4), 0.0])
+        turn = np.array([math.cos(yaw / 2), 0.0, 0.0, math.sin(yaw / 2)])
+        mujoco.mju_mulQuat(data.qpos[3:7], turn, nose_up)
+        data.qpos[2] = height
+        data.qpos[self.layout.joint_qpos] = np.array(UPRIGHT_FRONT_LEG * 2 + UPRIGHT_REAR_LEG * 2)
+
+    def seed(self, index: int, seed: int | None) -> None:
+        self.rngs[index] = np.random.default_rng(seed)
+
+    def reset(self, index: int) -> None:
+        """Starts a new episode in env ``index``: domain, command, pose (four legs unless an upright start)."""
+        s, rng, model, data = self.settings, self.rngs[index], self.models[index], self.datas[index]
+        self.domain[index] = dr.sample_domain(rng, s.randomization, nominal_friction=self.nominal.geom_friction[0, 0])
+        if s.randomization.enabled:
+            dr.apply_domain(model, self.nominal, self.domain[index], self.layout.base_body)
+        self.command[index] = s.command if s.command is not None else cmd.sample_command(rng, s.commands)
+        mujoco.mj_resetData(model, data)
+        yaw = rng.uniform(-math.pi, math.pi)
+        if rng.uniform() < s.upright_start_fraction:
+            self._set_upright_pose(data, self.upright_height, yaw)
+        else:
+            data.qpos[2] = NOMINAL_BASE_HEIGHT
+            data.qpos[3:7] = [math.cos(yaw / 2), 0.0, 0.0, math.sin(yaw / 2)]
+            data.qpos[self.layout.joint_qpos] = NOMINAL_JOINT_POS
+        data.qpos[self.layout.joint_qpos] += rng.uniform(-s.init_joint_noise, s.init_joint_noise, size=12)
+        data.ctrl[:] = data.qpos[self.layout.joint_qpos]
+        mujoco.mj_forward(model, data)
+        for buffer in (self.action, self.last_action, self.last_last_action, self.last_joint_vel, self.push_force):
+            # qvel is zero after the reset, so the last joint velocity is too
+            buffer[index] = 0.0
+        self.gait_phase[index] = 0.0
+        self.episode_step[index] = 0
+        self.push_count[index] = 0
+
+    # one control step ---------------------------------------------------------------------------
+
+    def apply_action(self, action: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """Validates and stores the actions (N, 12); returns joint targets (N, 12) and base/forearm forces.
+
+        Forces are (N, 3) on the base; the forearm force is the same constant for every env.
+        """
+        action = np.asarray(action, dtype=np.float64).reshape(self.n_envs, 12)
+        if not np.all(np.isfinite(action)):
+            bad = np.argwhere(~np.isfinite(action))[0]
+            raise ValueError(f"action[{bad[0]}, {bad[1]}]={action[tuple(bad)]!r} is not finite")
+        self.last_last_action[:] = self.last_action
+        self.last_action[:] = self.action
+        self.action[:] = np.clip(action, -1.0, 1.0)
+        self._update_pushes()
+        return NOMINAL_JOINT_POS + self.action_scale * self.action, self.push_force
+
+    def _update_pushes(self) -> None:
+        step = self.episode_step
+        for i in np.flatnonzero(pert.push_starts(step, self.push_period)):
+            self.push_force[i] = pert.sample_push(self.rngs[i], self.settings.perturbations, int(self.push_count[i]))
+            self.push_count[i] += 1
+        active = pert.push_active(step, self.push_period, self.push_duration)
+        self.push_force[~active] = 0.0
+
+    def evaluate(self, qpos: np.ndarray, qvel: np.ndarray, sensordata: np.ndarray, diverged: np.ndarray
+                 ) -> tuple[RobotState, np.ndarray, np.ndarray, list[dict[str, Any]]]:
+        """After the physics of one control step: state, reward (N,), terminated (N,), infos.
+
+        Diverged envs (NaN or a MuJoCo warning) terminate with reward 0 and ``physics_diverged``.
+        """
+        s = self.settings
+        finite = np.all(np.isfinite(qpos), axis=1) & np.all(np.isfinite(qvel), axis=1) & \
+            np.all(np.isfinite(sensordata), axis=1)
+        diverged = diverged | ~finite
+        if diverged.any():  # keep the arrays finite; the episode ends anyway
+            qpos, qvel, sensordata = (np.where(diverged[:, None], 0.0, a) for a in (qpos, qvel, sensordata))
+            qpos[diverged, 3] = 1.0
+        self.episode_step += 1
+        self.gait_phase = np.mod(self.gait_phase + self.command[:, 4] * self.control_dt, 1.0)
+        state = robot_state(qpos, qvel, sensordata, self.layout, s.upright_threshold)
+        inputs = RewardInputs(state=state, command=self.command, action=self.action, last_action=self.last_action,
+                              last_last_action=self.last_last_action, last_joint_vel=self.last_joint_vel,
+                              gait_phase=self.gait_phase, joint_limits=self.soft_joint_limits, dt=self.control_dt,
+                              config=s.reward, target_pitch=s.target_pitch)
+        reward, terms = compute_reward(inputs)
+        self.last_joint_vel = state.joint_vel
+        causes = {
+            "base_contact": state.base_contact,
+            "thigh_contact": state.thigh_contact.any(axis=1),
+            "flipped": state.rotation[:, 2, 2] < s.flip_threshold,
+            "low_base": state.base_height < s.min_base_height,
+            "physics_diverged": diverged,
+        }
+        terminated = np.logical_or.reduce(list(causes.values()))
+        reward = np.where(diverged, 0.0, reward)
+        infos = []
+        for i in range(self.n_envs):
+            cause = next((name for name in TERMINATION_CAUSES if causes[name][i]), None)
+            infos.append({
+                "reward_terms": {name: float(value[i]) for name, value in terms.items()},
+                "termination": cause,
+                "physics_diverged": bool(diverged[i]),
+                "is_upright": bool(state.is_upright[i]),
+                "tracking_error": state.lin_vel[i, :2] - self.command[i, :2],
+                "command": self.command[i].copy(),
+                "push_force": self.push_force[i].copy(),
+                "forearm_force": self.forearm_force.copy(),
+            })
+        self._resample(terminated)
+        return state, reward, terminated, infos
+
+    def _resample(self, terminated: np.ndarray) -> None:
+        """Command and gravity resampling on their intervals (live envs only)."""
+        s = self.settings
+        command_period = max(1, round(s.commands.resample_interval_s / self.control_dt))
+        gravity_period = max(1, round(s.randomization.gravity_resample_interval_s / self.control_dt))
+        live = ~terminated
+        if s.command is None:
+            for i in np.flatnonzero(live & (self.episode_step % command_period == 0)):
+                self.command[i] = cmd.sample_command(self.rngs[i], s.commands)
+        if s.randomization.enabled:
+            for i in np.flatnonzero(live & (self.episode_step % gravity_period == 0)):
+                self.domain[i] = dr.DomainParams(**{**self.domain[i].__dict__,
+                                                    "gravity_offset": dr.sample_gravity_offset(self.rngs[i],
+                                                                                               s.randomization)})
+                self.models[i].opt.gravity[:] = dr.GRAVITY + np.asarray(self.domain[i].gravity_offset)
+
+    # observations -------------------------------------------------------------------------------
+
+    def actor_observation(self, state: RobotState) -> np.ndarray:
+        """(N, 44) or (N, 46) float32 actor observation; the layout is documented in Go2BipedEnv."""
+        joint_pos = state.joint_pos - NOMINAL_JOINT_POS
+        joint_vel = state.joint_vel
+        gravity = state.projected_gravity
+        noise = self.settings.noise
+        if noise.enabled:
+            draws = np.stack([rng.uniform(-1.0, 1.0, size=27) for rng in self.rngs])
+            joint_pos = joint_pos + noise.joint_pos * draws[:, :12]
+            joint_vel = joint_vel + noise.joint_vel * draws[:, 12:24]
+            gravity = gravity + noise.gravity * draws[:, 24:27]
+        parts = [joint_pos, JOINT_VEL_SCALE * joint_vel, gravity, COMMAND_SCALE * self.command, self.action]
+        if self.settings.gait_clock:
+            angle = 2 * np.pi * self.gait_phase
+            parts += [np.sin(angle)[:, None], np.cos(angle)[:, None]]
+        return np.concatenate(parts, axis=1).astype(np.float32)
+
+    def privileged_observation(self, state: RobotState) -> np.ndarray:
+        """(N, 29) float32: domain parameters (12), base velocity in the heading frame (3), base angular
+        velocity in the body frame (3), base height (1), push force on the base (3), forearm force (3),
+        foot contacts (4)."""
+        domain = np.stack([p.vector() for p in self.domain])
+        forearm = np.broadcast_to(self.forearm_force, (self.n_envs, 3))
+        return np.concatenate([
+            domain, LIN_VEL_SCALE * state.lin_vel, ANG_VEL_SCALE * state.ang_vel, state.base_height[:, None],
+            PUSH_FORCE_SCALE * self.push_force, FOREARM_FORCE_SCALE * forearm, state.foot_contact.astype(np.float64),
+        ], axis=1).astype(np.float32)

@@ -1,0 +1,159 @@
+"""Go2Biped-v0: a Unitree Go2 that stands up from four legs and walks on its hind legs."""
+
+from __future__ import annotations
+
+from typing import Any
+
+import gymnasium as gym
+import mujoco
+import numpy as np
+from gymnasium import spaces
+
+from go2_biped_env.core import PRIVILEGED_OBS_DIM, Go2BipedTask, TaskSettings
+from go2_biped_env.kinematics import RobotState, robot_state
+
+
+_INSTABILITY_WARNINGS = (mujoco.mjtWarning.mjWARN_BADQPOS, mujoco.mjtWarning.mjWARN_BADQVEL,
+                         mujoco.mjtWarning.mjWARN_BADQACC)
+
+
+class Go2BipedEnv(gym.Env):
+    """Bipedal locomotion of a Unitree Go2 (Zhang, Corcodel & Zhao, arXiv 2507.20382, section IV-A).
+
+    Each episode starts on four legs, from the nominal pose with small joint noise and a random
+    yaw; standing up is learned. The policy runs at 50 Hz (``sim_dt`` 0.005 s x ``n_substeps`` 4).
+
+    **Action** (12,) in [-1, 1], order FL, FR, RL, RR x (hip, thigh, calf). Joint targets are
+    ``q* = q_nominal + action_scale * s * a`` with ``s = hip_scale_reduction`` (0.5) for the hips
+    and 1 otherwise, so thighs and calves reach +-1 rad about the nominal (0, 0.9, -1.8). A PD law
+    ``tau = kp (q* - q) - kd qdot`` (25, 0.6), clipped to +-23.7 / 23.7 / 45.43 N m, runs in
+    MuJoCo's actuators at every physics step.
+
+    **Actor observation** (paper section IV-A), float32:
+
+    ====== ===================================================== ===========
+    index  quantity                                              scale
+    ====== ===================================================== ===========
+    0-11   joint positions minus nominal [rad]                   1
+    12-23  joint velocities [rad/s]                              0.05
+    24-26  projected gravity, body frame                         1
+    27-31  command vx, vy [m/s], wyaw [rad/s], z^c [m], f^c [Hz] 2, 2, 0.25, 2, 0.3
+    32-43  last action                                           1
+    44-45  gait clock sin, cos(2 pi phase) (``gait_clock=True``) 1
+    ====== ===================================================== ===========
+
+    ``gait_clock=False`` gives the paper's exact 44-d layout; the clock (phase advancing at f^c)
+    is what makes the stepping-frequency command something a policy can follow.
+
+    **Privileged observation** (``privileged_obs=True``): the observation becomes a Dict with
+    ``"policy"`` (the vector above) and ``"critic"`` (29,): friction, restitution, added base mass,
+    CoM shift (3), motor strength, Kp factor, Kd factor, gravity offset (3), base velocity in the
+    heading frame (3, x2), base angular velocity (3, x0.25), base height, push force on the base
+    (3, x0.01), forearm force (3, x0.1), and foot contacts (4).
+
+    **Rewards**: Table I and auxiliary terms, see :mod:`go2_biped_env.rewards`; every weighted term
+    of the step is in ``info["reward_terms"]``. **Termination** (a crash): trunk or head on the
+    floor, a thigh on the floor, a flipped body (body z . world z < ``flip_threshold``), base lower
+    than ``min_base_height``, or diverged physics (``info["physics_diverged"]``).
+    ``info["termination"]`` names the cause; the 1000-step time limit is a truncation.
+
+    Every keyword is a setting; dataclass settings take instances or dicts of overrides:
+
+    Args:
+        robot_model: ``"primitive"`` (our own model), ``"menagerie"`` (the official one, through the
+            ``mujoco-menagerie`` package, offline), or a path to a Go2 MJCF with the same joint names.
+        sim_dt, n_substeps: physics step [s] and physics steps per control step.
+        kp, kd: PD gains [N m/rad, N m s/rad].
+        action_scale, hip_scale_reduction: see Action.
+        gait_clock: append the gait clock to the actor observation.
+        privileged_obs: Dict observation with the privileged ``"critic"`` entry.
+        command: a fixed command (vx, vy, wyaw) or (vx, vy, wyaw, z^c, f^c), for evaluation.
+        commands: :class:`~go2_biped_env.config.CommandConfig`, ranges and resampling interval.
+        reward: :class:`~go2_biped_env.config.RewardConfig`; ``reward_scales`` overrides weights only.
+        randomization: :class:`~go2_biped_env.config.RandomizationConfig` (on by default).
+        perturbations: :class:`~go2_biped_env.config.PerturbationConfig`, pushes and forearm force.
+        noise: :class:`~go2_biped_env.config.NoiseConfig`, sensor noise (off by default).
+        target_pitch: p^c [rad], pi/2 (nose up).
+        upright_threshold: "is upright" when body x . world z >= this (0.8, i.e. pitch >= 53 deg).
+        min_base_height, flip_threshold: termination thresholds (0.12 m, -0.5).
+        upright_start_fraction: fraction of episodes that start already upright (a curriculum; 0).
+        init_joint_noise: uniform joint-position noise at reset [rad].
+        render_mode: ``"rgb_array"`` (offscreen, ``MUJOCO_GL=egl``) or ``"human"``.
+        width, height: frame size of ``rgb_array``.
+    """
+
+    metadata = {"render_modes": ["human", "rgb_array"], "render_fps": 50}
+
+    def __init__(self, render_mode: str | None = None, width: int = 640, height: int = 480, **settings: Any) -> None:
+        if render_mode is not None and render_mode not in self.metadata["render_modes"]:
+            raise ValueError(f"render_mode={render_mode!r} must be one of {self.metadata['render_modes']}")
+        self.settings = TaskSettings.from_kwargs(**settings)
+        if round(1.0 / self.settings.control_dt) != self.metadata["render_fps"]:
+            self.metadata = {**self.metadata, "render_fps": round(1.0 / self.settings.control_dt)}
+        self.task = Go2BipedTask(1, self.settings)
+        self.model, self.data = self.task.models[0], self.task.datas[0]
+        self._forearm_bodies = self.task.layout.calf_bodies[:2]
+        self.action_space = spaces.Box(-1.0, 1.0, shape=(12,), dtype=np.float32)
+        policy_space = spaces.Box(-np.inf, np.inf, shape=(self.settings.actor_obs_dim,), dtype=np.float32)
+        if self.settings.privileged_obs:
+            self.observation_space = spaces.Dict({
+                "policy": policy_space,
+                "critic": spaces.Box(-np.inf, np.inf, shape=(PRIVILEGED_OBS_DIM,), dtype=np.float32),
+            })
+        else:
+            self.observation_space = policy_space
+        self.render_mode, self.width, self.height = render_mode, width, height
+        self._renderer = None
+
+    def _observation(self, state: RobotState) -> np.ndarray | dict[str, np.ndarray]:
+        policy = self.task.actor_observation(state)[0]
+        if self.settings.privileged_obs:
+            return {"policy": policy, "critic": self.task.privileged_observation(state)[0]}
+        return policy
+
+    def _read_state(self) -> RobotState:
+        d = self.data
+        return robot_state(d.qpos[None], d.qvel[None], d.sensordata[None], self.task.layout,
+                           self.settings.upright_threshold)
+
+    def reset(self, *, seed: int | None = None, options: dict[str, Any] | None = None):
+        super().reset(seed=seed)
+        self.task.rngs[0] = self.np_random
+        self.task.reset(0)
+        self.data.xfrc_applied[:] = 0.0
+        self.data.xfrc_applied[self._forearm_bodies, :3] = self.task.forearm_force
+        state = self._read_state()
+        return self._observation(state), {"command": self.task.command[0].copy()}
+
+    def step(self, action: np.ndarray):
+        targets, push = self.task.apply_action(action)
+        d = self.data
+        d.ctrl[:] = targets[0]
+        d.xfrc_applied[self.task.layout.base_body, :3] = push[0]
+        warnings_before = self._instability_warnings()
+        mujoco.mj_step(self.model, d, nstep=self.settings.n_substeps)
+        diverged = np.array([self._instability_warnings() > warnings_before])
+        state, reward, terminated, infos = self.task.evaluate(d.qpos[None], d.qvel[None], d.sensordata[None], diverged)
+        if self.render_mode == "human":
+            self.render()
+        return self._observation(state), float(reward[0]), bool(terminated[0]), False, infos[0]
+
+    def _instability_warnings(self) -> int:
+        """How often MuJoCo found NaN or huge values and reset the state (it then keeps going)."""
+        return sum(self.data.warning[w].number for w in _INSTABILITY_WARNINGS)
+
+    def render(self):
+        if self.render_mode is None:
+            gym.logger.warn("render() called without a render_mode; pass render_mode='rgb_array' or 'human'")
+            return None
+        if self._renderer is None:
+            from gymnasium.envs.mujoco.mujoco_rendering import MujocoRenderer
+            self._renderer = MujocoRenderer(self.model, self.data, width=self.width, height=self.height,
+                                            camera_name="track")
+        return self._renderer.render(self.render_mode)
+
+    def close(self) -> None:
+        if self._renderer is not None:
+            self._renderer.close()
+            self._renderer = None
+

@@ -1,0 +1,93 @@
+"""Domain randomization: per-episode physical parameters written into an env's own MjModel."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import mujoco
+import numpy as np
+
+from go2_biped_env.config import RandomizationConfig
+
+GRAVITY = np.array([0.0, 0.0, -9.81])
+
+
+@dataclass(frozen=True)
+class NominalModel:
+    """The model fields that randomization overwrites, as compiled."""
+
+    geom_friction: np.ndarray
+    geom_solref: np.ndarray
+    base_mass: float
+    base_ipos: np.ndarray
+    gainprm: np.ndarray
+    biasprm: np.ndarray
+
+    @classmethod
+    def of(cls, model: mujoco.MjModel, base_body: int) -> "NominalModel":
+        return cls(model.geom_friction.copy(), model.geom_solref.copy(), float(model.body_mass[base_body]),
+                   model.body_ipos[base_body].copy(), model.actuator_gainprm.copy(), model.actuator_biasprm.copy())
+
+
+@dataclass(frozen=True)
+class DomainParams:
+    """One env's randomized parameters; :meth:`vector` is what the privileged observation reports."""
+
+    friction: float = 1.0  # absolute sliding friction, every geom; 1.0 stands for "nominal" only when not randomized
+    restitution: float = 0.0
+    added_base_mass: float = 0.0
+    com_shift: tuple[float, float, float] = (0.0, 0.0, 0.0)
+    motor_strength: float = 1.0
+    kp_factor: float = 1.0
+    kd_factor: float = 1.0
+    gravity_offset: tuple[float, float, float] = (0.0, 0.0, 0.0)
+
+    def vector(self) -> np.ndarray:
+        """(12,) friction, restitution, added mass, CoM shift (3), motor strength, Kp and Kd factors, gravity offset (3)."""
+        return np.array([self.friction, self.restitution, self.added_base_mass, *self.com_shift, self.motor_strength,
+                         self.kp_factor, self.kd_factor, *self.gravity_offset])
+
+
+def sample_gravity_offset(rng: np.random.Generator, config: RandomizationConfig) -> tuple[float, float, float]:
+    return tuple(rng.uniform(*config.gravity_offset, size=3))
+
+
+def sample_domain(rng: np.random.Generator, config: RandomizationConfig, nominal_friction: float) -> DomainParams:
+    """Uniform draws in the configured ranges; the nominal values when randomization is off."""
+    if not config.enabled:
+        return DomainParams(friction=nominal_friction)
+    u = rng.uniform
+    return DomainParams(
+        friction=u(*config.friction), restitution=u(*config.restitution),
+        added_base_mass=u(*config.added_base_mass), com_shift=tuple(u(*config.com_shift, size=3)),
+        motor_strength=u(*config.motor_strength), kp_factor=u(*config.kp_factor), kd_factor=u(*config.kd_factor),
+        gravity_offset=sample_gravity_offset(rng, config),
+    )
+
+
+def damping_ratio(restitution: float) -> float:
+    """Contact damping ratio whose bounce has this coefficient of restitution.
+
+    A damped spring contact rebounds with ``e = exp(-pi zeta / sqrt(1 - zeta^2))``; inverted,
+    ``zeta = -ln e / sqrt(pi^2 + ln^2 e)``. ``e = 0`` gives MuJoCo's default critical damping 1.
+    """
+    if restitution <= 0.0:
+        return 1.0
+    log_e = np.log(restitution)
+    return float(-log_e / np.sqrt(np.pi**2 + log_e**2))
+
+
+def apply_domain(model: mujoco.MjModel, nominal: NominalModel, params: DomainParams, base_body: int) -> None:
+    """Writes ``params`` into ``model``: friction and contact damping of every geom, base mass and CoM,
+    PD gains scaled by motor strength and the Kp/Kd factors, and gravity."""
+    model.geom_friction[:] = nominal.geom_friction
+    model.geom_friction[:, 0] = params.friction
+    model.geom_solref[:] = nominal.geom_solref
+    model.geom_solref[:, 1] = damping_ratio(params.restitution)
+    model.body_mass[base_body] = nominal.base_mass + params.added_base_mass
+    model.body_ipos[base_body] = nominal.base_ipos + np.asarray(params.com_shift)
+    kp_scale = params.motor_strength * params.kp_factor
+    model.actuator_gainprm[:, 0] = nominal.gainprm[:, 0] * kp_scale
+    model.actuator_biasprm[:, 1] = nominal.biasprm[:, 1] * kp_scale
+    model.actuator_biasprm[:, 2] = nominal.biasprm[:, 2] * params.motor_strength * params.kd_factor
+    model.opt.gravity[:] = GRAVITY + np.asarray(params.gravity_offset)

@@ -1,0 +1,32 @@
+"""Risk-aware distributional PPO (DPPO) for Stable-Baselines3."""
+
+from sb3_dppo.common.callbacks import RiskAdaptiveCallback
+from sb3_dppo.common.risk_measures import (
+    RISK_MEASURES,
+    CPWRiskMeasure,
+    CVaRRiskMeasure,
+    DistortionRiskMeasure,
+    NeutralRiskMeasure,
+    PowerRiskMeasure,
+    WangRiskMeasure,
+    distorted_expectation,
+    get_risk_measure,
+)
+from sb3_dppo.dppo import DPPO
+
+__version__ = "0.1.0"
+
+__all__ = [
+    "DPPO",
+    "RISK_MEASURES",
+    "CPWRiskMeasure",
+    "CVaRRiskMeasure",
+    "DistortionRiskMeasure",
+    "NeutralRiskMeasure",
+    "PowerRiskMeasure",
+    "RiskAdaptiveCallback",
+    "WangRiskMeasure",
+    "__version__",
+    "distorted_expectation",
+    "get_risk_measure",
+]

@@ -1,0 +1,102 @@
+"""Callbacks scheduling the risk parameter of DPPO."""
+
+import math
+
+import numpy as np
+import torch as th
+from stable_baselines3.common.callbacks import BaseCallback
+
+from sb3_dppo.common.utils import coefficient_of_variation
+
+
+class RiskAdaptiveCallback(BaseCallback):
+    """
+    Risk-adaptive schedule of Wang's ``alpha``, eq. (8) of Zhang et al. (2025), https://arxiv.org/abs/2507.20382:
+
+        alpha_t = (alpha_0 - alpha_T) * exp(-(t / T) / CV_t) + alpha_T,
+
+    with ``t`` the number of timesteps so far, ``T`` the total number of timesteps and ``CV_t`` the batch mean,
+    over the last rollout, of the coefficient of variation ``sigma / mu`` of each state's predicted quantile
+    distribution. At the end of every rollout it sets ``model.alpha`` used by the next one. The schedule is a
+    function of ``(t, T, CV_t)`` only, and its state ``model.alpha`` is saved with the model, so a model saved
+    and loaded in between continues the schedule exactly (``learn(..., reset_num_timesteps=False)``).
+
+    ``CV`` near ``mu = 0`` is ill-defined: ``|mu|`` is floored at ``mu_floor`` (so a negative mean return is
+    handled like a positive one of the same size) and the batch mean is clipped into ``[cv_min, cv_max]``.
+    As ``0 < cv_min``, ``0 < exp(-(t/T)/CV) <= 1`` and ``alpha`` always lies between ``alpha_T`` and ``alpha_0``.
+
+    ``CV`` is scale invariant: with ``VecNormalize(norm_reward=True)``, which divides rewards by a running
+    return standard deviation without centring them, it is the same as in the original return units. To keep
+    ``mu_floor`` in those units, the quantiles are rescaled by that standard deviation. Reward transformations
+    that shift rewards do change ``CV``.
+
+    Logs ``train/alpha`` (for the next rollout), ``train/cv`` (clipped, as used) and ``train/cv_raw`` (batch mean
+    of ``sigma / max(|mu|, mu_floor)`` before clipping).
+
+    :param alpha_0: Initial risk parameter (0: neutral, as in the paper)
+    :param alpha_T: Final risk parameter (-0.2: risk-seeking, as in the paper)
+    :param total_timesteps: ``T``; ``None`` (default) uses the ``total_timesteps`` of ``learn()``, which SB3 makes
+        cumulative with ``reset_num_timesteps=False``
+    :param mu_floor: Lower bound on ``|mu|``, in return units
+    :param cv_min: Lower bound of ``CV_t``, positive
+    :param cv_max: Upper bound of ``CV_t``
+    :param verbose: Verbosity level: 0 for no output, 1 for info messages
+    """
+
+    def __init__(
+        self,
+        alpha_0: float = 0.0,
+        alpha_T: float = -0.2,
+        total_timesteps: int | None = None,
+        mu_floor: float = 1e-6,
+        cv_min: float = 1e-6,
+        cv_max: float = 1e6,
+        verbose: int = 0,
+    ):
+        super().__init__(verbose)
+        if not 0.0 < cv_min <= cv_max:
+            raise ValueError(f"Need 0 < cv_min <= cv_max, got cv_min={cv_min}, cv_max={cv_max}")
+        if mu_floor <= 0.0:
+            raise ValueError(f"mu_floor must be positive, got {mu_floor}")
+        self.alpha_0 = alpha_0
+        self.alpha_T = alpha_T
+        self.total_timesteps = total_timesteps
+        self.mu_floor = mu_floor
+        self.cv_min = cv_min
+        self.cv_max = cv_max
+
+    def alpha(self, timestep: int, total_timesteps: int, cv: float) -> float:
+        """
+        :return: ``alpha_t`` of eq. (8) for a (clipped) ``cv``
+        """
+        return (self.alpha_0 - self.alpha_T) * math.exp(-(timestep / total_timesteps) / cv) + self.alpha_T
+
+    def rollout_cv(self) -> float:
+        """
+        :return: Batch mean of ``sigma / max(|mu|, mu_floor)`` over the quantiles of the last rollout
+        """
+        quantiles = th.as_tensor(self.model.rollout_buffer.quantiles)  # type: ignore[attr-defined]
+        vec_normalize = self.model.get_vec_normalize_env()
+        if vec_normalize is not None and vec_normalize.norm_reward:
+            quantiles = quantiles * float(np.sqrt(vec_normalize.ret_rms.var + vec_normalize.epsilon))
+        return coefficient_of_variation(quantiles, self.mu_floor).mean().item()
+
+    def _on_training_start(self) -> None:
+        if self.model.num_timesteps == 0:
+            # eq. (8) at t = 0, whatever alpha the model was created with
+            self.model.alpha = self.alpha_0  # type: ignore[attr-defined]
+
+    def _on_step(self) -> bool:
+        return True
+
+    def _on_rollout_end(self) -> None:
+        total_timesteps = self.total_timesteps or self.model._total_timesteps
+        cv_raw = self.rollout_cv()
+        cv = float(np.clip(cv_raw, self.cv_min, self.cv_max))
+        alpha = self.alpha(self.model.num_timesteps, total_timesteps, cv)
+        self.model.alpha = alpha  # type: ignore[attr-defined]
+        self.logger.record("train/alpha", alpha)
+        self.logger.record("train/cv", cv)
+        self.logger.record("train/cv_raw", cv_raw)
+        if self.verbose >= 1:
+            print(f"t={self.model.num_timesteps}: CV={cv:.4f}, alpha={alpha:.4f}")

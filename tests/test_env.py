@@ -1,0 +1,261 @@
+"""Go2Biped-v0: API checks, the model against the official one, physics, randomization, faults."""
+
+from __future__ import annotations
+
+import math
+import os
+from pathlib import Path
+
+import gymnasium as gym
+import mujoco
+import numpy as np
+import pytest
+from gymnasium.utils.env_checker import check_env as gym_check_env
+from stable_baselines3.common.env_checker import check_env as sb3_check_env
+
+import go2_biped_env  # noqa: F401  (registers Go2Biped-v0)
+from go2_biped_env import Go2BipedEnv
+from go2_biped_env.robot import JOINT_NAMES, NOMINAL_JOINT_POS, SensorLayout, compile_go2
+
+MENAGERIE = os.environ.get("MENAGERIE_ROOT")
+needs_menagerie = pytest.mark.skipif(not (MENAGERIE and (Path(MENAGERIE) / "unitree_go2").is_dir()),
+                                     reason="set MENAGERIE_ROOT to a folder with unitree_go2/ (../shared/menagerie)")
+QUIET = dict(randomization={"enabled": False}, perturbations={"push_force_max": 0.0})
+
+
+@pytest.mark.parametrize("privileged", [False, True])
+def test_env_checkers_pass(privileged: bool) -> None:
+    env = Go2BipedEnv(privileged_obs=privileged)
+    gym_check_env(env, skip_render_check=True)
+    sb3_check_env(env, warn=False)
+    obs, _ = env.reset(seed=0)
+    if privileged:
+        assert obs["policy"].shape == (46,) and obs["critic"].shape == (29,)
+    else:
+        assert obs.shape == (46,)
+
+
+def test_paper_layout_is_44() -> None:
+    env = gym.make("Go2Biped-v0", gait_clock=False)
+    assert env.observation_space.shape == (44,)
+    assert env.spec.max_episode_steps == 1000
+
+
+def _nominal_feet(model: mujoco.MjModel) -> np.ndarray:
+    data = mujoco.MjData(model)
+    layout = SensorLayout.from_model(model)
+    data.qpos[2], data.qpos[3] = 0.27, 1.0
+    data.qpos[layout.joint_qpos] = NOMINAL_JOINT_POS
+    mujoco.mj_forward(model, data)
+    return data.sensordata[layout.foot_pos].copy()
+
+
+@needs_menagerie
+def test_own_model_matches_official() -> None:
+    ours, official = compile_go2("primitive"), compile_go2("menagerie")
+    assert abs(ours.body_mass.sum() - official.body_mass.sum()) / official.body_mass.sum() < 0.01
+    assert np.abs(_nominal_feet(ours) - _nominal_feet(official)).max() < 0.005
+    for model in (ours, official):  # actuators follow JOINT_NAMES whatever the source model
+        assert [model.joint(model.actuator_trnid[i, 0]).name for i in range(12)] == list(JOINT_NAMES)
+    np.testing.assert_allclose(ours.actuator_forcerange[:3, 1], [23.7, 23.7, 45.43])
+
+
+@needs_menagerie
+def test_menagerie_model_runs_in_env() -> None:
+    env = Go2BipedEnv(robot_model="menagerie", **QUIET)
+    env.reset(seed=0)
+    for _ in range(50):
+        _, _, terminated, _, _ = env.step(np.zeros(12))
+        assert not terminated
+
+
+def test_missing_model_file_names_it(tmp_path: Path) -> None:
+    missing = tmp_path / "nope.xml"
+    with pytest.raises(FileNotFoundError, match="nope.xml"):
+        Go2BipedEnv(robot_model=str(missing))
+
+
+def test_menagerie_without_root_fails_clearly(monkeypatch: pytest.MonkeyPatch, tmp_path: Path) -> None:
+    pytest.importorskip("mujoco_menagerie")
+    monkeypatch.delenv("MENAGERIE_ROOT", raising=False)
+    monkeypatch.setenv("MENAGERIE_CACHE_DIR", str(tmp_path))
+    with pytest.raises(FileNotFoundError, match="never downloads"):
+        Go2BipedEnv(robot_model="menagerie")
+
+
+def test_pd_holds_the_robot_up_for_5_s() -> None:
+    env = Go2BipedEnv(**QUIET)
+    env.reset(seed=1)
+    heights = []
+    for _ in range(250):
+        _, _, terminated, _, info = env.step(np.zeros(12))
+        assert not terminated, info["termination"]
+        heights.append(env.data.qpos[2])
+    assert 0.18 < np.mean(heights[-50:]) < 0.3
+    # The PD law in the actuators: tau = kp (q* - q) - kd qdot, clipped.
+    d, layout = env.data, env.task.layout
+    q, qd = d.qpos[layout.joint_qpos], d.qvel[layout.joint_qvel]
+    expected = np.clip(25.0 * (NOMINAL_JOINT_POS - q) - 0.6 * qd, -env.model.actuator_forcerange[:, 1],
+                       env.model.actuator_forcerange[:, 1])
+    mujoco.mj_forward(env.model, d)
+    np.testing.assert_allclose(d.actuator_force, expected, atol=1e-9)
+
+
+def test_projected_gravity_level_and_pitched_up() -> None:
+    env = Go2BipedEnv(**QUIET)
+    env.reset(seed=0)
+    obs = env.task.actor_observation(env._read_state())[0]
+    np.testing.assert_allclose(obs[24:27], [0, 0, -1], atol=0.01)  # level (small joint noise only)
+    env.data.qpos[3:7] = [math.cos(-math.pi / 4), 0, math.sin(-math.pi / 4), 0]  # nose up by 90 deg
+    mujoco.mj_forward(env.model, env.data)
+    state = env._read_state()
+    np.testing.assert_allclose(env.task.actor_observation(state)[0, 24:27], [-1, 0, 0], atol=1e-9)
+    assert state.is_upright[0] and state.pitch[0] == pytest.approx(math.pi / 2)
+
+
+def test_same_seed_same_rollout() -> None:
+    def rollout(seed: int) -> np.ndarray:
+        env = Go2BipedEnv()
+        obs, _ = env.reset(seed=seed)
+        rng = np.random.default_rng(0)
+        trace = [obs]
+        for _ in range(60):
+            obs, reward, terminated, _, _ = env.step(rng.uniform(-1, 1, 12))
+            trace.append(np.append(obs, reward))
+            if terminated:
+                obs, _ = env.reset()
+        return np.concatenate(trace)
+
+    a, b = rollout(3), rollout(3)
+    np.testing.assert_array_equal(a, b)
+    assert not np.array_equal(a, rollout(4))
+
+
+def test_randomization_writes_model_and_privileged_obs() -> None:
+    ranges = dict(friction=(0.3, 0.3), restitution=(0.2, 0.2), added_base_mass=(2.0, 2.0), com_shift=(0.05, 0.05),
+                  motor_strength=(0.9, 0.9), kp_factor=(1.2, 1.2), kd_factor=(0.5, 0.5), gravity_offset=(0.5, 0.5))
+    env = Go2BipedEnv(privileged_obs=True, randomization=ranges)
+    obs, _ = env.reset(seed=0)
+    m, base = env.model, env.task.layout.base_body
+    assert np.all(m.geom_friction[:, 0] == 0.3)
+    assert m.body_mass[base] == pytest.approx(6.921 + 2.0)
+    np.testing.assert_allclose(m.body_ipos[base], np.array([0.021112, 0, -0.005366]) + 0.05)
+    np.testing.assert_allclose(m.actuator_gainprm[:, 0], 25 * 0.9 * 1.2)
+    np.testing.assert_allclose(m.actuator_biasprm[:, 2], -0.6 * 0.9 * 0.5)
+    np.testing.assert_allclose(m.opt.gravity, [0.5, 0.5, -9.31])
+    # restitution 0.2 -> damping ratio with exp(-pi z / sqrt(1 - z^2)) = 0.2
+    zeta = m.geom_solref[0, 1]
+    assert math.exp(-math.pi * zeta / math.sqrt(1 - zeta**2)) == pytest.approx(0.2)
+    np.testing.assert_allclose(obs["critic"][:12], [0.3, 0.2, 2.0, 0.05, 0.05, 0.05, 0.9, 1.2, 0.5, 0.5, 0.5, 0.5],
+                               rtol=1e-6)
+
+
+def test_randomization_off_keeps_nominal_model() -> None:
+    env = Go2BipedEnv(randomization={"enabled": False})
+    nominal = compile_go2()
+    env.reset(seed=0)
+    np.testing.assert_array_equal(env.model.geom_friction, nominal.geom_friction)
+    np.testing.assert_array_equal(env.model.body_mass, nominal.body_mass)
+
+
+def test_push_changes_base_velocity() -> None:
+    def base_velocity(push: float) -> np.ndarray:
+        env = Go2BipedEnv(randomization={"enabled": False},
+                          perturbations=dict(scheduled_push_forces=(push,), scheduled_push_period_s=0.2,
+                                             scheduled_push_duration_s=0.1))
+        env.reset(seed=0)
+        for _ in range(15):  # the push starts at step 10 and lasts 5 steps
+            _, _, _, _, info = env.step(np.zeros(12))
+        return env.data.qvel[:2].copy(), info
+
+    still, _ = base_velocity(0.0)
+    pushed, info = base_velocity(150.0)
+    # 150 N for 0.1 s on 15.2 kg: about 1 m/s, less what friction takes back
+    assert np.linalg.norm(pushed - still) > 0.3
+    assert np.linalg.norm(info["push_force"]) == pytest.approx(150.0) or np.linalg.norm(info["push_force"]) == 0
+
+
+def test_forearm_force_is_applied() -> None:
+    env = Go2BipedEnv(randomization={"enabled": False}, perturbations={"forearm_force": (0, 0, -10)})
+    env.reset(seed=0)
+    calves = env.task.layout.calf_bodies
+    np.testing.assert_array_equal(env.data.xfrc_applied[calves[:2], :3], [[0, 0, -10]] * 2)
+    np.testing.assert_array_equal(env.data.xfrc_applied[calves[2:], :3], 0)
+
+
+def test_nan_action_raises() -> None:
+    env = Go2BipedEnv()
+    env.reset(seed=0)
+    action = np.zeros(12)
+    action[4] = np.nan
+    with pytest.raises(ValueError, match="0, 4"):
+        env.step(action)
+
+
+@pytest.mark.parametrize("kwargs, error", [
+    (dict(bogus=1), TypeError),
+    (dict(sim_dt=-0.01), ValueError),
+    (dict(reward_scales={"no_such_term": 1.0}), ValueError),
+    (dict(commands={"lin_vel_x": (1.0, -1.0)}), ValueError),
+    (dict(randomization={"frictoin": (0.1, 1.0)}), ValueError),
+    (dict(command=(0.5, 0.0)), ValueError),
+    (dict(render_mode="window"), ValueError),
+])
+def test_bad_kwargs_name_the_value(kwargs: dict, error: type) -> None:
+    name = next(iter(kwargs))
+    value = kwargs[name]
+    with pytest.raises(error) as excinfo:
+        Go2BipedEnv(**kwargs)
+    message = str(excinfo.value)
+    assert name in message or str(next(iter(value)) if isinstance(value, dict) else value) in message
+
+
+def test_diverged_physics_terminates_with_flag_and_reset_is_clean() -> None:
+    env = Go2BipedEnv(**QUIET)
+    env.reset(seed=0)
+    env.data.qvel[:] = 1e12  # blows up the integrator
+    obs, reward, terminated, _, info = env.step(np.zeros(12))
+    assert terminated and info["physics_diverged"] and info["termination"] == "physics_diverged"
+    assert np.all(np.isfinite(obs)) and reward == 0.0
+    env.reset(seed=0)
+    _, _, terminated, _, info = env.step(np.zeros(12))
+    assert not terminated and not info["physics_diverged"]
+
+
+def test_fixed_command_is_kept() -> None:
+    env = Go2BipedEnv(command=(0.5, 0.0, 0.0), commands={"resample_interval_s": 0.02})
+    obs, info = env.reset(seed=0)
+    np.testing.assert_allclose(info["command"], [0.5, 0, 0, 0.5, 2.5])
+    for _ in range(3):
+        obs, _, _, _, info = env.step(np.zeros(12))
+    np.testing.assert_allclose(info["command"], [0.5, 0, 0, 0.5, 2.5])
+    np.testing.assert_allclose(obs[27:32], [1.0, 0, 0, 1.0, 0.75], rtol=1e-6)
+
+
+def test_upright_start_is_upright_on_rear_feet() -> None:
+    env = Go2BipedEnv(upright_start_fraction=1.0, **QUIET)
+    env.reset(seed=0)
+    state = env._read_state()
+    assert state.is_upright[0]
+    assert not state.foot_contact[0, :2].any()
+    rear_feet_z = state.foot_pos[0, 2:, 2]
+    np.testing.assert_allclose(rear_feet_z, 0.022, atol=0.01)
+
+
+def test_termination_on_trunk_contact() -> None:
+    env = Go2BipedEnv(**QUIET)
+    env.reset(seed=0)
+    env.data.qpos[2] = 0.05  # drop the trunk onto the floor
+    env.data.qpos[3:7] = [0, 1, 0, 0]  # upside down
+    mujoco.mj_forward(env.model, env.data)
+    _, _, terminated, _, info = env.step(np.zeros(12))
+    assert terminated and info["termination"] in ("base_contact", "flipped", "low_base")
+
+
+def test_rgb_array_frame_size() -> None:
+    os.environ.setdefault("MUJOCO_GL", "egl")
+    env = Go2BipedEnv(render_mode="rgb_array", width=160, height=120)
+    env.reset(seed=0)
+    frame = env.render()
+    env.close()
+    assert frame.shape == (120, 160, 3) and frame.dtype == np.uint8 and frame.std() > 0
