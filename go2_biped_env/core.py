@@ -8,6 +8,7 @@ the caller (:class:`go2_biped_env.Go2BipedEnv` steps one MjData with ``mj_step``
 
 from __future__ import annotations
 
+import copy
 import math
 import os
 from dataclasses import dataclass
@@ -15,6 +16,7 @@ from typing import Any, Mapping
 
 import mujoco
 import numpy as np
+from gymnasium.utils import seeding
 
 from go2_biped_env import commands as cmd
 from go2_biped_env import perturbations as pert
@@ -32,6 +34,8 @@ LIN_VEL_SCALE, ANG_VEL_SCALE, PUSH_FORCE_SCALE, FOREARM_FORCE_SCALE = 2.0, 0.25,
 #: Hind-leg stance used for upright starts, per leg (hip, thigh, calf) [rad]: front legs folded.
 UPRIGHT_FRONT_LEG, UPRIGHT_REAR_LEG = (0.0, 0.3, -2.4), (0.0, 2.0, -1.4)
 TERMINATION_CAUSES = ("physics_diverged", "base_contact", "thigh_contact", "flipped", "low_base")
+#: A state component past this magnitude (or not finite) counts as diverged physics.
+DIVERGENCE_LIMIT = 1e8
 PAPER_OBS_DIM = 44
 PRIVILEGED_OBS_DIM = 29
 
@@ -116,7 +120,7 @@ class Go2BipedTask:
             raise ValueError(f"n_envs={n_envs!r} must be >= 1")
         self.n_envs, self.settings = n_envs, settings
         template = compile_go2(settings.robot_model, kp=settings.kp, kd=settings.kd, sim_dt=settings.sim_dt)
-        self.models = [mujoco.MjModel(template) for _ in range(n_envs)] if n_envs > 1 else [template]
+        self.models = [copy.copy(template) for _ in range(n_envs)] if n_envs > 1 else [template]
         self.datas = [mujoco.MjData(m) for m in self.models]
         self.layout = SensorLayout.from_model(template)
         self.nominal = dr.NominalModel.of(template, self.layout.base_body)
@@ -161,7 +165,15 @@ class Go2BipedTask:
         data.qpos[self.layout.joint_qpos] = np.array(UPRIGHT_FRONT_LEG * 2 + UPRIGHT_REAR_LEG * 2)
 
     def seed(self, index: int, seed: int | None) -> None:
-        self.rngs[index] = np.random.default_rng(seed)
+        """Seeds env ``index`` as Gymnasium's ``reset(seed=seed)`` seeds ``np_random``."""
+        self.rngs[index], _ = seeding.np_random(seed)
+
+    def observe(self, state: RobotState, envs: np.ndarray | slice = slice(None)) -> np.ndarray | dict[str, np.ndarray]:
+        """The observation of the envs ``envs``: a Box array, or a Dict of arrays with ``privileged_obs``."""
+        policy = self.actor_observation(state, envs)
+        if self.settings.privileged_obs:
+            return {"policy": policy, "critic": self.privileged_observation(state, envs)}
+        return policy
 
     def reset(self, index: int) -> None:
         """Starts a new episode in env ``index``: domain, command, pose (four legs unless an upright start)."""
@@ -213,16 +225,19 @@ class Go2BipedTask:
         active = pert.push_active(step, self.push_period, self.push_duration)
         self.push_force[~active] = 0.0
 
-    def evaluate(self, qpos: np.ndarray, qvel: np.ndarray, sensordata: np.ndarray, diverged: np.ndarray
+    def evaluate(self, qpos: np.ndarray, qvel: np.ndarray, sensordata: np.ndarray
                  ) -> tuple[RobotState, np.ndarray, np.ndarray, list[dict[str, Any]]]:
         """After the physics of one control step: state, reward (N,), terminated (N,), infos.
 
-        Diverged envs (NaN or a MuJoCo warning) terminate with reward 0 and ``physics_diverged``.
+        An env whose physics diverged (NaN, inf, or a value past ``DIVERGENCE_LIMIT`` in its state;
+        MuJoCo's own auto-reset is disabled so that this shows) terminates with reward 0 and
+        ``info["physics_diverged"]``. Sensor-based features (feet, contacts, torques) come from the
+        last physics step's forward pass, one physics step (5 ms) older than ``qpos``; single and
+        batched envs share this.
         """
         s = self.settings
-        finite = np.all(np.isfinite(qpos), axis=1) & np.all(np.isfinite(qvel), axis=1) & \
-            np.all(np.isfinite(sensordata), axis=1)
-        diverged = diverged | ~finite
+        diverged = ~(np.all(np.abs(qpos) < DIVERGENCE_LIMIT, axis=1) & np.all(np.abs(qvel) < DIVERGENCE_LIMIT, axis=1)
+                     & np.all(np.isfinite(sensordata), axis=1))
         if diverged.any():  # keep the arrays finite; the episode ends anyway
             qpos, qvel, sensordata = (np.where(diverged[:, None], 0.0, a) for a in (qpos, qvel, sensordata))
             qpos[diverged, 3] = 1.0
@@ -278,30 +293,33 @@ class Go2BipedTask:
 
     # observations -------------------------------------------------------------------------------
 
-    def actor_observation(self, state: RobotState) -> np.ndarray:
-        """(N, 44) or (N, 46) float32 actor observation; the layout is documented in Go2BipedEnv."""
+    def actor_observation(self, state: RobotState, envs: np.ndarray | slice = slice(None)) -> np.ndarray:
+        """Actor observation (44 or 46 float32 per env) of the envs ``envs``, whose ``state`` is given.
+
+        The layout is documented in :class:`go2_biped_env.Go2BipedEnv`.
+        """
         joint_pos = state.joint_pos - NOMINAL_JOINT_POS
         joint_vel = state.joint_vel
         gravity = state.projected_gravity
         noise = self.settings.noise
         if noise.enabled:
-            draws = np.stack([rng.uniform(-1.0, 1.0, size=27) for rng in self.rngs])
+            draws = np.stack([rng.uniform(-1.0, 1.0, size=27) for rng in np.asarray(self.rngs, dtype=object)[envs]])
             joint_pos = joint_pos + noise.joint_pos * draws[:, :12]
             joint_vel = joint_vel + noise.joint_vel * draws[:, 12:24]
             gravity = gravity + noise.gravity * draws[:, 24:27]
-        parts = [joint_pos, JOINT_VEL_SCALE * joint_vel, gravity, COMMAND_SCALE * self.command, self.action]
+        parts = [joint_pos, JOINT_VEL_SCALE * joint_vel, gravity, COMMAND_SCALE * self.command[envs], self.action[envs]]
         if self.settings.gait_clock:
-            angle = 2 * np.pi * self.gait_phase
+            angle = 2 * np.pi * self.gait_phase[envs]
             parts += [np.sin(angle)[:, None], np.cos(angle)[:, None]]
         return np.concatenate(parts, axis=1).astype(np.float32)
 
-    def privileged_observation(self, state: RobotState) -> np.ndarray:
-        """(N, 29) float32: domain parameters (12), base velocity in the heading frame (3), base angular
+    def privileged_observation(self, state: RobotState, envs: np.ndarray | slice = slice(None)) -> np.ndarray:
+        """Privileged observation (29 float32 per env) of the envs ``envs``: domain parameters (12), base velocity in the heading frame (3), base angular
         velocity in the body frame (3), base height (1), push force on the base (3), forearm force (3),
         foot contacts (4)."""
-        domain = np.stack([p.vector() for p in self.domain])
-        forearm = np.broadcast_to(self.forearm_force, (self.n_envs, 3))
+        domain = np.stack([p.vector() for p in np.asarray(self.domain, dtype=object)[envs]])
+        forearm = np.broadcast_to(self.forearm_force, (len(domain), 3))
         return np.concatenate([
             domain, LIN_VEL_SCALE * state.lin_vel, ANG_VEL_SCALE * state.ang_vel, state.base_height[:, None],
-            PUSH_FORCE_SCALE * self.push_force, FOREARM_FORCE_SCALE * forearm, state.foot_contact.astype(np.float64),
+            PUSH_FORCE_SCALE * self.push_force[envs], FOREARM_FORCE_SCALE * forearm, state.foot_contact.astype(np.float64),
         ], axis=1).astype(np.float32)

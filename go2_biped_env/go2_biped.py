@@ -13,10 +13,6 @@ from go2_biped_env.core import PRIVILEGED_OBS_DIM, Go2BipedTask, TaskSettings
 from go2_biped_env.kinematics import RobotState, robot_state
 
 
-_INSTABILITY_WARNINGS = (mujoco.mjtWarning.mjWARN_BADQPOS, mujoco.mjtWarning.mjWARN_BADQVEL,
-                         mujoco.mjtWarning.mjWARN_BADQACC)
-
-
 class Go2BipedEnv(gym.Env):
     """Bipedal locomotion of a Unitree Go2 (Zhang, Corcodel & Zhao, arXiv 2507.20382, section IV-A).
 
@@ -106,10 +102,8 @@ class Go2BipedEnv(gym.Env):
         self._renderer = None
 
     def _observation(self, state: RobotState) -> np.ndarray | dict[str, np.ndarray]:
-        policy = self.task.actor_observation(state)[0]
-        if self.settings.privileged_obs:
-            return {"policy": policy, "critic": self.task.privileged_observation(state)[0]}
-        return policy
+        obs = self.task.observe(state)
+        return {key: value[0] for key, value in obs.items()} if isinstance(obs, dict) else obs[0]
 
     def _read_state(self) -> RobotState:
         d = self.data
@@ -130,17 +124,12 @@ class Go2BipedEnv(gym.Env):
         d = self.data
         d.ctrl[:] = targets[0]
         d.xfrc_applied[self.task.layout.base_body, :3] = push[0]
-        warnings_before = self._instability_warnings()
+        d.qacc_warmstart[:] = 0.0  # as mujoco.rollout starts each call, so that batched envs match this one
         mujoco.mj_step(self.model, d, nstep=self.settings.n_substeps)
-        diverged = np.array([self._instability_warnings() > warnings_before])
-        state, reward, terminated, infos = self.task.evaluate(d.qpos[None], d.qvel[None], d.sensordata[None], diverged)
+        state, reward, terminated, infos = self.task.evaluate(d.qpos[None], d.qvel[None], d.sensordata[None])
         if self.render_mode == "human":
             self.render()
         return self._observation(state), float(reward[0]), bool(terminated[0]), False, infos[0]
-
-    def _instability_warnings(self) -> int:
-        """How often MuJoCo found NaN or huge values and reset the state (it then keeps going)."""
-        return sum(self.data.warning[w].number for w in _INSTABILITY_WARNINGS)
 
     def render(self):
         if self.render_mode is None:

@@ -194,6 +194,8 @@ def instrument(spec: mujoco.MjSpec, kp: float, kd: float, sim_dt: float) -> mujo
     for element in list(spec.actuators) + list(spec.keys) + list(spec.sensors):
         spec.delete(element)
     spec.option.timestep = sim_dt
+    # Diverged physics must show in the state (the env ends the episode), not be reset silently.
+    spec.option.disableflags |= mujoco.mjtDisableBit.mjDSBL_AUTORESET
     tex = spec.add_texture(name="grid", type=mujoco.mjtTexture.mjTEXTURE_2D, builtin=mujoco.mjtBuiltin.mjBUILTIN_CHECKER,
                            rgb1=(0.2, 0.3, 0.4), rgb2=(0.1, 0.15, 0.2), width=300, height=300)
     spec.add_material(name="grid", textures=["", tex.name], texrepeat=(5, 5), reflectance=0.1)

@@ -1,0 +1,80 @@
+"""The batched VecEnv equals N single Go2Biped-v0 envs, and follows SB3's VecEnv contract."""
+
+from __future__ import annotations
+
+import gymnasium as gym
+import numpy as np
+import pytest
+from stable_baselines3.common.vec_env import DummyVecEnv, VecNormalize
+
+import go2_biped_env  # noqa: F401
+from go2_biped_env.vec_env import Go2BipedVecEnv, make_go2_vec_env
+
+# Pushes every 0.4 s, randomization on (default), short episodes: resets, truncations and pushes all happen.
+SETTINGS = dict(perturbations=dict(push_interval_s=0.4, push_duration_s=0.1, push_force_max=120.0,
+                                   forearm_force=(0.0, 0.0, -10.0)),
+                commands=dict(resample_interval_s=0.5), upright_start_fraction=0.3,
+                randomization=dict(com_shift=(-0.03, 0.03), kp_factor=(0.8, 1.3), gravity_resample_interval_s=0.3))
+
+
+def _flat(obs):
+    return np.concatenate([obs["policy"], obs["critic"]], axis=1) if isinstance(obs, dict) else obs
+
+
+@pytest.mark.parametrize("privileged", [False, True])
+def test_batched_env_equals_independent_envs(privileged: bool) -> None:
+    n, steps, horizon = 4, 240, 60
+    kwargs = dict(SETTINGS, privileged_obs=privileged, noise=dict(enabled=True))
+    batched = make_go2_vec_env(n, seed=7, max_episode_steps=horizon, **kwargs)
+    reference = DummyVecEnv([lambda: gym.make("Go2Biped-v0", max_episode_steps=horizon, **kwargs) for _ in range(n)])
+    reference.seed(7)
+    obs_b, obs_r = batched.reset(), reference.reset()
+    np.testing.assert_allclose(_flat(obs_b), _flat(obs_r), atol=1e-6)
+    rng = np.random.default_rng(0)
+    dones_seen = truncations_seen = pushes_seen = 0
+    for _ in range(steps):
+        action = rng.uniform(-1, 1, size=(n, 12)).astype(np.float32)
+        obs_b, rew_b, done_b, info_b = batched.step(action)
+        obs_r, rew_r, done_r, info_r = reference.step(action)
+        np.testing.assert_allclose(_flat(obs_b), _flat(obs_r), atol=1e-5)
+        np.testing.assert_allclose(rew_b, rew_r, rtol=1e-5, atol=1e-7)
+        np.testing.assert_array_equal(done_b, done_r)
+        for ib, ir in zip(info_b, info_r):
+            assert ib["termination"] == ir["termination"]
+            np.testing.assert_allclose(ib["push_force"], ir["push_force"])
+            pushes_seen += bool(np.any(ib["push_force"]))
+            if "terminal_observation" in ir:
+                np.testing.assert_allclose(_flat({k: v[None] for k, v in ib["terminal_observation"].items()})
+                                           if privileged else ib["terminal_observation"],
+                                           _flat({k: v[None] for k, v in ir["terminal_observation"].items()})
+                                           if privileged else ir["terminal_observation"], atol=1e-5)
+                assert ib["TimeLimit.truncated"] == ir["TimeLimit.truncated"]
+                truncations_seen += ir["TimeLimit.truncated"]
+        dones_seen += done_r.sum()
+    assert dones_seen > n and truncations_seen > 0 and pushes_seen > 0
+
+
+def test_vec_env_contract() -> None:
+    env = Go2BipedVecEnv(3, privileged_obs=True)
+    assert isinstance(env.observation_space, gym.spaces.Dict) and env.action_space.shape == (12,)
+    env.seed(1)
+    first = env.reset()
+    assert first["policy"].shape == (3, 46) and first["critic"].shape == (3, 29)
+    assert env.observation_space.contains({k: v[0] for k, v in first.items()})
+    obs, rewards, dones, infos = env.step(np.zeros((3, 12), np.float32))
+    assert rewards.shape == (3,) and dones.shape == (3,) and len(infos) == 3
+    env.seed(1)
+    np.testing.assert_array_equal(env.reset()["policy"], first["policy"])  # seeding reproduces
+    env.seed(2)
+    assert not np.array_equal(env.reset()["policy"], first["policy"])
+    assert env.get_attr("kp") == [25.0] * 3
+    with pytest.raises(AttributeError, match="bogus"):
+        env.get_attr("bogus")
+    env.close()
+
+
+def test_vec_env_works_under_vecnormalize() -> None:
+    env = VecNormalize(make_go2_vec_env(2, seed=0), norm_reward=True)
+    env.reset()
+    obs, rewards, _, _ = env.step(np.zeros((2, 12), np.float32))
+    assert obs.shape == (2, 46) and np.all(np.isfinite(rewards))
