@@ -1,0 +1,54 @@
+"""The evaluation metrics on synthetic trajectories with known success rates and RMSEs."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from go2_biped_env.evaluation import TrackingResult, mean_std, run_protocol, tracking_metrics
+from go2_biped_env.vec_env import make_go2_vec_env
+
+
+def test_all_survive_constant_error() -> None:
+    errors = np.zeros((10, 4, 2))
+    errors[..., 0], errors[..., 1] = 0.3, -0.1
+    result = tracking_metrics(errors, np.zeros((10, 4), bool), target_vx=0.5)
+    assert result.success_rate == 1.0
+    assert result.x_rmse == pytest.approx(0.3) and result.y_rmse == pytest.approx(0.1)
+
+
+def test_crash_counts_its_steps_up_to_the_crash_only() -> None:
+    errors = np.zeros((4, 2, 2))
+    errors[:, 0, 0] = 1.0  # env 0: error 1 at every step, crashes at step 1
+    errors[2:, 0, 0] = 100.0  # after its crash (ignored)
+    terminated = np.zeros((4, 2), bool)
+    terminated[1, 0] = True
+    terminated[3, 0] = True  # a second episode's crash does not count twice
+    result = tracking_metrics(errors, terminated, target_vx=0.0)
+    assert result.success_rate == 0.5
+    # live steps: env 0 -> steps 0, 1 (error 1); env 1 -> 4 steps (error 0)
+    assert result.x_rmse == pytest.approx(np.sqrt(2 / 6))
+    assert result.y_rmse == 0.0
+
+
+def test_bad_shapes_are_named() -> None:
+    with pytest.raises(ValueError, match=r"\(3, 2\)"):
+        tracking_metrics(np.zeros((3, 2)), np.zeros((3, 2), bool), 0.0)
+
+
+def test_mean_std_over_seeds() -> None:
+    rows = [TrackingResult(0.5, 1.0, 0.1, 0.05, 4, 10), TrackingResult(0.5, 0.5, 0.3, 0.05, 4, 10)]
+    agg = mean_std(rows)
+    assert agg["success_rate"] == pytest.approx((0.75, 0.25))
+    assert agg["x_rmse"] == pytest.approx((0.2, 0.1))
+
+
+def test_protocol_on_the_env_with_a_still_policy() -> None:
+    """Zero actions: the command does not change the motion v_t, so with errors v_t - target,
+    RMSE(a)^2 + RMSE(-a)^2 = 2 RMSE(0)^2 + 2 a^2 exactly, and nothing crashes."""
+    quiet = dict(randomization={"enabled": False}, perturbations={"push_force_max": 0}, init_joint_noise=0.0)
+    results = {vx: run_protocol(lambda obs: np.zeros((len(obs), 12), np.float32), make_go2_vec_env, target_vx=vx,
+                                n_envs=3, n_steps=40, **quiet) for vx in (-0.5, 0.0, 0.5)}
+    assert all(r.success_rate == 1.0 for r in results.values())
+    assert results[0.5].x_rmse ** 2 + results[-0.5].x_rmse ** 2 == pytest.approx(2 * results[0.0].x_rmse ** 2 + 0.5)
+    assert results[0.0].y_rmse < 0.01
