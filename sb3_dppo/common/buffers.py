@@ -132,7 +132,9 @@ class QuantileRolloutBuffer(RolloutBuffer):
         :param risk_weights: The weights used to distort the quantiles during this rollout, shape ``(N,)``
         """
         bootstrap_values = distorted_expectation(th.as_tensor(self.bootstrap_quantiles), risk_weights.cpu()).numpy()
+        # Quantile j of a state is paired with quantile j of its successor, so all quantiles are sorted
         sorted_quantiles = np.sort(self.quantiles, axis=-1)
+        sorted_bootstrap_quantiles = np.sort(self.bootstrap_quantiles, axis=-1)
         next_values = last_values.cpu().numpy().flatten()
         next_quantiles = np.sort(last_quantiles.cpu().numpy(), axis=-1)
         next_targets = next_quantiles
@@ -152,7 +154,7 @@ class QuantileRolloutBuffer(RolloutBuffer):
             self.advantages[step] = last_gae_lam
             # Quantile-wise targets, broadcast over the quantile axis
             next_non_terminal = next_non_terminal[:, None]
-            quantile_rewards = self.rewards[step][:, None] + self.bootstrap_quantiles[step]
+            quantile_rewards = self.rewards[step][:, None] + sorted_bootstrap_quantiles[step]
             if self.target_mode == "td_lambda":
                 quantile_delta = (
                     quantile_rewards + self.gamma * next_non_terminal * next_quantiles - sorted_quantiles[step]

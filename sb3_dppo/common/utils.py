@@ -1,6 +1,7 @@
 """Quantile-regression maths shared by the DPPO critic, its buffers and its callbacks."""
 
 import torch as th
+from torch.nn import functional as F
 from sb3_contrib.common.utils import quantile_huber_loss
 
 
@@ -20,10 +21,15 @@ def quantile_regression_loss(
     Pairwise quantile-regression loss of the predicted quantiles at the midpoint levels
     ``tau_hat_i`` against every target sample of the same state (QR-DQN, Dabney et al. 2018).
 
-    ``huber_kappa=None`` gives the plain (L1, "pinball") quantile loss ``|tau - 1{u < 0}| * |u|``,
-    whose minimiser is exactly the quantile. A positive ``huber_kappa`` gives the quantile Huber loss
-    ``|tau - 1{u < 0}| * L_kappa(u) / kappa``, computed by ``sb3_contrib.common.utils.quantile_huber_loss``
-    (which has ``kappa = 1`` built in) on inputs rescaled by ``1 / kappa``.
+    ``huber_kappa=None`` gives the plain (L1, "pinball") quantile loss ``rho_tau(u) = |tau - 1{u < 0}| * |u|``
+    of ``u = target_j - current_i``, whose minimiser is exactly the quantile. It is computed from the sorted
+    targets and their prefix sums, in ``O(N_target log N_target)`` per quantile instead of forming all
+    ``N * N_target`` differences: with ``k`` targets below ``theta`` of sum ``S_below`` (``S_above`` above),
+    ``sum_j rho_tau(t_j - theta) = tau (S_above - (N_target - k) theta) + (1 - tau) (k theta - S_below)``.
+
+    A positive ``huber_kappa`` gives the quantile Huber loss ``|tau - 1{u < 0}| * L_kappa(u) / kappa``, computed by
+    ``sb3_contrib.common.utils.quantile_huber_loss`` (which has ``kappa = 1`` built in) on inputs rescaled by
+    ``1 / kappa``; it tends to the L1 loss as ``kappa -> 0``.
     Both are summed over the predicted quantiles and averaged over targets and batch, as in sb3-contrib.
 
     :param current_quantiles: Predicted quantiles, shape ``(batch_size, N)``.
@@ -34,11 +40,17 @@ def quantile_regression_loss(
     target_quantiles = target_quantiles.detach()
     if huber_kappa is not None:
         return huber_kappa * quantile_huber_loss(current_quantiles / huber_kappa, target_quantiles / huber_kappa)
-    cum_prob = quantile_midpoints(current_quantiles.shape[-1], current_quantiles.device).view(1, -1, 1)
-    # pairwise_delta[b, i, j] = target_j - current_i, shape (batch_size, N, N_target)
-    pairwise_delta = target_quantiles.unsqueeze(-2) - current_quantiles.unsqueeze(-1)
-    loss = th.abs(cum_prob - (pairwise_delta < 0).float()) * th.abs(pairwise_delta)
-    return loss.sum(dim=-2).mean()
+    n_targets = target_quantiles.shape[-1]
+    taus = quantile_midpoints(current_quantiles.shape[-1], current_quantiles.device)
+    sorted_targets = th.sort(target_quantiles, dim=-1).values
+    prefix_sums = F.pad(th.cumsum(sorted_targets, dim=-1), (1, 0))
+    n_below = th.searchsorted(sorted_targets, current_quantiles.detach().contiguous())
+    sum_below = th.gather(prefix_sums, -1, n_below)
+    sum_above = prefix_sums[..., -1:] - sum_below
+    loss = taus * (sum_above - (n_targets - n_below) * current_quantiles) + (1 - taus) * (
+        n_below * current_quantiles - sum_below
+    )
+    return loss.sum(dim=-1).mean() / n_targets
 
 
 def coefficient_of_variation(quantiles: th.Tensor, mu_floor: float) -> th.Tensor:

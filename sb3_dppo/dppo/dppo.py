@@ -34,7 +34,7 @@ class DPPO(OnPolicyAlgorithm):
     Paper: Zhang, Corcodel, Zhao, "Bipedalism for Quadrupedal Robots: Versatile Loco-Manipulation through
     Risk-Adaptive Reinforcement Learning", https://arxiv.org/abs/2507.20382 (section III).
     Distributional PPO: Schneider et al., "Learning Risk-Aware Quadrupedal Locomotion using Distributional
-    Reinforcement Learning", ICRA 2024, https://arxiv.org/abs/2309.14246.
+    Reinforcement Learning", ICRA 2024.
 
     :param policy: The policy model to use (MlpPolicy, MultiInputPolicy, ...)
     :param env: The environment to learn from (if registered in Gym, can be str)
@@ -56,7 +56,8 @@ class DPPO(OnPolicyAlgorithm):
         IMPORTANT: this clipping depends on the reward scaling.
     :param normalize_advantage: Whether to normalize or not the advantage
     :param ent_coef: Entropy coefficient for the loss calculation
-    :param vf_coef: Coefficient of the quantile (critic) loss in the total loss
+    :param vf_coef: Coefficient of the quantile (critic) loss in the total loss. The loss is summed over the
+        predicted quantiles (QR-DQN / sb3-contrib convention), i.e. ``n_quantiles`` times eq. (3) of the paper.
     :param max_grad_norm: The maximum value for the gradient clipping
     :param use_sde: Whether to use generalized State Dependent Exploration (gSDE)
         instead of action noise exploration (default: False)

@@ -1,0 +1,66 @@
+"""DPPO learns standard control tasks with rl-zoo PPO hyperparameters (small networks)."""
+
+import torch as th
+from stable_baselines3 import PPO
+from stable_baselines3.common.env_util import make_vec_env
+from stable_baselines3.common.evaluation import evaluate_policy
+
+from sb3_dppo import DPPO
+
+th.set_num_threads(1)
+
+
+def linear_schedule(initial_value: float):
+    return lambda progress_remaining: progress_remaining * initial_value
+
+
+def evaluate(model, env_id: str) -> float:
+    mean_return, _ = evaluate_policy(model, make_vec_env(env_id, n_envs=4, seed=123), n_eval_episodes=20)
+    return float(mean_return)
+
+
+def test_cartpole():
+    model = DPPO(
+        "MlpPolicy",
+        make_vec_env("CartPole-v1", n_envs=8, seed=0),
+        n_steps=32,
+        batch_size=256,
+        gae_lambda=0.8,
+        gamma=0.98,
+        n_epochs=20,
+        learning_rate=linear_schedule(1e-3),
+        clip_range=linear_schedule(0.2),
+        policy_kwargs=dict(net_arch=[64, 64]),
+        seed=0,
+    )
+    model.learn(100_000)
+    assert evaluate(model, "CartPole-v1") >= 475
+
+
+def train_pendulum(algo: type[DPPO] | type[PPO]) -> tuple[float, float]:
+    """rl-zoo PPO hyperparameters for Pendulum-v1 (with smaller networks and budget)."""
+    model = algo(
+        "MlpPolicy",
+        make_vec_env("Pendulum-v1", n_envs=4, seed=0),
+        n_steps=1024,
+        gae_lambda=0.95,
+        gamma=0.9,
+        n_epochs=10,
+        learning_rate=1e-3,
+        use_sde=True,
+        sde_sample_freq=4,
+        policy_kwargs=dict(net_arch=[64, 64]),
+        seed=0,
+    )
+    initial_return = evaluate(model, "Pendulum-v1")
+    model.learn(60_000)
+    return initial_return, evaluate(model, "Pendulum-v1")
+
+
+def test_pendulum_same_budget_as_ppo():
+    dppo_initial, dppo_final = train_pendulum(DPPO)
+    _, ppo_final = train_pendulum(PPO)
+    # A random policy scores about -1400, a solved task about -150
+    assert dppo_initial < -1000
+    assert dppo_final > -400
+    assert dppo_final > ppo_final - 100
