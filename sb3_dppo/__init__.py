@@ -13,11 +13,13 @@ from sb3_dppo.common.risk_measures import (
     get_risk_measure,
 )
 from sb3_dppo.dppo import DPPO
+from sb3_dppo.dppo.policies import AsymmetricActorCriticPolicy
 
 __version__ = "0.1.0"
 
 __all__ = [
     "DPPO",
+    "AsymmetricActorCriticPolicy",
     "RISK_MEASURES",
     "CPWRiskMeasure",
     "CVaRRiskMeasure",

@@ -178,18 +178,17 @@ class AsymmetricMlpExtractor(MlpExtractor):
         self.value_net = MlpExtractor(vf_feature_dim, net_arch, activation_fn, device).value_net
 
 
-class MultiInputQuantileActorCriticPolicy(QuantileActorCriticPolicy):
+class AsymmetricActorMixin:
     """
-    Quantile actor-critic policy for ``Dict`` observations, with the asymmetric actor-critic of
-    Zhang et al. (2025): the actor reads only ``observation[actor_obs_key]`` while the critic reads all keys
-    (e.g. privileged ``"critic"`` observations available in simulation only).
+    The asymmetric actor-critic of Zhang et al. (2025) for ``Dict`` observations: the actor reads only
+    ``observation[actor_obs_key]`` while the critic reads all keys (e.g. privileged ``"critic"``
+    observations available in simulation only). Mixed into an ``ActorCriticPolicy`` subclass.
 
     :param actor_obs_key: The key read by the actor, or ``None`` for an actor reading all keys
         (then the policy is the usual multi-input one)
     :param features_extractor_class: Features extractor applied to the (sub-)dictionaries of observations
     :param share_features_extractor: Whether actor and critic share the features extractor;
         must be ``False`` with an ``actor_obs_key``
-    :param kwargs: The other parameters of ``QuantileActorCriticPolicy``
     """
 
     def __init__(
@@ -211,7 +210,7 @@ class MultiInputQuantileActorCriticPolicy(QuantileActorCriticPolicy):
             if share_features_extractor:
                 raise ValueError("An actor reading only actor_obs_key needs share_features_extractor=False")
         self.actor_obs_key = actor_obs_key
-        super().__init__(
+        super().__init__(  # type: ignore[call-arg]
             observation_space,
             action_space,
             lr_schedule,
@@ -221,13 +220,13 @@ class MultiInputQuantileActorCriticPolicy(QuantileActorCriticPolicy):
         )
 
     def _get_constructor_parameters(self) -> dict[str, Any]:
-        data = super()._get_constructor_parameters()
+        data = super()._get_constructor_parameters()  # type: ignore[misc]
         data.update(actor_obs_key=self.actor_obs_key)
         return data
 
     def _build_mlp_extractor(self) -> None:
         if self.actor_obs_key is None:
-            super()._build_mlp_extractor()
+            super()._build_mlp_extractor()  # type: ignore[misc]
             return
         # The actor gets its own features extractor restricted to its key (the critic keeps the full one).
         # CombinedExtractor only reads the keys of its space, so it can be fed the full observation dict.
@@ -242,6 +241,15 @@ class MultiInputQuantileActorCriticPolicy(QuantileActorCriticPolicy):
             activation_fn=self.activation_fn,
             device=self.device,
         )
+
+
+class MultiInputQuantileActorCriticPolicy(AsymmetricActorMixin, QuantileActorCriticPolicy):
+    """Quantile actor-critic policy for ``Dict`` observations, asymmetric by default (see ``AsymmetricActorMixin``)."""
+
+
+class AsymmetricActorCriticPolicy(AsymmetricActorMixin, ActorCriticPolicy):
+    """SB3 PPO's policy with the same asymmetric actor-critic, so that PPO baselines can share the privileged
+    critic: ``PPO(AsymmetricActorCriticPolicy, env)`` on a ``Dict`` observation with a ``"policy"`` key."""
 
 
 MlpPolicy = QuantileActorCriticPolicy
