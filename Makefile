@@ -16,7 +16,7 @@ $(STAMP): setup.cfg pyproject.toml
 	$(PY) -m pip install --quiet --upgrade pip
 	# torch first: 2.13.0 is the CPU build on this disk; any other request pulls CUDA.
 	$(PY) -m pip install --quiet torch==2.13.0
-	$(PY) -m pip install --quiet -e ".[dev,video,menagerie]"
+	$(PY) -m pip install --quiet -e ".[dev,experiments,video,menagerie]"
 	touch $(STAMP)
 
 install: $(STAMP)

@@ -1,0 +1,175 @@
+"""The paper's evaluation (section V-B): Tables II, III and IV, and Fig. 5, for trained models.
+
+    python scripts/evaluate.py --model DPPO_adaptive=logs/dppo/Go2Biped-v0_1
+    python scripts/evaluate.py --model DPPO_adaptive=logs/dppo/Go2Biped-v0_1,logs/dppo/Go2Biped-v0_2 \\
+        --model PPO=logs/ppo/Go2Biped-v0_1 --n-envs 4000 --out results/
+
+Each ``--model METHOD=PATH[,PATH...]`` names a method and its runs (zoo run folders or model
+zips); several runs of a method (seeds) are aggregated as mean +- std. For every target velocity
+vx in {0, +-0.2, +-0.5, +-0.8} (in distribution) and +-1.0 (out of distribution), with
+vy = wyaw = 0, ``--n-envs`` envs run one episode of ``--n-steps`` steps; then the same at 1 m/s
+with 10 N down on each forearm. Metrics are defined in :mod:`go2_biped_env.evaluation`.
+The env is the training env (its saved ``env_kwargs``, randomization included) without pushes.
+Writes ``results.csv``, ``results.json``, ``tables.md`` and ``fig5_tracking.png`` to ``--out``.
+"""
+
+from __future__ import annotations
+
+import argparse
+import csv
+import json
+import sys
+from collections import defaultdict
+from pathlib import Path
+from typing import Any
+
+import matplotlib
+
+matplotlib.use("Agg")
+import matplotlib.pyplot as plt  # noqa: E402
+import numpy as np  # noqa: E402
+from tqdm import tqdm  # noqa: E402
+
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+from go2_zoo import load_trained  # noqa: E402
+
+from go2_biped_env.evaluation import (FOREARM_TEST_FORCE, FOREARM_TEST_VX, IN_DISTRIBUTION_VX,  # noqa: E402
+                                      OUT_OF_DISTRIBUTION_VX, TrackingResult, mean_std, run_protocol)
+from go2_biped_env.vec_env import make_go2_vec_env  # noqa: E402
+
+NO_FORCE, FOREARM = "none", "forearm_10N"
+
+
+def evaluate_run(path: str, n_envs: int, n_steps: int, seed: int, bar: tqdm) -> list[tuple[str, TrackingResult]]:
+    """All protocol conditions for one model: [(force condition, result)]."""
+    trained = load_trained(path)
+    env_kwargs = {**trained.env_kwargs, "perturbations": {"push_force_max": 0.0}}
+
+    def make_env(n: int, **kwargs: Any):
+        return trained.wrap(make_go2_vec_env(n, **kwargs))
+
+    def run(vx: float, forearm_force: tuple[float, float, float] | None = None) -> TrackingResult:
+        kwargs = dict(env_kwargs)
+        if forearm_force is not None:
+            kwargs["perturbations"] = {**kwargs["perturbations"], "forearm_force": forearm_force}
+        return run_protocol(trained.act, make_env, vx, n_envs=n_envs, n_steps=n_steps, seed=seed,
+                            progress=bar.update, **kwargs)
+
+    results = [(NO_FORCE, run(vx)) for vx in sorted(IN_DISTRIBUTION_VX + OUT_OF_DISTRIBUTION_VX)]
+    results.append((FOREARM, run(FOREARM_TEST_VX, FOREARM_TEST_FORCE)))
+    return results
+
+
+def fmt(mean_and_std: tuple[float, float]) -> str:
+    return f"{mean_and_std[0]:.3f} ± {mean_and_std[1]:.3f}"
+
+
+def tables(per_method: dict[str, list[list[tuple[str, TrackingResult]]]]) -> str:
+    """Markdown tables laid out like the paper's Tables II, III and IV."""
+    def select(runs, force: str, vxs: tuple[float, ...]) -> list[TrackingResult]:
+        """One result per run: the mean over the target velocities ``vxs``."""
+        rows = []
+        for run in runs:
+            chosen = [r for f, r in run if f == force and r.target_vx in vxs]
+            rows.append(TrackingResult(float("nan"), *(float(np.mean([getattr(r, k) for r in chosen]))
+                                                       for k in ("success_rate", "x_rmse", "y_rmse")),
+                                       chosen[0].n_envs, chosen[0].n_steps))
+        return rows
+
+    lines = ["Table II: mean over the in-distribution target velocities", "",
+             "| Method | Success Rate ↑ | x_RMSE ↓ | y_RMSE ↓ |", "|---|---|---|---|"]
+    for method, runs in per_method.items():
+        agg = mean_std(select(runs, NO_FORCE, IN_DISTRIBUTION_VX))
+        lines.append(f"| {method} | {fmt(agg['success_rate'])} | {fmt(agg['x_rmse'])} | {fmt(agg['y_rmse'])} |")
+    lines += ["", "Table III: out-of-distribution target velocities", "",
+              "| Method | 1 m/s Success ↑ | x_RMSE ↓ | y_RMSE ↓ | -1 m/s Success ↑ | x_RMSE ↓ | y_RMSE ↓ |",
+              "|---|---|---|---|---|---|---|"]
+    for method, runs in per_method.items():
+        cells = []
+        for vx in (1.0, -1.0):
+            agg = mean_std(select(runs, NO_FORCE, (vx,)))
+            cells += [fmt(agg["success_rate"]), fmt(agg["x_rmse"]), fmt(agg["y_rmse"])]
+        lines.append(f"| {method} | " + " | ".join(cells) + " |")
+    lines += ["", f"Table IV: {abs(FOREARM_TEST_FORCE[2]):.0f} N down on each forearm at {FOREARM_TEST_VX} m/s", "",
+              "| Method | Success Rate ↑ | Success drop vs no force ↓ | x_RMSE ↓ | y_RMSE ↓ |", "|---|---|---|---|---|"]
+    for method, runs in per_method.items():
+        forced = select(runs, FOREARM, (FOREARM_TEST_VX,))
+        free = select(runs, NO_FORCE, (FOREARM_TEST_VX,))
+        agg = mean_std(forced)
+        drops = [f.success_rate - g.success_rate for f, g in zip(free, forced)]
+        lines.append(f"| {method} | {fmt(agg['success_rate'])} | {fmt((float(np.mean(drops)), float(np.std(drops))))} "
+                     f"| {fmt(agg['x_rmse'])} | {fmt(agg['y_rmse'])} |")
+    return "\n".join(lines) + "\n"
+
+
+def plot_fig5(per_method: dict[str, list[list[tuple[str, TrackingResult]]]], path: Path) -> None:
+    """Success rate and x error against the target velocity, one line (mean +- std over runs) per method."""
+    fig, axes = plt.subplots(1, 2, figsize=(10, 4))
+    for method, runs in per_method.items():
+        by_vx: dict[float, list[TrackingResult]] = defaultdict(list)
+        for run in runs:
+            for force, result in run:
+                if force == NO_FORCE:
+                    by_vx[result.target_vx].append(result)
+        vxs = sorted(by_vx)
+        for ax, key in zip(axes, ("success_rate", "x_rmse")):
+            stats = [mean_std(by_vx[vx])[key] for vx in vxs]
+            mean, std = np.array([s[0] for s in stats]), np.array([s[1] for s in stats])
+            ax.plot(vxs, mean, marker="o", label=method)
+            ax.fill_between(vxs, mean - std, mean + std, alpha=0.2)
+    axes[0].set(xlabel="target velocity [m/s]", ylabel="success rate", title="(a) Success rate")
+    axes[1].set(xlabel="target velocity [m/s]", ylabel="x_RMSE [m/s]", title="(b) X tracking error")
+    for ax in axes:
+        ax.grid(alpha=0.3)
+        ax.axvspan(-1.05, -0.9, color="grey", alpha=0.1)
+        ax.axvspan(0.9, 1.05, color="grey", alpha=0.1)
+    axes[0].legend()
+    fig.tight_layout()
+    fig.savefig(path, dpi=120)
+    plt.close(fig)
+
+
+def parse_models(specs: list[str]) -> dict[str, list[str]]:
+    methods: dict[str, list[str]] = {}
+    for spec in specs:
+        if "=" not in spec:
+            raise SystemExit(f"--model {spec!r}: expected METHOD=PATH[,PATH...]")
+        method, paths = spec.split("=", 1)
+        methods[method] = [p for p in paths.split(",") if p]
+    return methods
+
+
+def main(argv: list[str] | None = None) -> None:
+    parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    parser.add_argument("--model", action="append", required=True, metavar="METHOD=PATH[,PATH...]")
+    parser.add_argument("--n-envs", type=int, default=64, help="envs per target velocity (the paper: 4000)")
+    parser.add_argument("--n-steps", type=int, default=1000, help="episode length (the paper: 1000)")
+    parser.add_argument("--seed", type=int, default=0)
+    parser.add_argument("--out", type=Path, default=Path("results"))
+    args = parser.parse_args(argv)
+    if not 1 <= args.n_envs <= 4000:
+        raise SystemExit(f"--n-envs {args.n_envs} must be in [1, 4000]")
+    methods = parse_models(args.model)
+    n_conditions = len(IN_DISTRIBUTION_VX) + len(OUT_OF_DISTRIBUTION_VX) + 1
+    total = sum(len(paths) for paths in methods.values()) * n_conditions * args.n_steps
+    per_method: dict[str, list[list[tuple[str, TrackingResult]]]] = {}
+    with tqdm(total=total, desc="evaluating", unit="step") as bar:
+        for method, paths in methods.items():
+            per_method[method] = [evaluate_run(p, args.n_envs, args.n_steps, args.seed, bar) for p in paths]
+    args.out.mkdir(parents=True, exist_ok=True)
+    rows = [{"method": method, "model": path, "force": force, **result.as_dict()}
+            for method, runs in per_method.items() for path, run in zip(methods[method], runs) for force, result in run]
+    with open(args.out / "results.csv", "w", newline="") as f:
+        writer = csv.DictWriter(f, fieldnames=list(rows[0]))
+        writer.writeheader()
+        writer.writerows(rows)
+    (args.out / "results.json").write_text(json.dumps(rows, indent=1))
+    report = tables(per_method)
+    (args.out / "tables.md").write_text(report)
+    plot_fig5(per_method, args.out / "fig5_tracking.png")
+    print(report)
+    print(f"wrote {args.out}/results.csv, results.json, tables.md, fig5_tracking.png")
+
+
+if __name__ == "__main__":
+    main()

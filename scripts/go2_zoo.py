@@ -1,0 +1,166 @@
+"""Glue between rl_zoo3, sb3_dppo and Go2Biped-v0: algorithm registration, envs, logging.
+
+rl_zoo3 has no plugin hook for algorithms or VecEnv classes, so :func:`install` adds DPPO to
+``rl_zoo3.utils.ALGOS`` (and its Optuna sampler to ``HYPERPARAMS_SAMPLER``) and swaps in
+:class:`Go2ExperimentManager`, which builds Go2Biped envs as one batched
+:class:`~go2_biped_env.vec_env.Go2BipedVecEnv` (``--vec-env`` offers only dummy and subproc).
+"""
+
+from __future__ import annotations
+
+import os
+from collections import defaultdict
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import optuna
+import yaml
+import rl_zoo3.hyperparams_opt
+import rl_zoo3.train
+import rl_zoo3.utils
+from rl_zoo3.exp_manager import ExperimentManager
+from stable_baselines3 import PPO
+from stable_baselines3.common.base_class import BaseAlgorithm
+from stable_baselines3.common.callbacks import BaseCallback
+from stable_baselines3.common.save_util import load_from_zip_file
+from stable_baselines3.common.vec_env import VecEnv, VecMonitor, VecNormalize
+
+from go2_biped_env.core import TERMINATION_CAUSES
+from go2_biped_env.vec_env import make_go2_vec_env
+from sb3_dppo import DPPO
+
+#: Env ids that train through the batched VecEnv.
+BATCHED_ENV_IDS = ("Go2Biped-v0",)
+
+
+class Go2TrainingCallback(BaseCallback):
+    """Logs, at each rollout end, what Go2Biped's infos say about the last rollout.
+
+    - ``go2/reward/<term>``: mean weighted value of each reward term per step;
+    - ``go2/termination_rate``: episodes ended by a crash per episode ended, and
+      ``go2/termination/<cause>``: the share of each cause among all ended episodes;
+    - ``go2/tracking_error_x`` and ``_y``: RMS velocity error in the heading frame;
+    - ``go2/upright_fraction``: fraction of steps with the robot upright.
+    """
+
+    def _on_rollout_start(self) -> None:
+        self._terms: dict[str, list[float]] = defaultdict(list)
+        self._causes: dict[str, int] = defaultdict(int)
+        self._episodes = 0
+        self._errors: list[np.ndarray] = []
+        self._upright: list[bool] = []
+
+    def _on_step(self) -> bool:
+        for info, done in zip(self.locals["infos"], self.locals["dones"]):
+            if "reward_terms" not in info:
+                continue
+            for name, value in info["reward_terms"].items():
+                self._terms[name].append(value)
+            self._errors.append(info["tracking_error"])
+            self._upright.append(info["is_upright"])
+            if done:
+                self._episodes += 1
+                if info["termination"] is not None:
+                    self._causes[info["termination"]] += 1
+        return True
+
+    def _on_rollout_end(self) -> None:
+        if not self._errors:
+            return
+        for name, values in self._terms.items():
+            self.logger.record(f"go2/reward/{name}", float(np.mean(values)))
+        errors = np.asarray(self._errors)
+        self.logger.record("go2/tracking_error_x", float(np.sqrt(np.mean(errors[:, 0] ** 2))))
+        self.logger.record("go2/tracking_error_y", float(np.sqrt(np.mean(errors[:, 1] ** 2))))
+        self.logger.record("go2/upright_fraction", float(np.mean(self._upright)))
+        if self._episodes:
+            self.logger.record("go2/termination_rate", sum(self._causes.values()) / self._episodes)
+            for cause in TERMINATION_CAUSES:
+                self.logger.record(f"go2/termination/{cause}", self._causes[cause] / self._episodes)
+
+
+class Go2ExperimentManager(ExperimentManager):
+    """rl_zoo3's ExperimentManager, with Go2Biped-v0 envs built as one batched, monitored VecEnv."""
+
+    def create_envs(self, n_envs: int, eval_env: bool = False, no_log: bool = False) -> VecEnv:
+        if self.env_name.gym_id not in BATCHED_ENV_IDS:
+            return super().create_envs(n_envs, eval_env, no_log)
+        log_dir = None if eval_env or no_log else self.save_path
+        env_kwargs = self.eval_env_kwargs if eval_env else self.env_kwargs
+        env = make_go2_vec_env(n_envs, seed=self.seed, **env_kwargs)
+        env = VecMonitor(env, filename=os.path.join(log_dir, "0") if log_dir else None)
+        if self.vec_env_wrapper is not None:
+            env = self.vec_env_wrapper(env)
+        return self._maybe_normalize(env, eval_env)
+
+
+def sample_dppo_params(trial: optuna.Trial, n_actions: int, n_envs: int, additional_args: dict) -> dict[str, Any]:
+    """Optuna search space for DPPO: PPO's core knobs plus the distributional ones."""
+    n_steps = trial.suggest_categorical("n_steps", [16, 24, 32, 64, 128])
+    batch_size = trial.suggest_categorical("batch_size", [256, 512, 1024, 2048])
+    if batch_size > n_steps * n_envs:
+        batch_size = n_steps * n_envs
+    return {
+        "n_steps": n_steps,
+        "batch_size": batch_size,
+        "gamma": trial.suggest_categorical("gamma", [0.98, 0.99, 0.995]),
+        "gae_lambda": trial.suggest_categorical("gae_lambda", [0.9, 0.95, 0.98]),
+        "learning_rate": trial.suggest_float("learning_rate", 1e-5, 2e-3, log=True),
+        "ent_coef": trial.suggest_float("ent_coef", 1e-4, 2e-2, log=True),
+        "clip_range": trial.suggest_categorical("clip_range", [0.1, 0.2, 0.3]),
+        "n_epochs": trial.suggest_categorical("n_epochs", [3, 5, 10]),
+        "alpha": trial.suggest_float("alpha", -0.5, 0.5),
+        "n_quantiles": trial.suggest_categorical("n_quantiles", [16, 32, 64]),
+    }
+
+
+def install() -> None:
+    """Registers DPPO and the Go2 experiment manager into rl_zoo3 (idempotent)."""
+    rl_zoo3.utils.ALGOS["dppo"] = DPPO
+    rl_zoo3.hyperparams_opt.HYPERPARAMS_SAMPLER["dppo"] = sample_dppo_params
+    rl_zoo3.train.ExperimentManager = Go2ExperimentManager
+
+
+@dataclass
+class TrainedPolicy:
+    """A trained model with what it needs to act: its env settings and observation normalization."""
+
+    model: BaseAlgorithm
+    env_kwargs: dict[str, Any]
+    vecnormalize_path: Path | None
+
+    def wrap(self, env: VecEnv) -> VecEnv:
+        """``env`` with the training's frozen observation normalization, if any."""
+        if self.vecnormalize_path is None:
+            return env
+        env = VecNormalize.load(str(self.vecnormalize_path), env)
+        env.training, env.norm_reward = False, False
+        return env
+
+    def act(self, obs: Any) -> np.ndarray:
+        return self.model.predict(obs, deterministic=True)[0]
+
+
+def load_trained(path: str | Path, env_id: str = "Go2Biped-v0") -> TrainedPolicy:
+    """A model from a zoo run folder (``logs/dppo/Go2Biped-v0_1``) or a model ``.zip`` inside one.
+
+    The algorithm (DPPO or PPO) is read from the file; env settings and VecNormalize statistics come
+    from the run's ``<env_id>/config.yml`` and ``<env_id>/vecnormalize.pkl`` when present.
+    """
+    path = Path(path)
+    zip_path = path if path.suffix == ".zip" else path / f"{env_id}.zip"
+    if not zip_path.is_file():
+        raise FileNotFoundError(f"no model at {zip_path}")
+    run_dir = zip_path.parent
+    data, _, _ = load_from_zip_file(zip_path, load_data=True, device="cpu")
+    algo = DPPO if "n_quantiles" in data else PPO
+    model = algo.load(zip_path, device="cpu")
+    config_path = run_dir / env_id / "config.yml"
+    env_kwargs: dict[str, Any] = {}
+    if config_path.is_file():
+        with open(config_path) as f:
+            env_kwargs = dict(yaml.unsafe_load(f)).get("env_kwargs") or {}
+    stats = run_dir / env_id / "vecnormalize.pkl"
+    return TrainedPolicy(model, env_kwargs, stats if stats.is_file() else None)

@@ -1,0 +1,24 @@
+# PPO: SB3's PPO with the same asymmetric actor-critic split
+# rl_zoo3 hyperparameters for Go2Biped-v0: python scripts/train.py --algo ppo --env Go2Biped-v0 --conf-file zoo_hyperparams/ppo.yml
+# Every method of the paper's Table I shares every hyperparameter that applies (paper, section V);
+# tests/test_zoo_configs.py checks it. Sources: [paper] arXiv 2507.20382, [wtw] walk-these-ways, [ours] CPU tuning.
+Go2Biped-v0:
+  n_envs: 64                      # [ours] one batched Go2BipedVecEnv (the paper: 4000 envs on a GPU)
+  n_timesteps: !!float 2e7        # [ours] CPU budget; the paper uses 4000 x 24 x 20k = 1.9e9
+  env_kwargs:
+    privileged_obs: true          # [paper] asymmetric actor-critic: the critic also reads the privileged "critic" key
+  normalize: "{'norm_obs': True, 'norm_reward': False}"  # [ours] raw rewards keep the CV in return units
+  n_steps: 24                     # [wtw] steps per env per iteration
+  batch_size: 384                 # [wtw] 4 minibatches of 64 x 24
+  n_epochs: 5                     # [wtw]
+  learning_rate: !!float 5e-4     # [ours] fixed (wtw adapts 1e-3 to a KL target of 0.01)
+  gamma: 0.99                     # [wtw]
+  gae_lambda: 0.95                # [wtw]
+  clip_range: 0.2                 # [wtw]
+  ent_coef: 0.01                  # [wtw]
+  vf_coef: 1.0                    # [wtw]
+  max_grad_norm: 1.0              # [wtw]
+  policy_kwargs: "dict(net_arch=dict(pi=[512, 256, 128], vf=[512, 256, 128]), activation_fn=nn.ELU, log_std_init=-1.4)"  # [paper] nets, [wtw] ELU; [ours] std 0.25 rad = wtw's effective exploration at our action scale 1 rad
+  policy: sb3_dppo.AsymmetricActorCriticPolicy  # SB3 PPO, actor on "policy" only, critic on all keys
+  callback:
+    - go2_zoo.Go2TrainingCallback
