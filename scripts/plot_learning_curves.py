@@ -1,0 +1,86 @@
+"""Learning curves as in the paper's Figs. 3 and 4: mean and shaded standard error over seeds.
+
+    python scripts/plot_learning_curves.py --runs DPPO_adaptive=logs/tb/DPPO_1,logs/tb/DPPO_2 \\
+        --runs PPO=logs/tb/PPO_1 --out learning_curves.png
+
+Each ``--runs METHOD=DIR[,DIR...]`` lists TensorBoard run folders (one per seed; a glob such as
+``'logs/tb/Go2Biped-v0/DPPO_*'`` works too). Panels: total reward per episode
+(``rollout/ep_rew_mean``), the Linear Tracking reward (``go2/reward/linear_tracking``) and the
+policy entropy (``-train/entropy_loss``), against environment steps. Seeds are aligned on the
+steps of the first one by linear interpolation.
+"""
+
+from __future__ import annotations
+
+import argparse
+import glob
+from pathlib import Path
+
+import matplotlib
+
+matplotlib.use("Agg")
+import matplotlib.pyplot as plt  # noqa: E402
+import numpy as np  # noqa: E402
+from tensorboard.backend.event_processing.event_accumulator import EventAccumulator  # noqa: E402
+
+#: (tag, panel title, sign): the entropy is logged as a loss, its negative.
+PANELS = (
+    ("rollout/ep_rew_mean", "Total reward", 1.0),
+    ("go2/reward/linear_tracking", "Linear tracking reward", 1.0),
+    ("train/entropy_loss", "Policy entropy", -1.0),
+)
+
+
+def read_scalars(run_dir: str, tag: str) -> tuple[np.ndarray, np.ndarray] | None:
+    """(steps, values) of one scalar in a TensorBoard run folder, or None when absent."""
+    events = EventAccumulator(run_dir, size_guidance={"scalars": 0})
+    events.Reload()
+    if tag not in events.Tags()["scalars"]:
+        return None
+    scalars = events.Scalars(tag)
+    return np.array([s.step for s in scalars]), np.array([s.value for s in scalars])
+
+
+def mean_and_stderr(curves: list[tuple[np.ndarray, np.ndarray]]) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Curves of several seeds on the steps of the first: steps, mean, standard error of the mean."""
+    steps = curves[0][0]
+    values = np.stack([np.interp(steps, s, v) for s, v in curves])
+    stderr = values.std(axis=0, ddof=1) / np.sqrt(len(curves)) if len(curves) > 1 else np.zeros(len(steps))
+    return steps, values.mean(axis=0), stderr
+
+
+def expand(paths: str) -> list[str]:
+    found = [match for pattern in paths.split(",") if pattern for match in sorted(glob.glob(pattern))]
+    if not found:
+        raise SystemExit(f"no TensorBoard run folder matches {paths!r}")
+    return found
+
+
+def main(argv: list[str] | None = None) -> None:
+    parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    parser.add_argument("--runs", action="append", required=True, metavar="METHOD=DIR[,DIR...]")
+    parser.add_argument("--out", type=Path, default=Path("learning_curves.png"))
+    args = parser.parse_args(argv)
+    fig, axes = plt.subplots(1, len(PANELS), figsize=(5 * len(PANELS), 4))
+    for spec in args.runs:
+        method, _, paths = spec.partition("=")
+        run_dirs = expand(paths)
+        for ax, (tag, title, sign) in zip(axes, PANELS):
+            curves = [c for c in (read_scalars(d, tag) for d in run_dirs) if c is not None]
+            if not curves:
+                continue
+            steps, mean, stderr = mean_and_stderr([(s, sign * v) for s, v in curves])
+            ax.plot(steps, mean, label=f"{method} ({len(curves)} seeds)")
+            ax.fill_between(steps, mean - stderr, mean + stderr, alpha=0.25)
+            ax.set(title=title, xlabel="environment steps")
+    for ax in axes:
+        ax.grid(alpha=0.3)
+    axes[0].legend()
+    fig.tight_layout()
+    args.out.parent.mkdir(parents=True, exist_ok=True)
+    fig.savefig(args.out, dpi=120)
+    print(f"wrote {args.out}")
+
+
+if __name__ == "__main__":
+    main()
