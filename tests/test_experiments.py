@@ -1,0 +1,102 @@
+"""End to end, at tiny budgets: zoo training of DPPO and PPO, enjoy, evaluation tables and plots."""
+
+from __future__ import annotations
+
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+import yaml
+from tensorboard.backend.event_processing.event_accumulator import EventAccumulator
+
+ROOT = Path(__file__).resolve().parent.parent
+SCRIPTS = ROOT / "scripts"
+CONFIGS = sorted((ROOT / "zoo_hyperparams").glob("*.yml"))
+# Two rollouts of 4 envs x 24 steps, small nets: the pipeline, not the learning.
+TINY = ["-n", "192", "--eval-freq", "-1", "--seed", "0", "--hyperparams", "n_envs:4", "batch_size:48",
+        "policy_kwargs:dict(net_arch=[32])"]
+
+
+def run(script: str, *args: str, cwd: Path) -> str:
+    result = subprocess.run([sys.executable, str(SCRIPTS / script), *args], cwd=cwd, capture_output=True, text=True,
+                            timeout=600)
+    assert result.returncode == 0, result.stdout[-3000:] + result.stderr[-3000:]
+    return result.stdout
+
+
+def load(path: Path) -> dict:
+    return yaml.safe_load(path.read_text())["Go2Biped-v0"]
+
+
+def test_methods_share_every_hyperparameter_that_applies() -> None:
+    configs = {path.stem: load(path) for path in CONFIGS}
+    assert set(configs) == {"dppo_adaptive", "dppo_neutral", "dppo_averse", "dppo_seeking", "ppo",
+                            "dppo_adaptive_wo_support", "dppo_adaptive_wo_balance"}
+    reference = configs["dppo_adaptive"]
+    method_specific = {"alpha", "callback", "policy", "env_kwargs"}
+    for name, config in configs.items():
+        for key in set(config) & set(reference) - method_specific:
+            assert config[key] == reference[key], f"{name}.{key} differs from dppo_adaptive"
+        assert config["env_kwargs"]["privileged_obs"] is True
+    assert {c["alpha"] for n, c in configs.items() if n != "ppo"} == {0.0, 0.2, -0.2}
+    assert configs["dppo_adaptive_wo_support"]["env_kwargs"]["reward_scales"] == {"support_polygon": 0.0}
+    assert configs["dppo_adaptive_wo_balance"]["env_kwargs"]["reward_scales"] == {"upright_balance": 0.0}
+
+
+@pytest.fixture(scope="module")
+def trained(tmp_path_factory: pytest.TempPathFactory) -> Path:
+    """Logs of two tiny zoo runs: DPPO_adaptive and PPO."""
+    logs = tmp_path_factory.mktemp("logs")
+    for algo, method in (("dppo", "dppo_adaptive"), ("ppo", "ppo")):
+        run("train.py", "--algo", algo, "--env", "Go2Biped-v0", "--conf-file", str(ROOT / f"zoo_hyperparams/{method}.yml"),
+            "-f", str(logs), "--tensorboard-log", str(logs / "tb"), *TINY, cwd=ROOT)
+    return logs
+
+
+def _scalar_tags(run_dir: Path) -> set[str]:
+    events = EventAccumulator(str(run_dir))
+    events.Reload()
+    return set(events.Tags()["scalars"])
+
+
+def test_zoo_training_writes_models_and_tensorboard(trained: Path) -> None:
+    for algo in ("dppo", "ppo"):
+        assert (trained / algo / "Go2Biped-v0_1" / "Go2Biped-v0.zip").is_file()
+        assert (trained / algo / "Go2Biped-v0_1" / "Go2Biped-v0" / "vecnormalize.pkl").is_file()
+    dppo_tags = _scalar_tags(trained / "tb" / "Go2Biped-v0" / "DPPO_1")
+    assert {"train/alpha", "train/cv", "train/cv_raw", "train/quantile_loss", "go2/reward/linear_tracking",
+            "go2/termination_rate", "go2/upright_fraction", "go2/tracking_error_x"} <= dppo_tags
+    ppo_tags = _scalar_tags(trained / "tb" / "Go2Biped-v0" / "PPO_1")
+    assert "go2/reward/support_polygon" in ppo_tags and "train/alpha" not in ppo_tags
+
+
+def test_enjoy_loads_the_model(trained: Path) -> None:
+    out = run("train.py", "enjoy", "--algo", "dppo", "--env", "Go2Biped-v0", "-f", str(trained), "--exp-id", "1",
+              "-n", "30", "--no-render", "--deterministic", cwd=ROOT)
+    assert "Loading" in out
+
+
+def test_evaluate_writes_paper_tables(trained: Path, tmp_path: Path) -> None:
+    out = run("evaluate.py", "--model", f"DPPO_adaptive={trained / 'dppo' / 'Go2Biped-v0_1'}",
+              "--model", f"PPO={trained / 'ppo' / 'Go2Biped-v0_1'}", "--n-envs", "2", "--n-steps", "20",
+              "--out", str(tmp_path), cwd=ROOT)
+    tables = (tmp_path / "tables.md").read_text()
+    assert "| Method | Success Rate ↑ | x_RMSE ↓ | y_RMSE ↓ |" in tables and "| PPO |" in tables
+    assert "1 m/s Success" in tables and "Success drop vs no force" in tables
+    assert tables in out
+    rows = (tmp_path / "results.csv").read_text().splitlines()
+    assert rows[0] == "method,model,force,target_vx,success_rate,x_rmse,y_rmse,n_envs,n_steps"
+    assert len(rows) == 1 + 2 * 10  # 2 methods x (9 velocities + the forearm test)
+    assert (tmp_path / "fig5_tracking.png").stat().st_size > 10_000
+
+
+def test_plots_write_pngs(trained: Path, tmp_path: Path) -> None:
+    curves, fig7 = tmp_path / "curves.png", tmp_path / "fig7.png"
+    run("plot_learning_curves.py", "--runs", f"DPPO={trained / 'tb' / 'Go2Biped-v0' / 'DPPO_*'}",
+        "--runs", f"PPO={trained / 'tb' / 'Go2Biped-v0' / 'PPO_1'}", "--out", str(curves), cwd=ROOT)
+    run("plot_uncertainty.py", "--model", str(trained / "dppo" / "Go2Biped-v0_1"), "--forces", "20", "100",
+        "--settle-s", "0", "--n-envs", "2", "--out", str(fig7), cwd=ROOT)
+    assert curves.stat().st_size > 10_000 and fig7.stat().st_size > 10_000
+    # header + (2 pushes + 1) periods of 2 s at 50 Hz
+    assert len((tmp_path / "fig7.csv").read_text().splitlines()) == 1 + 300
