@@ -25,7 +25,8 @@ from go2_biped_env.config import (CommandConfig, NoiseConfig, PerturbationConfig
                                   merge)
 from go2_biped_env.kinematics import RobotState, robot_state
 from go2_biped_env.rewards import RewardInputs, compute_reward
-from go2_biped_env.robot import JOINT_NAMES, NOMINAL_BASE_HEIGHT, NOMINAL_JOINT_POS, SensorLayout, compile_go2
+from go2_biped_env.robot import (JOINT_NAMES, NOMINAL_BASE_HEIGHT, NOMINAL_JOINT_POS, SceneBuilder, SensorLayout,
+                                 compile_go2)
 
 #: Actor observation scales (walk-these-ways): joint velocity 0.05, and per command component.
 JOINT_VEL_SCALE = 0.05
@@ -112,21 +113,55 @@ class TaskSettings:
         return PAPER_OBS_DIM + (2 if self.gait_clock else 0)
 
 
-class Go2BipedTask:
-    """State and logic of N Go2 biped envs; each env has its own MjModel (randomization) and MjData."""
+def action_scales(settings: TaskSettings) -> np.ndarray:
+    """(12,) factors from action to joint-target offset: ``action_scale`` x (``hip_scale_reduction``, 1, 1) per leg."""
+    return settings.action_scale * np.tile([settings.hip_scale_reduction, 1.0, 1.0], 4)
 
-    def __init__(self, n_envs: int, settings: TaskSettings) -> None:
+
+def joint_targets(action: np.ndarray, scales: np.ndarray) -> np.ndarray:
+    """Joint targets ``q* = q_nominal + scales * a`` of actions ``a`` (..., 12) already clipped to [-1, 1]."""
+    return NOMINAL_JOINT_POS + scales * action
+
+
+def advance_gait_phase(phase: np.ndarray, step_frequency: np.ndarray, control_dt: float) -> np.ndarray:
+    """The gait clock's phase in [0, 1) one control step later, advancing at the commanded frequency f^c."""
+    return np.mod(phase + step_frequency * control_dt, 1.0)
+
+
+def assemble_actor_observation(joint_pos: np.ndarray, joint_vel: np.ndarray, projected_gravity: np.ndarray,
+                               command: np.ndarray, last_action: np.ndarray, gait_phase: np.ndarray | None
+                               ) -> np.ndarray:
+    """Actor observations (N, 44 or 46) float32 from measured quantities of N envs, scaled as documented in
+    :class:`go2_biped_env.Go2BipedEnv`; ``gait_phase`` (N,) appends the gait clock, None leaves it out.
+
+    ``joint_pos`` (N, 12) are absolute joint angles, ``joint_vel`` (N, 12) in rad/s, ``command`` (N, 5).
+    """
+    parts = [joint_pos - NOMINAL_JOINT_POS, JOINT_VEL_SCALE * joint_vel, projected_gravity, COMMAND_SCALE * command,
+             last_action]
+    if gait_phase is not None:
+        angle = 2 * np.pi * gait_phase
+        parts += [np.sin(angle)[:, None], np.cos(angle)[:, None]]
+    return np.concatenate(parts, axis=1).astype(np.float32)
+
+
+class Go2BipedTask:
+    """State and logic of N Go2 biped envs; each env has its own MjModel (randomization) and MjData.
+
+    ``scene`` adds scene elements to the model before it compiles (see :func:`~go2_biped_env.robot.compile_go2`).
+    """
+
+    def __init__(self, n_envs: int, settings: TaskSettings, scene: SceneBuilder | None = None) -> None:
         if n_envs < 1:
             raise ValueError(f"n_envs={n_envs!r} must be >= 1")
         self.n_envs, self.settings = n_envs, settings
-        template = compile_go2(settings.robot_model, kp=settings.kp, kd=settings.kd, sim_dt=settings.sim_dt)
+        template = compile_go2(settings.robot_model, kp=settings.kp, kd=settings.kd, sim_dt=settings.sim_dt,
+                               scene=scene)
         self.models = [copy.copy(template) for _ in range(n_envs)] if n_envs > 1 else [template]
         self.datas = [mujoco.MjData(m) for m in self.models]
         self.layout = SensorLayout.from_model(template)
         self.nominal = dr.NominalModel.of(template, self.layout.base_body)
         self.control_dt = settings.control_dt
-        self.action_scale = settings.action_scale * np.tile(
-            [settings.hip_scale_reduction, 1.0, 1.0], 4)
+        self.action_scale = action_scales(settings)
         joint_range = np.array([template.jnt_range[template.joint(name).id] for name in JOINT_NAMES])
         mid, half = joint_range.mean(axis=1), 0.5 * (joint_range[:, 1] - joint_range[:, 0])
         self.soft_joint_limits = np.stack([mid - half * settings.reward.soft_joint_limit,
@@ -215,7 +250,7 @@ class Go2BipedTask:
         self.last_action[:] = self.action
         self.action[:] = np.clip(action, -1.0, 1.0)
         self._update_pushes()
-        return NOMINAL_JOINT_POS + self.action_scale * self.action, self.push_force
+        return joint_targets(self.action, self.action_scale), self.push_force
 
     def _update_pushes(self) -> None:
         step = self.episode_step
@@ -242,7 +277,7 @@ class Go2BipedTask:
             qpos, qvel, sensordata = (np.where(diverged[:, None], 0.0, a) for a in (qpos, qvel, sensordata))
             qpos[diverged, 3] = 1.0
         self.episode_step += 1
-        self.gait_phase = np.mod(self.gait_phase + self.command[:, 4] * self.control_dt, 1.0)
+        self.gait_phase = advance_gait_phase(self.gait_phase, self.command[:, 4], self.control_dt)
         state = robot_state(qpos, qvel, sensordata, self.layout, s.upright_threshold)
         inputs = RewardInputs(state=state, command=self.command, action=self.action, last_action=self.last_action,
                               last_last_action=self.last_last_action, last_joint_vel=self.last_joint_vel,
@@ -298,8 +333,7 @@ class Go2BipedTask:
 
         The layout is documented in :class:`go2_biped_env.Go2BipedEnv`.
         """
-        joint_pos = state.joint_pos - NOMINAL_JOINT_POS
-        joint_vel = state.joint_vel
+        joint_pos, joint_vel = state.joint_pos, state.joint_vel
         gravity = state.projected_gravity
         noise = self.settings.noise
         if noise.enabled:
@@ -307,11 +341,9 @@ class Go2BipedTask:
             joint_pos = joint_pos + noise.joint_pos * draws[:, :12]
             joint_vel = joint_vel + noise.joint_vel * draws[:, 12:24]
             gravity = gravity + noise.gravity * draws[:, 24:27]
-        parts = [joint_pos, JOINT_VEL_SCALE * joint_vel, gravity, COMMAND_SCALE * self.command[envs], self.action[envs]]
-        if self.settings.gait_clock:
-            angle = 2 * np.pi * self.gait_phase[envs]
-            parts += [np.sin(angle)[:, None], np.cos(angle)[:, None]]
-        return np.concatenate(parts, axis=1).astype(np.float32)
+        gait_phase = self.gait_phase[envs] if self.settings.gait_clock else None
+        return assemble_actor_observation(joint_pos, joint_vel, gravity, self.command[envs], self.action[envs],
+                                          gait_phase)
 
     def privileged_observation(self, state: RobotState, envs: np.ndarray | slice = slice(None)) -> np.ndarray:
         """Privileged observation (29 float32 per env) of the envs ``envs``: domain parameters (12), base velocity in the heading frame (3), base angular

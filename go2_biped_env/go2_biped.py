@@ -86,7 +86,7 @@ class Go2BipedEnv(gym.Env):
         self.settings = TaskSettings.from_kwargs(**settings)
         if round(1.0 / self.settings.control_dt) != self.metadata["render_fps"]:
             self.metadata = {**self.metadata, "render_fps": round(1.0 / self.settings.control_dt)}
-        self.task = Go2BipedTask(1, self.settings)
+        self.task = Go2BipedTask(1, self.settings, scene=self.build_scene)
         self.model, self.data = self.task.models[0], self.task.datas[0]
         self._forearm_bodies = self.task.layout.calf_bodies[:2]
         self.action_space = spaces.Box(-1.0, 1.0, shape=(12,), dtype=np.float32)
@@ -100,6 +100,13 @@ class Go2BipedEnv(gym.Env):
             self.observation_space = policy_space
         self.render_mode, self.width, self.height = render_mode, width, height
         self._renderer = None
+
+    def build_scene(self, spec: mujoco.MjSpec) -> None:
+        """Extension point for scenarios: adds scene elements to the instrumented robot spec before it compiles.
+
+        Called once, from ``__init__``, so a subclass sets what it needs before calling ``super().__init__``.
+        Go2Biped-v0 adds nothing; see :mod:`go2_biped_env.scenarios`.
+        """
 
     def _observation(self, state: RobotState) -> np.ndarray | dict[str, np.ndarray]:
         obs = self.task.observe(state)

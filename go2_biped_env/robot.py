@@ -15,6 +15,7 @@ from __future__ import annotations
 import os
 from dataclasses import dataclass
 from pathlib import Path
+from typing import Callable
 
 import mujoco
 import numpy as np
@@ -274,9 +275,10 @@ class SensorLayout:
         def vec3(pattern: str) -> np.ndarray:
             return np.array([np.arange(adr(pattern.format(leg=leg)), adr(pattern.format(leg=leg)) + 3) for leg in LEGS])
 
-        free = [j for j in range(model.njnt) if model.jnt_type[j] == mujoco.mjtJoint.mjJNT_FREE]
-        if len(free) != 1 or model.jnt_qposadr[free[0]] != 0:
-            raise ValueError("the robot model must have exactly one free joint, the base's, first in qpos")
+        base = model.body("base").id
+        if not (model.njnt and model.jnt_type[0] == mujoco.mjtJoint.mjJNT_FREE and model.jnt_bodyid[0] == base):
+            raise ValueError("the base's free joint must be the first joint (qpos[0:7], qvel[0:6]); "
+                             "scene bodies go after the robot")
         joints = [model.joint(name) for name in JOINT_NAMES]
         return cls(
             joint_qpos=np.array([model.jnt_qposadr[j.id] for j in joints]),
@@ -289,12 +291,23 @@ class SensorLayout:
             thigh_contact=np.array([adr(_THIGH_CONTACT.format(leg=leg)) for leg in LEGS]),
             calf_contact=np.array([adr(_CALF_CONTACT.format(leg=leg)) for leg in LEGS]),
             torque=np.array([adr(_TORQUE.format(joint=j)) for j in JOINT_NAMES]),
-            base_body=model.body("base").id,
+            base_body=base,
             calf_bodies=np.array([model.body(f"{leg}_calf").id for leg in LEGS]),
         )
 
 
+#: Adds scene elements (bodies, geoms, sensors) to an instrumented spec, in place, before it compiles.
+SceneBuilder = Callable[[mujoco.MjSpec], None]
+
+
 def compile_go2(robot_model: str | os.PathLike = "primitive", kp: float = 25.0, kd: float = 0.6,
-                sim_dt: float = 0.005) -> mujoco.MjModel:
-    """Loads, instruments and compiles a Go2 model."""
-    return instrument(load_robot_spec(robot_model), kp=kp, kd=kd, sim_dt=sim_dt).compile()
+                sim_dt: float = 0.005, scene: SceneBuilder | None = None) -> mujoco.MjModel:
+    """Loads, instruments and compiles a Go2 model; ``scene`` adds its elements to the spec first.
+
+    Scene bodies are added to the world body after the robot, so their joints come after the
+    base's free joint in ``qpos`` and ``qvel``; scene sensors come after the robot's in ``sensordata``.
+    """
+    spec = instrument(load_robot_spec(robot_model), kp=kp, kd=kd, sim_dt=sim_dt)
+    if scene is not None:
+        scene(spec)
+    return spec.compile()
