@@ -9,6 +9,7 @@ import mujoco
 import numpy as np
 from gymnasium import spaces
 
+from go2_biped_env.commands import fixed_command
 from go2_biped_env.core import PRIVILEGED_OBS_DIM, Go2BipedTask, TaskSettings
 from go2_biped_env.kinematics import RobotState, robot_state
 
@@ -100,6 +101,13 @@ class Go2BipedEnv(gym.Env):
             self.observation_space = policy_space
         self.render_mode, self.width, self.height = render_mode, width, height
         self._renderer = None
+
+    def set_command(self, command: np.typing.ArrayLike) -> None:
+        """Replaces the command from the next step on: (vx, vy, wyaw) or the full 5-vector, as ``command=``.
+
+        The periodic resampling still runs unless the env was built with a fixed ``command``.
+        """
+        self.task.command[0] = fixed_command(command)
 
     def build_scene(self, spec: mujoco.MjSpec) -> None:
         """Extension point for scenarios: adds scene elements to the instrumented robot spec before it compiles.

@@ -232,6 +232,17 @@ def test_fixed_command_is_kept() -> None:
     np.testing.assert_allclose(obs[27:32], [1.0, 0, 0, 1.0, 0.75], rtol=1e-6)
 
 
+def test_set_command_changes_the_observed_command() -> None:
+    env = Go2BipedEnv(command=(0.5, 0.0, 0.0))
+    env.reset(seed=0)
+    env.set_command((-0.3, 0.1, 0.5))
+    obs, _, _, _, info = env.step(np.zeros(12))
+    np.testing.assert_allclose(info["command"], [-0.3, 0.1, 0.5, 0.5, 2.5])
+    np.testing.assert_allclose(obs[27:30], [-0.6, 0.2, 0.125], rtol=1e-6)
+    with pytest.raises(ValueError, match="nan"):
+        env.set_command((np.nan, 0, 0))
+
+
 def test_upright_start_is_upright_on_rear_feet() -> None:
     env = Go2BipedEnv(upright_start_fraction=1.0, **QUIET)
     env.reset(seed=0)

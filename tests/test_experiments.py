@@ -100,3 +100,10 @@ def test_plots_write_pngs(trained: Path, tmp_path: Path) -> None:
     assert curves.stat().st_size > 10_000 and fig7.stat().st_size > 10_000
     # header + (2 pushes + 1) periods of 2 s at 50 Hz
     assert len((tmp_path / "fig7.csv").read_text().splitlines()) == 1 + 300
+
+
+def test_record_video_writes_mp4(trained: Path, tmp_path: Path) -> None:
+    video = tmp_path / "go2.mp4"
+    out = run("record_video.py", "--model", str(trained / "dppo" / "Go2Biped-v0_1"), "--segment", "0.5,0,0,0.2",
+              "--segment", "0,0,0.8,0.2", "--width", "160", "--height", "120", "--out", str(video), cwd=ROOT)
+    assert "20 frames, 2 segments" in out and video.stat().st_size > 1000
