@@ -16,6 +16,7 @@ from typing import Any, Mapping
 
 import mujoco
 import numpy as np
+from gymnasium import spaces
 from gymnasium.utils import seeding
 
 from go2_biped_env import commands as cmd
@@ -112,6 +113,18 @@ class TaskSettings:
     def actor_obs_dim(self) -> int:
         return PAPER_OBS_DIM + (2 if self.gait_clock else 0)
 
+    def observation_space(self) -> spaces.Box | spaces.Dict:
+        """The actor Box, or with ``privileged_obs`` a Dict of ``"policy"`` and ``"critic"``."""
+        policy = spaces.Box(-np.inf, np.inf, shape=(self.actor_obs_dim,), dtype=np.float32)
+        if not self.privileged_obs:
+            return policy
+        return spaces.Dict({"policy": policy,
+                            "critic": spaces.Box(-np.inf, np.inf, shape=(PRIVILEGED_OBS_DIM,), dtype=np.float32)})
+
+    @staticmethod
+    def action_space() -> spaces.Box:
+        return spaces.Box(-1.0, 1.0, shape=(12,), dtype=np.float32)
+
 
 def action_scales(settings: TaskSettings) -> np.ndarray:
     """(12,) factors from action to joint-target offset: ``action_scale`` x (``hip_scale_reduction``, 1, 1) per leg."""
@@ -166,7 +179,7 @@ class Go2BipedTask:
         mid, half = joint_range.mean(axis=1), 0.5 * (joint_range[:, 1] - joint_range[:, 0])
         self.soft_joint_limits = np.stack([mid - half * settings.reward.soft_joint_limit,
                                            mid + half * settings.reward.soft_joint_limit], axis=1)
-        self.push_period, self.push_duration, _ = pert.push_window(settings.perturbations, self.control_dt)
+        self.push_period, self.push_duration = pert.push_window(settings.perturbations, self.control_dt)
         self.forearm_force = np.asarray(settings.perturbations.forearm_force, dtype=np.float64)
         self.upright_height = self._upright_start_height(template)
         n = n_envs
@@ -324,7 +337,7 @@ class Go2BipedTask:
                 self.domain[i] = dr.DomainParams(**{**self.domain[i].__dict__,
                                                     "gravity_offset": dr.sample_gravity_offset(self.rngs[i],
                                                                                                s.randomization)})
-                self.models[i].opt.gravity[:] = dr.GRAVITY + np.asarray(self.domain[i].gravity_offset)
+                dr.apply_gravity(self.models[i], self.domain[i].gravity_offset)
 
     # observations -------------------------------------------------------------------------------
 

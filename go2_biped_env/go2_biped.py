@@ -7,10 +7,9 @@ from typing import Any
 import gymnasium as gym
 import mujoco
 import numpy as np
-from gymnasium import spaces
 
 from go2_biped_env.commands import fixed_command
-from go2_biped_env.core import PRIVILEGED_OBS_DIM, Go2BipedTask, TaskSettings
+from go2_biped_env.core import Go2BipedTask, TaskSettings
 from go2_biped_env.kinematics import RobotState, robot_state
 
 
@@ -90,15 +89,8 @@ class Go2BipedEnv(gym.Env):
         self.task = Go2BipedTask(1, self.settings, scene=self.build_scene)
         self.model, self.data = self.task.models[0], self.task.datas[0]
         self._forearm_bodies = self.task.layout.calf_bodies[:2]
-        self.action_space = spaces.Box(-1.0, 1.0, shape=(12,), dtype=np.float32)
-        policy_space = spaces.Box(-np.inf, np.inf, shape=(self.settings.actor_obs_dim,), dtype=np.float32)
-        if self.settings.privileged_obs:
-            self.observation_space = spaces.Dict({
-                "policy": policy_space,
-                "critic": spaces.Box(-np.inf, np.inf, shape=(PRIVILEGED_OBS_DIM,), dtype=np.float32),
-            })
-        else:
-            self.observation_space = policy_space
+        self.action_space = self.settings.action_space()
+        self.observation_space = self.settings.observation_space()
         self.render_mode, self.width, self.height = render_mode, width, height
         self._renderer = None
 

@@ -11,12 +11,12 @@ import numpy as np
 from go2_biped_env.config import PerturbationConfig
 
 
-def push_window(config: PerturbationConfig, control_dt: float) -> tuple[int, int, bool]:
-    """(period, duration) in control steps, and whether the Fig. 7 schedule is the active protocol."""
+def push_window(config: PerturbationConfig, control_dt: float) -> tuple[int, int]:
+    """(period, duration) of the active push protocol (the Fig. 7 schedule when set), in control steps."""
     scheduled = len(config.scheduled_push_forces) > 0
     period_s = config.scheduled_push_period_s if scheduled else config.push_interval_s
     duration_s = config.scheduled_push_duration_s if scheduled else config.push_duration_s
-    return max(1, round(period_s / control_dt)), max(1, round(duration_s / control_dt)), scheduled
+    return max(1, round(period_s / control_dt)), max(1, round(duration_s / control_dt))
 
 
 def push_starts(step: np.ndarray, period: int) -> np.ndarray:

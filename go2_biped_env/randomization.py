@@ -33,7 +33,7 @@ class NominalModel:
 class DomainParams:
     """One env's randomized parameters; :meth:`vector` is what the privileged observation reports."""
 
-    friction: float = 1.0  # absolute sliding friction, every geom; 1.0 stands for "nominal" only when not randomized
+    friction: float = 1.0  # sliding friction of every geom (the model's nominal foot friction when not randomized)
     restitution: float = 0.0
     added_base_mass: float = 0.0
     com_shift: tuple[float, float, float] = (0.0, 0.0, 0.0)
@@ -90,4 +90,9 @@ def apply_domain(model: mujoco.MjModel, nominal: NominalModel, params: DomainPar
     model.actuator_gainprm[:, 0] = nominal.gainprm[:, 0] * kp_scale
     model.actuator_biasprm[:, 1] = nominal.biasprm[:, 1] * kp_scale
     model.actuator_biasprm[:, 2] = nominal.biasprm[:, 2] * params.motor_strength * params.kd_factor
-    model.opt.gravity[:] = GRAVITY + np.asarray(params.gravity_offset)
+    apply_gravity(model, params.gravity_offset)
+
+
+def apply_gravity(model: mujoco.MjModel, offset: tuple[float, float, float]) -> None:
+    """Gravity of ``model``: -9.81 m/s^2 along world z plus ``offset``."""
+    model.opt.gravity[:] = GRAVITY + np.asarray(offset)

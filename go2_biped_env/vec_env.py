@@ -13,11 +13,10 @@ from typing import Any, Sequence
 
 import mujoco
 import numpy as np
-from gymnasium import spaces
 from mujoco import rollout
 from stable_baselines3.common.vec_env.base_vec_env import VecEnv, VecEnvIndices, VecEnvObs, VecEnvStepReturn
 
-from go2_biped_env.core import PRIVILEGED_OBS_DIM, Go2BipedTask, TaskSettings
+from go2_biped_env.core import Go2BipedTask, TaskSettings
 from go2_biped_env.kinematics import RobotState, robot_state
 
 _STATE = mujoco.mjtState.mjSTATE_FULLPHYSICS  # time, qpos, qvel
@@ -41,12 +40,7 @@ class Go2BipedVecEnv(VecEnv):
         self.settings = TaskSettings.from_kwargs(**settings)
         self.task = Go2BipedTask(n_envs, self.settings)
         self.max_episode_steps = max_episode_steps
-        policy_space = spaces.Box(-np.inf, np.inf, shape=(self.settings.actor_obs_dim,), dtype=np.float32)
-        observation_space = spaces.Dict({
-            "policy": policy_space,
-            "critic": spaces.Box(-np.inf, np.inf, shape=(PRIVILEGED_OBS_DIM,), dtype=np.float32),
-        }) if self.settings.privileged_obs else policy_space
-        super().__init__(n_envs, observation_space, spaces.Box(-1.0, 1.0, shape=(12,), dtype=np.float32))
+        super().__init__(n_envs, self.settings.observation_space(), self.settings.action_space())
         model = self.task.models[0]
         self._n_threads = n_threads or os.cpu_count() or 1
         self._pool = rollout.Rollout(nthread=self._n_threads)

@@ -87,8 +87,15 @@ class Go2ExperimentManager(ExperimentManager):
     def create_envs(self, n_envs: int, eval_env: bool = False, no_log: bool = False) -> VecEnv:
         if self.env_name.gym_id not in BATCHED_ENV_IDS:
             return super().create_envs(n_envs, eval_env, no_log)
+        unsupported = {name: value for name, value in (("env_wrapper", self.env_wrapper),
+                                                       ("frame_stack", self.frame_stack),
+                                                       ("monitor_kwargs", self.monitor_kwargs)) if value}
+        if unsupported:
+            raise ValueError(f"the batched {self.env_name.gym_id} does not support {unsupported}")
         log_dir = None if eval_env or no_log else self.save_path
-        env_kwargs = self.eval_env_kwargs if eval_env else self.env_kwargs
+        # rl_zoo3 replaces env_kwargs with the YAML's but leaves eval_env_kwargs as it was: evaluate on the
+        # training env's settings unless --eval-env-kwargs was given.
+        env_kwargs = self.eval_env_kwargs if eval_env and self._eval_env_kwargs_args is not None else self.env_kwargs
         env = make_go2_vec_env(n_envs, seed=self.seed, **env_kwargs)
         env = VecMonitor(env, filename=os.path.join(log_dir, "0") if log_dir else None)
         if self.vec_env_wrapper is not None:

@@ -2,7 +2,8 @@
 
     python scripts/plot_uncertainty.py --model logs/dppo/Go2Biped-v0_1 --out fig7_uncertainty.png
 
-A trained DPPO policy holds the command 0 m/s while the base is pushed for 0.5 s every 2 s with
+A trained DPPO policy holds the command 0 m/s while the base is pushed for 0.5 s every 2 s (the
+scheduled-push defaults of ``PerturbationConfig``) with
 forces of 20, 40, 60, 80 and 100 N (``--forces``) in random horizontal directions, over
 ``--n-envs`` envs. Plotted against time: the coefficient of variation sigma/|mu| of the critic's
 predicted return distribution (the quantity that drives the adaptive risk, eq. (8)), the
@@ -26,6 +27,8 @@ from tqdm import trange  # noqa: E402
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 from go2_zoo import load_trained  # noqa: E402
 
+from go2_biped_env.config import PerturbationConfig  # noqa: E402
+from go2_biped_env.core import TaskSettings  # noqa: E402
 from go2_biped_env.vec_env import make_go2_vec_env  # noqa: E402
 from sb3_dppo import DPPO  # noqa: E402
 from sb3_dppo.common.utils import coefficient_of_variation  # noqa: E402
@@ -44,11 +47,13 @@ def main(argv: list[str] | None = None) -> None:
     trained = load_trained(args.model)
     if not isinstance(trained.model, DPPO):
         raise SystemExit(f"{args.model} holds a {type(trained.model).__name__} model; the CV needs a DPPO critic")
-    period, duration = 2.0, 0.5
+    protocol = PerturbationConfig()
+    period, duration = protocol.scheduled_push_period_s, protocol.scheduled_push_duration_s
+    control_dt = TaskSettings().control_dt
     # Schedule: pushes start one period in; quiet ones (0 N) fill the settling time.
     n_quiet = max(0, round(args.settle_s / period) - 1)
     forces = (0.0,) * n_quiet + tuple(args.forces)
-    n_steps = round((len(forces) + 1) * period / 0.02)
+    n_steps = round((len(forces) + 1) * period / control_dt)
     env = trained.wrap(make_go2_vec_env(
         args.n_envs, seed=args.seed, max_episode_steps=n_steps, command=(0.0, 0.0, 0.0),
         **{**trained.env_kwargs, "perturbations": dict(scheduled_push_forces=forces, scheduled_push_period_s=period,
@@ -66,7 +71,7 @@ def main(argv: list[str] | None = None) -> None:
         push[t, alive] = np.array([np.linalg.norm(info["push_force"]) for info in infos])[alive]
         alive &= ~dones  # a fallen env leaves the average
     env.close()
-    time = np.arange(n_steps) * 0.02
+    time = np.arange(n_steps) * control_dt
     curves = {name: np.nanmean(values, axis=1) for name, values in
               (("cv", cv), ("velocity_deviation", deviation), ("push_force", push))}
     fig, axes = plt.subplots(3, 1, figsize=(9, 7), sharex=True)

@@ -20,7 +20,6 @@ os.environ.setdefault("MUJOCO_GL", "egl")
 
 import gymnasium as gym  # noqa: E402
 import imageio  # noqa: E402
-import numpy as np  # noqa: E402
 from stable_baselines3.common.vec_env import DummyVecEnv  # noqa: E402
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))

@@ -81,3 +81,17 @@ def test_options_train(env_id, kwargs):
     # The distorted values of the rollout use the measure's weights
     expected_values = np.sort(model.rollout_buffer.quantiles, axis=-1) @ model.policy.risk_weights.numpy()
     np.testing.assert_allclose(model.rollout_buffer.values.flatten(), expected_values, rtol=1e-5, atol=1e-5)
+
+
+def test_bad_risk_parameter_fails_at_construction():
+    with pytest.raises(ValueError, match="eta"):
+        DPPO("MlpPolicy", "CartPole-v1", risk_measure="cvar", alpha=0.0)
+
+
+def test_risk_adaptive_callback_needs_wang():
+    from sb3_dppo import RiskAdaptiveCallback
+
+    model = DPPO("MlpPolicy", "CartPole-v1", risk_measure="cvar", alpha=0.5, n_steps=8, batch_size=8,
+                 policy_kwargs=dict(net_arch=[8]))
+    with pytest.raises(TypeError, match="Wang"):
+        model.learn(8, callback=RiskAdaptiveCallback())

@@ -164,7 +164,7 @@ def test_push_changes_base_velocity() -> None:
                           perturbations=dict(scheduled_push_forces=(push,), scheduled_push_period_s=0.2,
                                              scheduled_push_duration_s=0.1))
         env.reset(seed=0)
-        for _ in range(15):  # the push starts at step 10 and lasts 5 steps
+        for _ in range(14):  # the push starts at step 10 and lasts 5 steps: 10-14 (0-based)
             _, _, _, _, info = env.step(np.zeros(12))
         return env.data.qvel[:2].copy(), info
 
@@ -172,7 +172,7 @@ def test_push_changes_base_velocity() -> None:
     pushed, info = base_velocity(150.0)
     # 150 N for 0.1 s on 15.2 kg: about 1 m/s, less what friction takes back
     assert np.linalg.norm(pushed - still) > 0.3
-    assert np.linalg.norm(info["push_force"]) == pytest.approx(150.0) or np.linalg.norm(info["push_force"]) == 0
+    assert np.linalg.norm(info["push_force"]) == pytest.approx(150.0)  # still pushing at the last step
 
 
 def test_forearm_force_is_applied() -> None:

@@ -14,8 +14,8 @@ ROOT = Path(__file__).resolve().parent.parent
 SCRIPTS = ROOT / "scripts"
 CONFIGS = sorted((ROOT / "zoo_hyperparams").glob("*.yml"))
 # Two rollouts of 4 envs x 24 steps, small nets: the pipeline, not the learning.
-TINY = ["-n", "192", "--eval-freq", "-1", "--seed", "0", "--hyperparams", "n_envs:4", "batch_size:48",
-        "policy_kwargs:dict(net_arch=[32])"]
+TINY = ["-n", "192", "--eval-freq", "96", "--eval-episodes", "1", "--seed", "0", "--hyperparams", "n_envs:4",
+        "batch_size:48", "policy_kwargs:dict(net_arch=[32])"]
 
 
 def run(script: str, *args: str, cwd: Path) -> str:
@@ -63,6 +63,7 @@ def _scalar_tags(run_dir: Path) -> set[str]:
 def test_zoo_training_writes_models_and_tensorboard(trained: Path) -> None:
     for algo in ("dppo", "ppo"):
         assert (trained / algo / "Go2Biped-v0_1" / "Go2Biped-v0.zip").is_file()
+        assert (trained / algo / "Go2Biped-v0_1" / "evaluations.npz").is_file()  # the eval env matched the model
         assert (trained / algo / "Go2Biped-v0_1" / "Go2Biped-v0" / "vecnormalize.pkl").is_file()
     dppo_tags = _scalar_tags(trained / "tb" / "Go2Biped-v0" / "DPPO_1")
     assert {"train/alpha", "train/cv", "train/cv_raw", "train/quantile_loss", "go2/reward/linear_tracking",

@@ -1,7 +1,7 @@
 # DPPO_seeking: fixed alpha = -0.2
 # rl_zoo3 hyperparameters for Go2Biped-v0: python scripts/train.py --algo dppo --env Go2Biped-v0 --conf-file zoo_hyperparams/dppo_seeking.yml
 # Every method of the paper's Table I shares every hyperparameter that applies (paper, section V);
-# tests/test_zoo_configs.py checks it. Sources: [paper] arXiv 2507.20382, [wtw] walk-these-ways, [ours] CPU tuning.
+# tests/test_experiments.py checks it. Sources: [paper] arXiv 2507.20382, [wtw] walk-these-ways, [ours] CPU tuning.
 Go2Biped-v0:
   n_envs: 64                      # [ours] one batched Go2BipedVecEnv (the paper: 4000 envs on a GPU)
   n_timesteps: !!float 2e7        # [ours] CPU budget; the paper uses 4000 x 24 x 20k = 1.9e9

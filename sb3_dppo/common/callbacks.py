@@ -6,6 +6,7 @@ import numpy as np
 import torch as th
 from stable_baselines3.common.callbacks import BaseCallback
 
+from sb3_dppo.common.risk_measures import WangRiskMeasure
 from sb3_dppo.common.utils import coefficient_of_variation
 
 
@@ -80,6 +81,11 @@ class RiskAdaptiveCallback(BaseCallback):
         if vec_normalize is not None and vec_normalize.norm_reward:
             quantiles = quantiles * float(np.sqrt(vec_normalize.ret_rms.var + vec_normalize.epsilon))
         return coefficient_of_variation(quantiles, self.mu_floor).mean().item()
+
+    def _init_callback(self) -> None:
+        if not isinstance(getattr(self.model, "risk_measure", None), WangRiskMeasure):
+            raise TypeError("RiskAdaptiveCallback schedules Wang's alpha (eq. 8); the model's risk_measure is "
+                            f"{getattr(self.model, 'risk_measure', None)!r}")
 
     def _on_training_start(self) -> None:
         if self.model.num_timesteps == 0:

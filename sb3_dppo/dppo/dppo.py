@@ -185,6 +185,7 @@ class DPPO(OnPolicyAlgorithm):
         self.target_kl = target_kl
         self.n_quantiles = n_quantiles
         self.risk_measure = get_risk_measure(risk_measure)
+        self.risk_measure.weights(n_quantiles, alpha)  # a bad (measure, alpha) pair fails here, not mid-training
         self.alpha = alpha
         self.quantile_loss = quantile_loss
         self.huber_kappa = huber_kappa
