@@ -11,6 +11,13 @@ vy = wyaw = 0, ``--n-envs`` envs run one episode of ``--n-steps`` steps; then th
 with 10 N down on each forearm. Metrics are defined in :mod:`go2_biped_env.evaluation`.
 The env is the training env (its saved ``env_kwargs``, randomization included) without pushes.
 Writes ``results.csv``, ``results.json``, ``tables.md`` and ``fig5_tracking.png`` to ``--out``.
+
+    python scripts/evaluate.py --scenario cart --model DPPO_adaptive=logs/dppo/Go2Biped-v0_1
+
+``--scenario cart|probe|payload`` instead runs ``--n-episodes`` episodes of that loco-manipulation
+scenario (Go2BipedCart-v0, Go2BipedProbe-v0, Go2BipedPayload-v0; paper section V-D) and reports
+its metrics (success, tracking, and the scenario's own, e.g. cart displacement or contact force)
+in ``scenario_<name>.md`` and ``.json``.
 """
 
 from __future__ import annotations
@@ -35,9 +42,11 @@ from go2_zoo import load_trained  # noqa: E402
 
 from go2_biped_env.evaluation import (FOREARM_TEST_FORCE, FOREARM_TEST_VX, IN_DISTRIBUTION_VX,  # noqa: E402
                                       OUT_OF_DISTRIBUTION_VX, TrackingResult, mean_std, run_protocol)
+from go2_biped_env.scenarios import run_scenario_episodes  # noqa: E402
 from go2_biped_env.vec_env import make_go2_vec_env  # noqa: E402
 
 NO_FORCE, FOREARM = "none", "forearm_10N"
+SCENARIOS = {"cart": "Go2BipedCart-v0", "probe": "Go2BipedProbe-v0", "payload": "Go2BipedPayload-v0"}
 
 
 def evaluate_run(path: str, n_envs: int, n_steps: int, seed: int, bar: tqdm) -> list[tuple[str, TrackingResult]]:
@@ -45,14 +54,11 @@ def evaluate_run(path: str, n_envs: int, n_steps: int, seed: int, bar: tqdm) -> 
     trained = load_trained(path)
     env_kwargs = {**trained.env_kwargs, "perturbations": {"push_force_max": 0.0}}
 
-    def make_env(n: int, **kwargs: Any):
-        return trained.wrap(make_go2_vec_env(n, **kwargs))
-
     def run(vx: float, forearm_force: tuple[float, float, float] | None = None) -> TrackingResult:
         kwargs = dict(env_kwargs)
         if forearm_force is not None:
             kwargs["perturbations"] = {**kwargs["perturbations"], "forearm_force": forearm_force}
-        return run_protocol(trained.act, make_env, vx, n_envs=n_envs, n_steps=n_steps, seed=seed,
+        return run_protocol(trained.act, make_go2_vec_env, vx, n_envs=n_envs, n_steps=n_steps, seed=seed,
                             progress=bar.update, **kwargs)
 
     results = [(NO_FORCE, run(vx)) for vx in sorted(IN_DISTRIBUTION_VX + OUT_OF_DISTRIBUTION_VX)]
@@ -129,6 +135,31 @@ def plot_fig5(per_method: dict[str, list[list[tuple[str, TrackingResult]]]], pat
     plt.close(fig)
 
 
+def evaluate_scenario(name: str, methods: dict[str, list[str]], n_episodes: int, n_steps: int, seed: int,
+                      out: Path) -> None:
+    """Scenario metrics of every run, mean +- std per method, as a markdown table and JSON."""
+    per_method = {}
+    for method, paths in methods.items():
+        runs = []
+        for path in paths:
+            trained = load_trained(path)
+            runs.append(run_scenario_episodes(SCENARIOS[name], trained.act, n_episodes, seed=seed,
+                                              max_episode_steps=n_steps, **trained.env_kwargs))
+        per_method[method] = runs
+    keys = [k for k in per_method[next(iter(per_method))][0] if k != "episodes"]
+    lines = [f"Scenario {name} ({SCENARIOS[name]}), {n_episodes} episodes of up to {n_steps} steps per model", "",
+             "| Method | " + " | ".join(keys) + " |", "|---" * (len(keys) + 1) + "|"]
+    for method, runs in per_method.items():
+        cells = [fmt((float(np.mean([r[k] for r in runs])), float(np.std([r[k] for r in runs])))) for k in keys]
+        lines.append(f"| {method} | " + " | ".join(cells) + " |")
+    report = "\n".join(lines) + "\n"
+    out.mkdir(parents=True, exist_ok=True)
+    (out / f"scenario_{name}.md").write_text(report)
+    (out / f"scenario_{name}.json").write_text(json.dumps(per_method, indent=1, default=float))
+    print(report)
+    print(f"wrote {out}/scenario_{name}.md and .json")
+
+
 def parse_models(specs: list[str]) -> dict[str, list[str]]:
     methods: dict[str, list[str]] = {}
     for spec in specs:
@@ -146,10 +177,15 @@ def main(argv: list[str] | None = None) -> None:
     parser.add_argument("--n-steps", type=int, default=1000, help="episode length (the paper: 1000)")
     parser.add_argument("--seed", type=int, default=0)
     parser.add_argument("--out", type=Path, default=Path("results"))
+    parser.add_argument("--scenario", choices=sorted(SCENARIOS), help="evaluate a loco-manipulation scenario instead")
+    parser.add_argument("--n-episodes", type=int, default=10, help="episodes per model, with --scenario")
     args = parser.parse_args(argv)
     if not 1 <= args.n_envs <= 4000:
         raise SystemExit(f"--n-envs {args.n_envs} must be in [1, 4000]")
     methods = parse_models(args.model)
+    if args.scenario:
+        evaluate_scenario(args.scenario, methods, args.n_episodes, args.n_steps, args.seed, args.out)
+        return
     n_conditions = len(IN_DISTRIBUTION_VX) + len(OUT_OF_DISTRIBUTION_VX) + 1
     total = sum(len(paths) for paths in methods.values()) * n_conditions * args.n_steps
     per_method: dict[str, list[list[tuple[str, TrackingResult]]]] = {}

@@ -9,6 +9,7 @@ rl_zoo3 has no plugin hook for algorithms or VecEnv classes, so :func:`install` 
 from __future__ import annotations
 
 import os
+import pickle
 from collections import defaultdict
 from dataclasses import dataclass
 from pathlib import Path
@@ -132,22 +133,19 @@ def install() -> None:
 
 @dataclass
 class TrainedPolicy:
-    """A trained model with what it needs to act: its env settings and observation normalization."""
+    """A trained model with what it needs to act: its env settings and frozen observation normalization."""
 
     model: BaseAlgorithm
     env_kwargs: dict[str, Any]
-    vecnormalize_path: Path | None
+    obs_normalization: VecNormalize | None
 
-    def wrap(self, env: VecEnv) -> VecEnv:
-        """``env`` with the training's frozen observation normalization, if any."""
-        if self.vecnormalize_path is None:
-            return env
-        env = VecNormalize.load(str(self.vecnormalize_path), env)
-        env.training, env.norm_reward = False, False
-        return env
+    def normalize(self, obs: Any) -> Any:
+        """Raw env observations (one or a batch, Box or Dict) as the model saw them in training."""
+        return obs if self.obs_normalization is None else self.obs_normalization.normalize_obs(obs)
 
     def act(self, obs: Any) -> np.ndarray:
-        return self.model.predict(obs, deterministic=True)[0]
+        """Deterministic actions for raw observations."""
+        return self.model.predict(self.normalize(obs), deterministic=True)[0]
 
 
 def load_trained(path: str | Path, env_id: str = "Go2Biped-v0") -> TrainedPolicy:
@@ -170,4 +168,9 @@ def load_trained(path: str | Path, env_id: str = "Go2Biped-v0") -> TrainedPolicy
         with open(config_path) as f:
             env_kwargs = dict(yaml.unsafe_load(f)).get("env_kwargs") or {}
     stats = run_dir / env_id / "vecnormalize.pkl"
-    return TrainedPolicy(model, env_kwargs, stats if stats.is_file() else None)
+    normalization = None
+    if stats.is_file():
+        with open(stats, "rb") as f:
+            normalization = pickle.load(f)  # a VecNormalize without its venv: normalize_obs works on its own
+        normalization.training = False
+    return TrainedPolicy(model, env_kwargs, normalization)

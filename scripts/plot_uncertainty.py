@@ -54,17 +54,17 @@ def main(argv: list[str] | None = None) -> None:
     n_quiet = max(0, round(args.settle_s / period) - 1)
     forces = (0.0,) * n_quiet + tuple(args.forces)
     n_steps = round((len(forces) + 1) * period / control_dt)
-    env = trained.wrap(make_go2_vec_env(
+    env = make_go2_vec_env(
         args.n_envs, seed=args.seed, max_episode_steps=n_steps, command=(0.0, 0.0, 0.0),
         **{**trained.env_kwargs, "perturbations": dict(scheduled_push_forces=forces, scheduled_push_period_s=period,
-                                                        scheduled_push_duration_s=duration)}))
+                                                        scheduled_push_duration_s=duration)})
     obs = env.reset()
     policy = trained.model.policy
     cv, deviation, push = (np.full((n_steps, args.n_envs), np.nan) for _ in range(3))
     alive = np.ones(args.n_envs, dtype=bool)
     for t in trange(n_steps, desc="pushing"):
         with th.no_grad():
-            quantiles = policy.predict_quantiles(policy.obs_to_tensor(obs)[0])
+            quantiles = policy.predict_quantiles(policy.obs_to_tensor(trained.normalize(obs))[0])
         cv[t, alive] = coefficient_of_variation(quantiles, args.mu_floor).numpy()[alive]
         obs, _, dones, infos = env.step(trained.act(obs))
         deviation[t, alive] = np.array([np.linalg.norm(info["tracking_error"]) for info in infos])[alive]

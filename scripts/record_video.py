@@ -40,6 +40,7 @@ def parse_segment(text: str) -> tuple[float, float, float, float]:
 def main(argv: list[str] | None = None) -> None:
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument("--model", required=True, help="zoo run folder or model zip")
+    parser.add_argument("--env", default="Go2Biped-v0", help="Go2Biped-v0 or a scenario: Go2BipedCart-v0, ...")
     parser.add_argument("--segment", type=parse_segment, action="append", help="vx,vy,wyaw,seconds (repeatable)")
     parser.add_argument("--out", type=Path, default=Path("videos/go2_biped.mp4"))
     parser.add_argument("--width", type=int, default=640)
@@ -49,10 +50,9 @@ def main(argv: list[str] | None = None) -> None:
     program = args.segment or DEFAULT_PROGRAM
     trained = load_trained(args.model)
     env_kwargs = {**trained.env_kwargs, "command": program[0][:3], "perturbations": {"push_force_max": 0.0}}
-    base = DummyVecEnv([lambda: gym.make("Go2Biped-v0", render_mode="rgb_array", width=args.width,
-                                         height=args.height, max_episode_steps=10**9, **env_kwargs)])
-    env = base.envs[0].unwrapped
-    venv = trained.wrap(base)
+    venv = DummyVecEnv([lambda: gym.make(args.env, render_mode="rgb_array", width=args.width, height=args.height,
+                                         max_episode_steps=10**9, **env_kwargs)])
+    env = venv.envs[0].unwrapped
     venv.seed(args.seed)
     obs = venv.reset()
     frames, falls = [], 0

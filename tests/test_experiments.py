@@ -92,6 +92,16 @@ def test_evaluate_writes_paper_tables(trained: Path, tmp_path: Path) -> None:
     assert (tmp_path / "fig5_tracking.png").stat().st_size > 10_000
 
 
+@pytest.mark.parametrize("scenario", ["cart", "probe", "payload"])
+def test_evaluate_scenario(trained: Path, tmp_path: Path, scenario: str) -> None:
+    out = run("evaluate.py", "--scenario", scenario, "--model", f"DPPO_adaptive={trained / 'dppo' / 'Go2Biped-v0_1'}",
+              "--n-episodes", "2", "--n-steps", "20", "--out", str(tmp_path), cwd=ROOT)
+    table = (tmp_path / f"scenario_{scenario}.md").read_text()
+    assert "| DPPO_adaptive |" in table and "success_rate" in table and table in out
+    if scenario == "cart":
+        assert "mean_cart_displacement" in table
+
+
 def test_plots_write_pngs(trained: Path, tmp_path: Path) -> None:
     curves, fig7 = tmp_path / "curves.png", tmp_path / "fig7.png"
     run("plot_learning_curves.py", "--runs", f"DPPO={trained / 'tb' / 'Go2Biped-v0' / 'DPPO_*'}",
