@@ -119,7 +119,7 @@ def main() -> None:
         ("(b) one Go2Biped-v0 env", b, f"P1: (a)/(b) cost ratio {a / b:.2f} (target <= 1.25)"),
         (f"(c) DummyVecEnv, {n} envs", c, ""),
         (f"(d) Go2BipedVecEnv, {n} envs", d, f"P2: {d:.0f} steps/s (target >= 15000), (d)/(c) {d / c:.2f} (target >= 2)"),
-        (f"(d') as (d), restitution not randomized", d_fixed,
+        ("(d') as (d), restitution not randomized", d_fixed,
          "bouncy contacts (damping ratio < 1) cost the solver; see the note below"),
         ("(e) PPO learn()", e, ""),
         ("(f) DPPO learn()", f, f"P3: {f:.0f} steps/s (target >= 6000), (f)/(e) wall {f_wall / e_wall:.2f} (target <= 1.10)"),

@@ -118,3 +118,21 @@ def test_record_video_writes_mp4(trained: Path, tmp_path: Path) -> None:
     out = run("record_video.py", "--model", str(trained / "dppo" / "Go2Biped-v0_1"), "--segment", "0.5,0,0,0.2",
               "--segment", "0,0,0.8,0.2", "--width", "160", "--height", "120", "--out", str(video), cwd=ROOT)
     assert "20 frames, 2 segments" in out and video.stat().st_size > 1000
+
+
+def test_zoo_registration_and_optuna_sampler(load_script) -> None:
+    import optuna
+    import rl_zoo3.hyperparams_opt
+    import rl_zoo3.utils
+
+    from sb3_dppo import DPPO
+
+    go2_zoo = load_script("go2_zoo")
+    go2_zoo.install()
+    assert rl_zoo3.utils.ALGOS["dppo"] is DPPO
+    sampler = rl_zoo3.hyperparams_opt.HYPERPARAMS_SAMPLER["dppo"]
+    trial = optuna.create_study(sampler=optuna.samplers.RandomSampler(seed=0)).ask()
+    params = sampler(trial, 1, 2, {})
+    assert params["batch_size"] <= params["n_steps"] * 2  # fits the rollout of 2 envs
+    model = DPPO("MlpPolicy", "Pendulum-v1", policy_kwargs=dict(net_arch=[8]), **params)
+    assert model.n_quantiles == params["n_quantiles"] and model.alpha == params["alpha"]
