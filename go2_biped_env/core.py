@@ -33,8 +33,9 @@ from go2_biped_env.robot import (JOINT_NAMES, NOMINAL_BASE_HEIGHT, NOMINAL_JOINT
 JOINT_VEL_SCALE = 0.05
 COMMAND_SCALE = np.array([2.0, 2.0, 0.25, 2.0, 0.3])
 LIN_VEL_SCALE, ANG_VEL_SCALE, PUSH_FORCE_SCALE, FOREARM_FORCE_SCALE = 2.0, 0.25, 0.01, 0.1
-#: Hind-leg stance used for upright starts, per leg (hip, thigh, calf) [rad]: front legs folded.
-UPRIGHT_FRONT_LEG, UPRIGHT_REAR_LEG = (0.0, 0.3, -2.4), (0.0, 2.0, -1.4)
+#: Hind-leg stance used for upright starts, per leg (hip, thigh, calf) [rad]: front legs folded, the whole-body
+#: CoM over the rear feet at a base height of about 0.51 m. Reaching it takes a rear-thigh offset of 1.45 rad.
+UPRIGHT_FRONT_LEG, UPRIGHT_REAR_LEG = (0.0, 0.3, -2.4), (0.0, 2.35, -1.6)
 TERMINATION_CAUSES = ("physics_diverged", "base_contact", "thigh_contact", "flipped", "low_base")
 #: A state component past this magnitude (or not finite) counts as diverged physics.
 DIVERGENCE_LIMIT = 1e8
@@ -51,7 +52,7 @@ class TaskSettings:
     n_substeps: int = 4
     kp: float = 25.0
     kd: float = 0.6
-    action_scale: float = 1.0
+    action_scale: float = 1.5
     hip_scale_reduction: float = 0.5
     gait_clock: bool = True
     privileged_obs: bool = False

@@ -21,7 +21,8 @@ class Go2BipedEnv(gym.Env):
 
     **Action** (12,) in [-1, 1], order FL, FR, RL, RR x (hip, thigh, calf). Joint targets are
     ``q* = q_nominal + action_scale * s * a`` with ``s = hip_scale_reduction`` (0.5) for the hips
-    and 1 otherwise, so thighs and calves reach +-1 rad about the nominal (0, 0.9, -1.8). A PD law
+    and 1 otherwise, so thighs and calves reach +-1.5 rad about the nominal (0, 0.9, -1.8): a
+    statically balanced hind-leg stance needs the rear thighs at about 2.35 rad. A PD law
     ``tau = kp (q* - q) - kd qdot`` (25, 0.6), clipped to +-23.7 / 23.7 / 45.43 N m, runs in
     MuJoCo's actuators at every physics step.
 

@@ -270,3 +270,16 @@ def test_rgb_array_frame_size() -> None:
     frame = env.render()
     env.close()
     assert frame.shape == (120, 160, 3) and frame.dtype == np.uint8 and frame.std() > 0
+
+
+def test_upright_start_pose_is_reachable_and_balanced() -> None:
+    """The hind-leg stance lies within the action range and has the whole-body CoM over the rear feet."""
+    from go2_biped_env.core import UPRIGHT_FRONT_LEG, UPRIGHT_REAR_LEG
+
+    env = Go2BipedEnv(upright_start_fraction=1.0, init_joint_noise=0.0, **QUIET)
+    env.reset(seed=0)
+    offsets = np.array(UPRIGHT_FRONT_LEG * 2 + UPRIGHT_REAR_LEG * 2) - NOMINAL_JOINT_POS
+    assert np.all(np.abs(offsets) <= env.task.action_scale + 1e-9)
+    rear_feet = env.data.sensordata[env.task.layout.foot_pos[2:]]
+    com = env.data.subtree_com[0]
+    assert np.linalg.norm(com[:2] - rear_feet[:, :2].mean(axis=0)) < 0.01

@@ -18,7 +18,7 @@ Go2Biped-v0:
   ent_coef: 0.01                  # [wtw]
   vf_coef: 1.0                    # [wtw]
   max_grad_norm: 1.0              # [wtw]
-  policy_kwargs: "dict(net_arch=dict(pi=[512, 256, 128], vf=[512, 256, 128]), activation_fn=nn.ELU, log_std_init=-1.4)"  # [paper] nets, [wtw] ELU; [ours] std 0.25 rad = wtw's effective exploration at our action scale 1 rad
+  policy_kwargs: "dict(net_arch=dict(pi=[512, 256, 128], vf=[512, 256, 128]), activation_fn=nn.ELU, log_std_init=-1.8)"  # [paper] nets, [wtw] ELU; [ours] std 0.165 x action scale 1.5 rad = 0.25 rad, wtw's effective exploration
   policy: MultiInputPolicy        # sb3_dppo's asymmetric quantile actor-critic
   n_quantiles: 64                 # [paper]
   risk_measure: wang              # [paper] Wang's distortion
