@@ -8,6 +8,7 @@ rl_zoo3 has no plugin hook for algorithms or VecEnv classes, so :func:`install` 
 
 from __future__ import annotations
 
+import functools
 import os
 import pickle
 from collections import defaultdict
@@ -83,7 +84,20 @@ class Go2TrainingCallback(BaseCallback):
 
 
 class Go2ExperimentManager(ExperimentManager):
-    """rl_zoo3's ExperimentManager, with Go2Biped-v0 envs built as one batched, monitored VecEnv."""
+    """rl_zoo3's ExperimentManager, with Go2Biped-v0 envs built as one batched, monitored VecEnv.
+
+    Continuing a run (``-i model.zip``) resumes it: ``learn(reset_num_timesteps=False)``, so the step
+    count, the alpha schedule (T grows by ``-n``) and the TensorBoard steps go on from the checkpoint,
+    and the model keeps its saved ``alpha`` rather than the YAML's.
+    """
+
+    def _load_pretrained_agent(self, hyperparams: dict[str, Any], env: VecEnv) -> BaseAlgorithm:
+        return super()._load_pretrained_agent({k: v for k, v in hyperparams.items() if k != "alpha"}, env)
+
+    def learn(self, model: BaseAlgorithm) -> None:
+        if self.continue_training:
+            model.learn = functools.partial(model.learn, reset_num_timesteps=False)  # type: ignore[method-assign]
+        super().learn(model)
 
     def create_envs(self, n_envs: int, eval_env: bool = False, no_log: bool = False) -> VecEnv:
         if self.env_name.gym_id not in BATCHED_ENV_IDS:

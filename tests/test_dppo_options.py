@@ -83,6 +83,13 @@ def test_options_train(env_id, kwargs):
     np.testing.assert_allclose(model.rollout_buffer.values.flatten(), expected_values, rtol=1e-5, atol=1e-5)
 
 
+def test_load_accepts_a_risk_measure_name(tmp_path):
+    model = DPPO("MlpPolicy", "CartPole-v1", n_steps=8, batch_size=8, policy_kwargs=dict(net_arch=[8]))
+    model.save(tmp_path / "m")
+    loaded = DPPO.load(tmp_path / "m", risk_measure="cvar", alpha=0.5)
+    assert isinstance(loaded.risk_measure, CVaRRiskMeasure) and loaded.alpha == 0.5
+
+
 def test_bad_risk_parameter_fails_at_construction():
     with pytest.raises(ValueError, match="eta"):
         DPPO("MlpPolicy", "CartPole-v1", risk_measure="cvar", alpha=0.0)

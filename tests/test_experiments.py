@@ -72,6 +72,17 @@ def test_zoo_training_writes_models_and_tensorboard(trained: Path) -> None:
     assert "go2/reward/support_polygon" in ppo_tags and "train/alpha" not in ppo_tags
 
 
+def test_continuing_a_run_resumes_it(trained: Path, tmp_path: Path) -> None:
+    from sb3_dppo import DPPO
+
+    first = trained / "dppo" / "Go2Biped-v0_1" / "Go2Biped-v0.zip"
+    run("train.py", "--algo", "dppo", "--env", "Go2Biped-v0", "--conf-file", str(ROOT / "zoo_hyperparams/dppo_adaptive.yml"),
+        "-i", str(first), "-f", str(tmp_path), *TINY[:2], "--eval-freq", "-1", *TINY[6:], cwd=ROOT)
+    before, after = DPPO.load(first), DPPO.load(tmp_path / "dppo" / "Go2Biped-v0_1" / "Go2Biped-v0.zip")
+    assert after.num_timesteps == before.num_timesteps + 192  # the step count went on
+    assert after._total_timesteps == before.num_timesteps + 192
+
+
 def test_enjoy_loads_the_model(trained: Path) -> None:
     out = run("train.py", "enjoy", "--algo", "dppo", "--env", "Go2Biped-v0", "-f", str(trained), "--exp-id", "1",
               "-n", "30", "--no-render", "--deterministic", cwd=ROOT)

@@ -195,6 +195,8 @@ class DPPO(OnPolicyAlgorithm):
             self._setup_model()
 
     def _setup_model(self) -> None:
+        # DPPO.load(..., risk_measure="wang") sets the attribute directly, as a name
+        self.risk_measure = get_risk_measure(self.risk_measure)
         self.policy_kwargs = {**self.policy_kwargs, "n_quantiles": self.n_quantiles}
         if self.rollout_buffer_class is None:
             is_dict = isinstance(self.observation_space, spaces.Dict)
