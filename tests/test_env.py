@@ -283,3 +283,14 @@ def test_upright_start_pose_is_reachable_and_balanced() -> None:
     rear_feet = env.data.sensordata[env.task.layout.foot_pos[2:]]
     com = env.data.subtree_com[0]
     assert np.linalg.norm(com[:2] - rear_feet[:, :2].mean(axis=0)) < 0.01
+
+
+def test_quat_to_mat_matches_mujoco() -> None:
+    from go2_biped_env.kinematics import quat_to_mat
+
+    quats = np.random.default_rng(0).normal(size=(6, 4))
+    quats /= np.linalg.norm(quats, axis=1, keepdims=True)
+    expected = np.zeros((6, 9))
+    for quat, out in zip(quats, expected):
+        mujoco.mju_quat2Mat(out, quat)
+    np.testing.assert_allclose(quat_to_mat(quats).reshape(6, 9), expected, atol=1e-12)
