@@ -15,7 +15,7 @@ Go2Biped-v0:
   gamma: 0.99                     # [wtw]
   gae_lambda: 0.95                # [wtw]
   clip_range: 0.2                 # [wtw]
-  ent_coef: 0.01                  # [wtw]
+  ent_coef: 0.0                   # [ours] SB3 default; wtw's 0.01 drove the policy std from 0.17 to 0.81 in 2.5M steps here
   vf_coef: 1.0                    # [wtw]
   max_grad_norm: 1.0              # [wtw]
   policy_kwargs: "dict(net_arch=dict(pi=[512, 256, 128], vf=[512, 256, 128]), activation_fn=nn.ELU, log_std_init=-1.8)"  # [paper] nets, [wtw] ELU; [ours] std 0.165 x action scale 1.5 rad = 0.25 rad, wtw's effective exploration
