@@ -66,7 +66,7 @@ def main(argv: list[str] | None = None) -> None:
     policy_kwargs = eval(config["policy_kwargs"], {"dict": dict, "nn": torch.nn})
     hyper = {key: config[key] for key in ("n_steps", "n_epochs", "learning_rate", "gamma", "gae_lambda", "clip_range",
                                           "ent_coef", "vf_coef", "max_grad_norm", "n_quantiles", "risk_measure",
-                                          "quantile_loss", "alpha")}
+                                          "quantile_loss", "alpha", "target_kl")}
     hyper["batch_size"] = args.n_envs * config["n_steps"] // 4
     model = DPPO(config["policy"], env, policy_kwargs=policy_kwargs, seed=args.seed, device="cpu",
                  tensorboard_log=str(args.out / "tb"), **hyper)

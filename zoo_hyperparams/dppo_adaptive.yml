@@ -11,7 +11,8 @@ Go2Biped-v0:
   n_steps: 24                     # [wtw] steps per env per iteration
   batch_size: 384                 # [wtw] 4 minibatches of 64 x 24
   n_epochs: 5                     # [wtw]
-  learning_rate: !!float 5e-4     # [ours] fixed (wtw adapts 1e-3 to a KL target of 0.01)
+  learning_rate: !!float 1e-4     # [ours] fixed; 5e-4 gave approx_kl 0.3-7 and clip fractions of 0.6-0.7 here
+  target_kl: 0.02                 # [ours] early stop, standing in for wtw's adaptive lr (KL target 0.01)
   gamma: 0.99                     # [wtw]
   gae_lambda: 0.95                # [wtw]
   clip_range: 0.2                 # [wtw]
