@@ -9,7 +9,8 @@ zips); several runs of a method (seeds) are aggregated as mean +- std. For every
 vx in {0, +-0.2, +-0.5, +-0.8} (in distribution) and +-1.0 (out of distribution), with
 vy = wyaw = 0, ``--n-envs`` envs run one episode of ``--n-steps`` steps; then the same at 1 m/s
 with 10 N down on each forearm. Metrics are defined in :mod:`go2_biped_env.evaluation`.
-The env is the training env (its saved ``env_kwargs``, randomization included) without pushes.
+The env is the training env (its saved ``env_kwargs``, randomization included) without pushes
+and with every episode starting on four legs.
 Writes ``results.csv``, ``results.json``, ``tables.md`` and ``fig5_tracking.png`` to ``--out``.
 
     python scripts/evaluate.py --scenario cart --model DPPO_adaptive=logs/dppo/Go2Biped-v0_1
@@ -52,7 +53,8 @@ SCENARIOS = {"cart": "Go2BipedCart-v0", "probe": "Go2BipedProbe-v0", "payload": 
 def evaluate_run(path: str, n_envs: int, n_steps: int, seed: int, bar: tqdm) -> list[tuple[str, TrackingResult]]:
     """All protocol conditions for one model: [(force condition, result)]."""
     trained = load_trained(path)
-    env_kwargs = {**trained.env_kwargs, "perturbations": {"push_force_max": 0.0}}
+    # The protocol's episodes start on four legs, without pushes, whatever curriculum the training used.
+    env_kwargs = {**trained.env_kwargs, "perturbations": {"push_force_max": 0.0}, "upright_start_fraction": 0.0}
 
     def run(vx: float, forearm_force: tuple[float, float, float] | None = None) -> TrackingResult:
         kwargs = dict(env_kwargs)
