@@ -4,14 +4,11 @@ import torch as th
 from stable_baselines3 import PPO
 from stable_baselines3.common.env_util import make_vec_env
 from stable_baselines3.common.evaluation import evaluate_policy
+from stable_baselines3.common.utils import LinearSchedule
 
 from sb3_dppo import DPPO
 
 th.set_num_threads(1)
-
-
-def linear_schedule(initial_value: float):
-    return lambda progress_remaining: progress_remaining * initial_value
 
 
 def evaluate(model, env_id: str) -> float:
@@ -28,8 +25,8 @@ def test_cartpole():
         gae_lambda=0.8,
         gamma=0.98,
         n_epochs=20,
-        learning_rate=linear_schedule(1e-3),
-        clip_range=linear_schedule(0.2),
+        learning_rate=LinearSchedule(1e-3, 0.0, 1.0),
+        clip_range=LinearSchedule(0.2, 0.0, 1.0),
         policy_kwargs=dict(net_arch=[64, 64]),
         seed=0,
     )
