@@ -181,12 +181,12 @@ DEFAULT_REWARD_SCALES: dict[str, float] = {
     "base_height": 1.0,  # -(z - z^c)^2
     "base_pitch": -1.0,  # -cos(p^c - p), negative weight: see RewardConfig
     "upright_balance": 0.5,
-    "linear_tracking": 1.0,  # wtw tracking_lin_vel
-    "angular_tracking": 0.5,  # wtw tracking_ang_vel
+    "linear_tracking": 3.0,  # 3x wtw's 1.0: our upright terms (pitch, balance) dilute r+, which in wtw is tracking only
+    "angular_tracking": 1.0,  # 2x wtw's 0.5, same reason
     "support_polygon": 1.0,
     # auxiliary (wtw weights where wtw has the term)
-    "front_feet_contact": -0.5,  # ours; Playground Footstand uses -0.1 per step
-    "gait": 0.2,  # ours: rear feet follow the gait clock at f^c
+    "front_feet_contact": -2.0,  # ours; -0.5 let a tripod (pitch 55 deg, one forearm down) beat standing
+    "gait": 0.5,  # ours: rear feet follow the gait clock at f^c
     "action_rate": -0.01,  # wtw
     "action_smoothness": -0.1,  # wtw action_smoothness_2
     "torques": -1e-4,  # wtw

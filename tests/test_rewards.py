@@ -135,3 +135,20 @@ def test_terms_are_vectorized_per_env() -> None:
     total, _ = rewards.compute_reward(x)
     singles = [rewards.compute_reward(inputs(s, command=(0.5, 0, 0, 0.5, 2.5)))[0][0] for s in (one, two)]
     np.testing.assert_allclose(total, singles)
+
+
+def test_default_weights_rank_biped_over_tripod_and_walking_over_standing() -> None:
+    """Two exploits that training found with earlier weights, ranked out by the defaults.
+
+    A tripod (pitch 55 degrees, just past the upright threshold, leaning on one forearm) took
+    about 0.56 of a biped's reward with the old front-feet weight (-0.5); with walk-these-ways'
+    tracking weights, standing still under a 0.5 m/s command kept 0.82 of walking's reward.
+    """
+    pitch = math.radians(55)
+    tripod = upright_state(pitch=np.array([pitch]), foot_contact=np.array([[True, False, True, True]]))
+    biped_still = upright_state()
+    walking = upright_state(lin_vel=np.array([[0.5, 0.0, 0.0]]))
+    total = {name: rewards.compute_reward(inputs(state))[0][0]
+             for name, state in (("tripod", tripod), ("still", biped_still), ("walking", walking))}
+    assert total["tripod"] < 0.2 * total["still"]
+    assert total["still"] < 0.75 * total["walking"]
