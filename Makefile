@@ -1,4 +1,4 @@
-# Two entry points (see README): `make demo` and `make test`.
+# Entry points (see README): `make demo` (the shipped policy), `make demo-train` and `make test`.
 # Both create .venv on first use and reinstall only when setup.cfg changes.
 PYTHON ?= python3
 VENV := .venv
@@ -9,7 +9,10 @@ MENAGERIE_ROOT ?= $(abspath ../shared/menagerie)
 export MENAGERIE_ROOT
 export MUJOCO_GL ?= egl
 
-.PHONY: demo test install clean
+# The shipped policy that `make demo` evaluates and films.
+DEMO_MODEL ?= models/dppo_adaptive
+
+.PHONY: demo demo-train test install clean
 
 $(STAMP): setup.cfg pyproject.toml
 	test -x $(PY) || $(PYTHON) -m venv $(VENV)
@@ -22,10 +25,14 @@ $(STAMP): setup.cfg pyproject.toml
 install: $(STAMP)
 
 demo: $(STAMP)
+	$(PY) scripts/evaluate.py --model DPPO_adaptive=$(DEMO_MODEL) --out results/demo
+	$(PY) scripts/record_video.py --model $(DEMO_MODEL) --out videos/demo.mp4
+
+demo-train: $(STAMP)
 	$(PY) scripts/demo.py
 
 test: $(STAMP)
 	$(PY) -m pytest -q tests
 
 clean:
-	rm -rf $(VENV) runs logs videos
+	rm -rf $(VENV) runs logs videos results

@@ -106,8 +106,13 @@ def support_polygon(x: RewardInputs) -> np.ndarray:
 # Auxiliary terms (walk-these-ways), magnitudes >= 0 ------------------------------------------
 
 def front_feet_contact(x: RewardInputs) -> np.ndarray:
-    """Number of front feet touching the floor, if upright (they should be in the air)."""
-    return np.where(x.state.is_upright, x.state.foot_contact[:, :2].sum(axis=1), 0.0)
+    """Number of front feet touching the floor (they should be in the air).
+
+    Not gated on "is upright": gated, the penalty fell off just below the upright threshold, and
+    training found a sitting pose there (pitch about 50 degrees, front feet down) that kept most of
+    Base Pitch at no risk.
+    """
+    return x.state.foot_contact[:, :2].sum(axis=1)
 
 
 def gait(x: RewardInputs) -> np.ndarray:

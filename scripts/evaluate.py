@@ -68,12 +68,41 @@ def evaluate_run(path: str, n_envs: int, n_steps: int, seed: int, bar: tqdm) -> 
     return results
 
 
-def fmt(mean_and_std: tuple[float, float]) -> str:
+#: The paper's Tables II-IV (mean, std over its seeds), printed beside ours. Table IV's drop is relative, in %.
+PAPER_TABLES: dict[str, dict[str, tuple[tuple[float, float] | float, ...]]] = {
+    "DPPO_adaptive": {"II": ((0.964, 0.0044), (0.128, 0.0100), (0.072, 0.0002)),
+                      "III": ((0.976, 0.009), (0.151, 0.007), (0.072, 0.001), (0.880, 0.009), (0.194, 0.039),
+                              (0.087, 0.007)),
+                      "IV": ((0.601, 0.418), 38.42, (0.272, 0.063), (0.097, 0.021))},
+    "DPPO_averse": {"II": ((0.922, 0.0142), (0.135, 0.0088), (0.080, 0.0028)),
+                    "III": ((0.911, 0.088), (0.175, 0.021), (0.086, 0.010), (0.819, 0.010), (0.183, 0.026),
+                            (0.094, 0.009)),
+                    "IV": ((0.327, 0.268), 64.11, (0.247, 0.025), (0.120, 0.012))},
+    "DPPO_neutral": {"II": ((0.962, 0.0006), (0.139, 0.0035), (0.074, 0.0010)),
+                     "III": ((0.956, 0.018), (0.154, 0.014), (0.083, 0.005), (0.875, 0.003), (0.235, 0.014),
+                             (0.088, 0.008)),
+                     "IV": ((0.016, 0.009), 98.32, (0.337, 0.026), (0.144, 0.004))},
+    "PPO": {"II": ((0.962, 0.0011), (0.149, 0.0003), (0.077, 0.0002)),
+            "III": ((0.929, 0.004), (0.174, 0.005), (0.097, 0.004), (0.864, 0.006), (0.249, 0.005), (0.098, 0.001)),
+            "IV": ((0.029, 0.003), 89.77, (0.300, 0.001), (0.118, 0.004))},
+}
+
+
+def fmt(mean_and_std: tuple[float, float] | float) -> str:
+    """``mean ± std``; a bare float is a percentage."""
+    if isinstance(mean_and_std, float):
+        return f"{mean_and_std:.2f}%"
     return f"{mean_and_std[0]:.3f} ± {mean_and_std[1]:.3f}"
 
 
+def paper_rows(table: str, methods: list[str]) -> list[str]:
+    """The paper's rows of ``table`` for the methods evaluated here (all of them when none is a paper method)."""
+    shown = [m for m in PAPER_TABLES if m in methods] or list(PAPER_TABLES)
+    return [f"| {m} (paper) | " + " | ".join(fmt(cell) for cell in PAPER_TABLES[m][table]) + " |" for m in shown]
+
+
 def tables(per_method: dict[str, list[list[tuple[str, TrackingResult]]]]) -> str:
-    """Markdown tables laid out like the paper's Tables II, III and IV."""
+    """Markdown tables laid out like the paper's Tables II, III and IV, with the paper's rows below ours."""
     def select(runs, force: str, vxs: tuple[float, ...]) -> list[TrackingResult]:
         """One result per run: the mean over the target velocities ``vxs``."""
         rows = []
@@ -89,6 +118,7 @@ def tables(per_method: dict[str, list[list[tuple[str, TrackingResult]]]]) -> str
     for method, runs in per_method.items():
         agg = mean_std(select(runs, NO_FORCE, IN_DISTRIBUTION_VX))
         lines.append(f"| {method} | {fmt(agg['success_rate'])} | {fmt(agg['x_rmse'])} | {fmt(agg['y_rmse'])} |")
+    lines += paper_rows("II", list(per_method))
     lines += ["", "Table III: out-of-distribution target velocities", "",
               "| Method | 1 m/s Success ↑ | x_RMSE ↓ | y_RMSE ↓ | -1 m/s Success ↑ | x_RMSE ↓ | y_RMSE ↓ |",
               "|---|---|---|---|---|---|---|"]
@@ -98,15 +128,17 @@ def tables(per_method: dict[str, list[list[tuple[str, TrackingResult]]]]) -> str
             agg = mean_std(select(runs, NO_FORCE, (vx,)))
             cells += [fmt(agg["success_rate"]), fmt(agg["x_rmse"]), fmt(agg["y_rmse"])]
         lines.append(f"| {method} | " + " | ".join(cells) + " |")
+    lines += paper_rows("III", list(per_method))
     lines += ["", f"Table IV: {abs(FOREARM_TEST_FORCE[2]):.0f} N down on each forearm at {FOREARM_TEST_VX} m/s", "",
-              "| Method | Success Rate ↑ | Success drop vs no force ↓ | x_RMSE ↓ | y_RMSE ↓ |", "|---|---|---|---|---|"]
+              "| Method | Success Rate ↑ | Success Rate Drop ↓ | x_RMSE ↓ | y_RMSE ↓ |", "|---|---|---|---|---|"]
     for method, runs in per_method.items():
-        forced = select(runs, FOREARM, (FOREARM_TEST_VX,))
-        free = select(runs, NO_FORCE, (FOREARM_TEST_VX,))
-        agg = mean_std(forced)
-        drops = [f.success_rate - g.success_rate for f, g in zip(free, forced)]
-        lines.append(f"| {method} | {fmt(agg['success_rate'])} | {fmt((float(np.mean(drops)), float(np.std(drops))))} "
-                     f"| {fmt(agg['x_rmse'])} | {fmt(agg['y_rmse'])} |")
+        forced = mean_std(select(runs, FOREARM, (FOREARM_TEST_VX,)))
+        free = mean_std(select(runs, NO_FORCE, (FOREARM_TEST_VX,)))
+        # the paper's drop: relative to the success rate at the same speed without the force
+        drop = 100.0 * (1.0 - forced["success_rate"][0] / free["success_rate"][0]) if free["success_rate"][0] else float("nan")
+        lines.append(f"| {method} | {fmt(forced['success_rate'])} | {fmt(drop)} "
+                     f"| {fmt(forced['x_rmse'])} | {fmt(forced['y_rmse'])} |")
+    lines += paper_rows("IV", list(per_method))
     return "\n".join(lines) + "\n"
 
 
@@ -154,6 +186,7 @@ def evaluate_scenario(name: str, methods: dict[str, list[str]], n_episodes: int,
     for method, runs in per_method.items():
         cells = [fmt((float(np.mean([r[k] for r in runs])), float(np.std([r[k] for r in runs])))) for k in keys]
         lines.append(f"| {method} | " + " | ".join(cells) + " |")
+    lines += paper_rows("III", list(per_method))
     report = "\n".join(lines) + "\n"
     out.mkdir(parents=True, exist_ok=True)
     (out / f"scenario_{name}.md").write_text(report)

@@ -95,7 +95,9 @@ def test_evaluate_writes_paper_tables(trained: Path, tmp_path: Path) -> None:
               "--out", str(tmp_path), cwd=ROOT)
     tables = (tmp_path / "tables.md").read_text()
     assert "| Method | Success Rate ↑ | x_RMSE ↓ | y_RMSE ↓ |" in tables and "| PPO |" in tables
-    assert "1 m/s Success" in tables and "Success drop vs no force" in tables
+    assert "1 m/s Success" in tables and "Success Rate Drop" in tables
+    assert "| PPO (paper) | 0.962 ± 0.001 | 0.149 ± 0.000 | 0.077 ± 0.000 |" in tables
+    assert "| PPO (paper) | 0.029 ± 0.003 | 89.77% | 0.300 ± 0.001 | 0.118 ± 0.004 |" in tables
     assert tables in out
     rows = (tmp_path / "results.csv").read_text().splitlines()
     assert rows[0] == "method,model,force,target_vx,success_rate,x_rmse,y_rmse,n_envs,n_steps"

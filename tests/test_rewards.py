@@ -137,18 +137,22 @@ def test_terms_are_vectorized_per_env() -> None:
     np.testing.assert_allclose(total, singles)
 
 
-def test_default_weights_rank_biped_over_tripod_and_walking_over_standing() -> None:
-    """Two exploits that training found with earlier weights, ranked out by the defaults.
+def test_default_weights_rank_biped_over_exploits_and_walking_over_standing() -> None:
+    """Three exploits that training found with earlier weights, ranked out by the defaults.
 
-    A tripod (pitch 55 degrees, just past the upright threshold, leaning on one forearm) took
-    about 0.56 of a biped's reward with the old front-feet weight (-0.5); with walk-these-ways'
-    tracking weights, standing still under a 0.5 m/s command kept 0.82 of walking's reward.
+    - A tripod (pitch 55 degrees, just past the upright threshold, one forearm down) took about
+      0.56 of a biped's reward with the old front-feet weight (-0.5).
+    - A sitter (pitch 45 degrees, just below the threshold, both front feet down) took 0.16 of it,
+      at no risk of falling, when the front-feet penalty applied only when upright.
+    - Standing still under a 0.5 m/s command kept 0.82 of walking's reward with walk-these-ways'
+      tracking weights.
     """
-    pitch = math.radians(55)
-    tripod = upright_state(pitch=np.array([pitch]), foot_contact=np.array([[True, False, True, True]]))
-    biped_still = upright_state()
+    tripod = upright_state(pitch=np.array([math.radians(55)]), foot_contact=np.array([[True, False, True, True]]))
+    sitter = upright_state(pitch=np.array([math.radians(45)]), is_upright=np.array([False]),
+                           foot_contact=np.array([[True, True, True, True]]))
     walking = upright_state(lin_vel=np.array([[0.5, 0.0, 0.0]]))
     total = {name: rewards.compute_reward(inputs(state))[0][0]
-             for name, state in (("tripod", tripod), ("still", biped_still), ("walking", walking))}
+             for name, state in (("tripod", tripod), ("sitter", sitter), ("still", upright_state()), ("walking", walking))}
     assert total["tripod"] < 0.2 * total["still"]
+    assert total["sitter"] < 0.05 * total["still"]
     assert total["still"] < 0.75 * total["walking"]
