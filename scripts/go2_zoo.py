@@ -8,7 +8,6 @@ rl_zoo3 has no plugin hook for algorithms or VecEnv classes, so :func:`install` 
 
 from __future__ import annotations
 
-import functools
 import os
 import pickle
 from collections import defaultdict
@@ -83,6 +82,23 @@ class Go2TrainingCallback(BaseCallback):
                 self.logger.record(f"go2/termination/{cause}", self._causes[cause] / self._episodes)
 
 
+class _Resuming:
+    """A view of ``model`` whose ``learn()`` continues the step count; the model itself is untouched.
+
+    (Setting ``model.learn`` on the instance instead would put it in the model's ``__dict__``, which
+    ``save()`` pickles: every checkpoint of a resumed run failed on it.)
+    """
+
+    def __init__(self, model: BaseAlgorithm) -> None:
+        self._model = model
+
+    def learn(self, *args: Any, **kwargs: Any) -> BaseAlgorithm:
+        return self._model.learn(*args, reset_num_timesteps=False, **kwargs)
+
+    def __getattr__(self, name: str) -> Any:
+        return getattr(self._model, name)
+
+
 class Go2ExperimentManager(ExperimentManager):
     """rl_zoo3's ExperimentManager, with Go2Biped-v0 envs built as one batched, monitored VecEnv.
 
@@ -95,9 +111,7 @@ class Go2ExperimentManager(ExperimentManager):
         return super()._load_pretrained_agent({k: v for k, v in hyperparams.items() if k != "alpha"}, env)
 
     def learn(self, model: BaseAlgorithm) -> None:
-        if self.continue_training:
-            model.learn = functools.partial(model.learn, reset_num_timesteps=False)  # type: ignore[method-assign]
-        super().learn(model)
+        super().learn(_Resuming(model) if self.continue_training else model)  # type: ignore[arg-type]
 
     def create_envs(self, n_envs: int, eval_env: bool = False, no_log: bool = False) -> VecEnv:
         if self.env_name.gym_id not in BATCHED_ENV_IDS:

@@ -77,10 +77,14 @@ def test_continuing_a_run_resumes_it(trained: Path, tmp_path: Path) -> None:
 
     first = trained / "dppo" / "Go2Biped-v0_1" / "Go2Biped-v0.zip"
     run("train.py", "--algo", "dppo", "--env", "Go2Biped-v0", "--conf-file", str(ROOT / "zoo_hyperparams/dppo_adaptive.yml"),
-        "-i", str(first), "-f", str(tmp_path), *TINY[:2], "--eval-freq", "-1", *TINY[6:], cwd=ROOT)
+        "-i", str(first), "-f", str(tmp_path), *TINY[:2], "--eval-freq", "-1", "--save-freq", "96",
+        "--tensorboard-log", str(tmp_path / "tb"), *TINY[6:], cwd=ROOT)
     before, after = DPPO.load(first), DPPO.load(tmp_path / "dppo" / "Go2Biped-v0_1" / "Go2Biped-v0.zip")
     assert after.num_timesteps == before.num_timesteps + 192  # the step count went on
     assert after._total_timesteps == before.num_timesteps + 192
+    # checkpoints of a resumed run save and load (they once failed to pickle the TensorBoard writer)
+    checkpoint = DPPO.load(tmp_path / "dppo" / "Go2Biped-v0_1" / f"rl_model_{before.num_timesteps + 96}_steps.zip")
+    assert checkpoint.num_timesteps == before.num_timesteps + 96
 
 
 def test_enjoy_loads_the_model(trained: Path) -> None:
