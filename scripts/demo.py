@@ -1,4 +1,4 @@
-"""`make demo`: a short risk-adaptive DPPO training run on Go2Biped-v0 that reports what it did.
+"""`make demo-train`: a short risk-adaptive DPPO training run on Go2Biped-v0 that reports what it did.
 
     python scripts/demo.py                    # about 2 minutes on 2 cores
     python scripts/demo.py --timesteps 200000

@@ -24,7 +24,7 @@ import rl_zoo3.utils
 from rl_zoo3.exp_manager import ExperimentManager
 from stable_baselines3 import PPO
 from stable_baselines3.common.base_class import BaseAlgorithm
-from stable_baselines3.common.callbacks import BaseCallback
+from stable_baselines3.common.callbacks import BaseCallback, CheckpointCallback
 from stable_baselines3.common.save_util import load_from_zip_file
 from stable_baselines3.common.vec_env import VecEnv, VecMonitor, VecNormalize
 
@@ -113,6 +113,13 @@ class Go2ExperimentManager(ExperimentManager):
     def learn(self, model: BaseAlgorithm) -> None:
         super().learn(_Resuming(model) if self.continue_training else model)  # type: ignore[arg-type]
 
+    def create_callbacks(self) -> None:
+        """rl_zoo3's callbacks; ``--save-freq`` checkpoints also save the VecNormalize statistics."""
+        super().create_callbacks()
+        for callback in self.callbacks:
+            if isinstance(callback, CheckpointCallback):
+                callback.save_vecnormalize = True  # rl_model_vecnormalize_<steps>_steps.pkl beside the zip
+
     def create_envs(self, n_envs: int, eval_env: bool = False, no_log: bool = False) -> VecEnv:
         if self.env_name.gym_id not in BATCHED_ENV_IDS:
             return super().create_envs(n_envs, eval_env, no_log)
@@ -180,7 +187,8 @@ def load_trained(path: str | Path, env_id: str = "Go2Biped-v0") -> TrainedPolicy
     """A model from a zoo run folder (``logs/dppo/Go2Biped-v0_1``) or a model ``.zip`` inside one.
 
     The algorithm (DPPO or PPO) is read from the file; env settings and VecNormalize statistics come
-    from the run's ``<env_id>/config.yml`` and ``<env_id>/vecnormalize.pkl`` when present.
+    from the run's ``<env_id>/config.yml`` and ``<env_id>/vecnormalize.pkl`` when present. A
+    checkpoint ``rl_model_<steps>_steps.zip`` uses its own ``rl_model_vecnormalize_<steps>_steps.pkl``.
     """
     path = Path(path)
     zip_path = path if path.suffix == ".zip" else path / f"{env_id}.zip"
@@ -195,7 +203,8 @@ def load_trained(path: str | Path, env_id: str = "Go2Biped-v0") -> TrainedPolicy
     if config_path.is_file():
         with open(config_path) as f:
             env_kwargs = dict(yaml.unsafe_load(f)).get("env_kwargs") or {}
-    stats = run_dir / env_id / "vecnormalize.pkl"
+    checkpoint_stats = zip_path.with_name(zip_path.stem.replace("rl_model_", "rl_model_vecnormalize_", 1) + ".pkl")
+    stats = checkpoint_stats if checkpoint_stats.is_file() else run_dir / env_id / "vecnormalize.pkl"
     normalization = None
     if stats.is_file():
         with open(stats, "rb") as f:

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import pickle
 import subprocess
 import sys
 from pathlib import Path
@@ -72,7 +73,7 @@ def test_zoo_training_writes_models_and_tensorboard(trained: Path) -> None:
     assert "go2/reward/support_polygon" in ppo_tags and "train/alpha" not in ppo_tags
 
 
-def test_continuing_a_run_resumes_it(trained: Path, tmp_path: Path) -> None:
+def test_continuing_a_run_resumes_it(trained: Path, tmp_path: Path, load_script) -> None:
     from sb3_dppo import DPPO
 
     first = trained / "dppo" / "Go2Biped-v0_1" / "Go2Biped-v0.zip"
@@ -83,8 +84,14 @@ def test_continuing_a_run_resumes_it(trained: Path, tmp_path: Path) -> None:
     assert after.num_timesteps == before.num_timesteps + 192  # the step count went on
     assert after._total_timesteps == before.num_timesteps + 192
     # checkpoints of a resumed run save and load (they once failed to pickle the TensorBoard writer)
-    checkpoint = DPPO.load(tmp_path / "dppo" / "Go2Biped-v0_1" / f"rl_model_{before.num_timesteps + 96}_steps.zip")
-    assert checkpoint.num_timesteps == before.num_timesteps + 96
+    checkpoint = tmp_path / "dppo" / "Go2Biped-v0_1" / f"rl_model_{before.num_timesteps + 96}_steps.zip"
+    assert DPPO.load(checkpoint).num_timesteps == before.num_timesteps + 96
+    # with their observation statistics of that moment, which load_trained picks up
+    stats = checkpoint.with_name(f"rl_model_vecnormalize_{before.num_timesteps + 96}_steps.pkl")
+    final_stats = tmp_path / "dppo" / "Go2Biped-v0_1" / "Go2Biped-v0" / "vecnormalize.pkl"
+    trained = load_script("go2_zoo").load_trained(checkpoint)
+    assert stats.is_file() and trained.obs_normalization.obs_rms["policy"].count < pickle.loads(
+        final_stats.read_bytes()).obs_rms["policy"].count
 
 
 def test_enjoy_loads_the_model(trained: Path) -> None:

@@ -1,0 +1,33 @@
+"""The policy that ships under models/ (what `make demo` shows) still works in today's environment.
+
+A change to the observation layout, the action mapping or the model would break the shipped
+policy silently; this test runs it from four legs, as the evaluation does.
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+
+from go2_biped_env.vec_env import make_go2_vec_env
+
+SHIPPED = Path(__file__).resolve().parents[1] / "models" / "dppo_adaptive"
+
+
+def test_shipped_policy_stands_up_from_four_legs_and_stays_up(load_script) -> None:
+    trained = load_script("go2_zoo").load_trained(SHIPPED)
+    n_envs, n_steps = 8, 300  # 6 s; the stand-up takes about 1 s
+    env_kwargs = {**trained.env_kwargs, "upright_start_fraction": 0.0, "perturbations": {"push_force_max": 0.0}}
+    env = make_go2_vec_env(n_envs, seed=0, max_episode_steps=n_steps + 1, command=(0.0, 0.0, 0.0), **env_kwargs)
+    obs = env.reset()
+    upright = np.zeros((n_steps, n_envs), dtype=bool)
+    crashed = np.zeros(n_envs, dtype=bool)
+    for t in range(n_steps):
+        obs, _, dones, infos = env.step(trained.act(obs))
+        upright[t] = [info["is_upright"] for info in infos]
+        crashed |= dones
+    env.close()
+    assert not upright[0].any()  # it started on four legs
+    assert crashed.mean() <= 0.25
+    assert upright[-50:].mean() >= 0.75  # upright over the last second
