@@ -70,7 +70,7 @@ def main(argv: list[str] | None = None) -> None:
             if not curves:
                 continue
             steps, mean, stderr = mean_and_stderr([(s, sign * v) for s, v in curves])
-            ax.plot(steps, mean, label=f"{method} ({len(curves)} seeds)")
+            ax.plot(steps, mean, label=f"{method} ({len(curves)} seed{'' if len(curves) == 1 else 's'})")
             ax.fill_between(steps, mean - stderr, mean + stderr, alpha=0.25)
             ax.set(title=title, xlabel="environment steps")
     for ax in axes:

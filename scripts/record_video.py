@@ -49,7 +49,9 @@ def main(argv: list[str] | None = None) -> None:
     args = parser.parse_args(argv)
     program = args.segment or DEFAULT_PROGRAM
     trained = load_trained(args.model)
-    env_kwargs = {**trained.env_kwargs, "command": program[0][:3], "perturbations": {"push_force_max": 0.0}}
+    # starts on four legs, without pushes, whatever curriculum the training used
+    env_kwargs = {**trained.env_kwargs, "command": program[0][:3], "perturbations": {"push_force_max": 0.0},
+                  "upright_start_fraction": 0.0}
     venv = DummyVecEnv([lambda: gym.make(args.env, render_mode="rgb_array", width=args.width, height=args.height,
                                          max_episode_steps=10**9, **env_kwargs)])
     env = venv.envs[0].unwrapped
