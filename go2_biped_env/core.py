@@ -316,6 +316,7 @@ class Go2BipedTask:
                 "termination": cause,
                 "physics_diverged": bool(diverged[i]),
                 "is_upright": bool(state.is_upright[i]),
+                "front_feet_contacts": int(state.foot_contact[i, :2].sum()),
                 "tracking_error": state.lin_vel[i, :2] - self.command[i, :2],
                 "command": self.command[i].copy(),
                 "push_force": self.push_force[i].copy(),

@@ -92,6 +92,7 @@ def test_pd_holds_the_robot_up_for_5_s() -> None:
         assert not terminated, info["termination"]
         heights.append(env.data.qpos[2])
     assert 0.18 < np.mean(heights[-50:]) < 0.3
+    assert info["front_feet_contacts"] == 2 and not info["is_upright"]  # standing on four legs
     # The PD law in the actuators: tau = kp (q* - q) - kd qdot, clipped.
     d, layout = env.data, env.task.layout
     q, qd = d.qpos[layout.joint_qpos], d.qvel[layout.joint_qvel]

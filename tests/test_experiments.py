@@ -137,6 +137,12 @@ def test_plots_write_pngs(trained: Path, tmp_path: Path) -> None:
     assert len((tmp_path / "fig7.csv").read_text().splitlines()) == 1 + 300
 
 
+def test_stance_report(trained: Path) -> None:
+    out = run("stance_report.py", "--model", str(trained / "dppo" / "Go2Biped-v0_1"), "--n-envs", "2",
+              "--seconds", "2.5", cwd=ROOT)
+    assert "episodes of 2.5 s at vx = 0.5 m/s" in out and "per upright step" in out
+
+
 def test_record_video_writes_mp4(trained: Path, tmp_path: Path) -> None:
     video = tmp_path / "go2.mp4"
     out = run("record_video.py", "--model", str(trained / "dppo" / "Go2Biped-v0_1"), "--segment", "0.5,0,0,0.2",

@@ -1,0 +1,68 @@
+"""How a trained policy stands: survival, time upright, forearms on the floor, and the speed it reaches.
+
+    python scripts/stance_report.py --model models/dppo_adaptive --vx 0.5
+
+The paper's metrics (scripts/evaluate.py) cannot tell a hind-leg stance from a "kickstand" that
+leans on a forearm just past the upright threshold; this report can. ``--n-envs`` envs start on
+four legs (or upright with ``--upright-start``), without pushes, under the command (vx, 0, 0) for
+``--seconds``. The first 2 s (the stand-up) are left out of the stance figures.
+"""
+
+from __future__ import annotations
+
+import argparse
+import sys
+from pathlib import Path
+
+import numpy as np
+
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+from go2_zoo import load_trained  # noqa: E402
+
+from go2_biped_env.core import TaskSettings  # noqa: E402
+from go2_biped_env.vec_env import make_go2_vec_env  # noqa: E402
+
+SETTLE_S = 2.0
+
+
+def main(argv: list[str] | None = None) -> None:
+    parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    parser.add_argument("--model", required=True, help="zoo run folder or model zip")
+    parser.add_argument("--vx", type=float, default=0.5)
+    parser.add_argument("--n-envs", type=int, default=16)
+    parser.add_argument("--seconds", type=float, default=10.0)
+    parser.add_argument("--upright-start", action="store_true", help="start upright instead of on four legs")
+    parser.add_argument("--seed", type=int, default=3)
+    args = parser.parse_args(argv)
+    if args.seconds <= SETTLE_S:
+        raise SystemExit(f"--seconds {args.seconds} must exceed the {SETTLE_S} s stand-up")
+    trained = load_trained(args.model)
+    env_kwargs = {**trained.env_kwargs, "perturbations": {"push_force_max": 0.0},
+                  "upright_start_fraction": 1.0 if args.upright_start else 0.0}
+    control_dt = TaskSettings.from_kwargs(**env_kwargs).control_dt
+    n_steps, settle = round(args.seconds / control_dt), round(SETTLE_S / control_dt)
+    env = make_go2_vec_env(args.n_envs, seed=args.seed, max_episode_steps=n_steps + 1, command=(args.vx, 0.0, 0.0),
+                           **env_kwargs)
+    obs = env.reset()
+    alive = np.ones(args.n_envs, dtype=bool)
+    live = np.zeros((n_steps, args.n_envs), dtype=bool)  # before the env's first crash
+    upright = np.zeros((n_steps, args.n_envs), dtype=bool)
+    forearms = np.zeros((n_steps, args.n_envs))
+    speed = np.zeros((n_steps, args.n_envs))
+    for t in range(n_steps):
+        obs, _, dones, infos = env.step(trained.act(obs))
+        alive &= ~dones
+        live[t] = alive
+        upright[t] = [info["is_upright"] for info in infos]
+        forearms[t] = [info["front_feet_contacts"] for info in infos]
+        speed[t] = [info["command"][0] + info["tracking_error"][0] for info in infos]
+    env.close()
+    live, upright, forearms, speed = live[settle:], upright[settle:], forearms[settle:], speed[settle:]
+    print(f"survived {alive.mean():.2f} of {args.n_envs} episodes of {args.seconds:g} s at vx = {args.vx:g} m/s")
+    print(f"after the first {SETTLE_S:g} s: upright in {upright[live].mean():.2f} of the live steps, "
+          f"front feet on the floor {forearms[live & upright].mean():.2f} per upright step, "
+          f"mean vx {speed[live].mean():.3f} m/s")
+
+
+if __name__ == "__main__":
+    main()
