@@ -135,7 +135,8 @@ def tables(per_method: dict[str, list[list[tuple[str, TrackingResult]]]]) -> str
         forced = mean_std(select(runs, FOREARM, (FOREARM_TEST_VX,)))
         free = mean_std(select(runs, NO_FORCE, (FOREARM_TEST_VX,)))
         # the paper's drop: relative to the success rate at the same speed without the force
-        drop = 100.0 * (1.0 - forced["success_rate"][0] / free["success_rate"][0]) if free["success_rate"][0] else float("nan")
+        free_success = free["success_rate"][0]
+        drop = 100.0 * (1.0 - forced["success_rate"][0] / free_success) if free_success else float("nan")
         lines.append(f"| {method} | {fmt(forced['success_rate'])} | {fmt(drop)} "
                      f"| {fmt(forced['x_rmse'])} | {fmt(forced['y_rmse'])} |")
     lines += paper_rows("IV", list(per_method))
@@ -186,7 +187,6 @@ def evaluate_scenario(name: str, methods: dict[str, list[str]], n_episodes: int,
     for method, runs in per_method.items():
         cells = [fmt((float(np.mean([r[k] for r in runs])), float(np.std([r[k] for r in runs])))) for k in keys]
         lines.append(f"| {method} | " + " | ".join(cells) + " |")
-    lines += paper_rows("III", list(per_method))
     report = "\n".join(lines) + "\n"
     out.mkdir(parents=True, exist_ok=True)
     (out / f"scenario_{name}.md").write_text(report)

@@ -122,6 +122,7 @@ def test_evaluate_scenario(trained: Path, tmp_path: Path, scenario: str) -> None
               "--n-episodes", "2", "--n-steps", "20", "--out", str(tmp_path), cwd=ROOT)
     table = (tmp_path / f"scenario_{scenario}.md").read_text()
     assert "| DPPO_adaptive |" in table and "success_rate" in table and table in out
+    assert "(paper)" not in table  # the paper gives no figures for the scenarios
     if scenario == "cart":
         assert "mean_cart_displacement" in table
 
