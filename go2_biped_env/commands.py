@@ -1,4 +1,8 @@
-"""Command sampling: c = [vx, vy, wyaw, z^c, f^c], uniform in the ranges of CommandConfig."""
+"""Command sampling: c = [vx, vy, wyaw, z^c, f^c], uniform in the ranges of CommandConfig.
+
+A curriculum may shrink the velocity ranges (vx, vy, wyaw) towards zero with ``velocity_scale``;
+z^c and f^c keep their full ranges.
+"""
 
 from __future__ import annotations
 
@@ -16,10 +20,18 @@ def command_bounds(config: CommandConfig) -> np.ndarray:
     return np.array([getattr(config, name) for name in COMMAND_NAMES], dtype=np.float64)
 
 
-def sample_command(rng: np.random.Generator, config: CommandConfig) -> np.ndarray:
-    """One command (5,), uniform in the configured ranges."""
+def sample_command(rng: np.random.Generator, config: CommandConfig, velocity_scale: float = 1.0) -> np.ndarray:
+    """One command (5,), uniform in the configured ranges, the velocity bounds multiplied by ``velocity_scale``."""
     bounds = command_bounds(config)
+    bounds[:3] *= velocity_scale
     return rng.uniform(bounds[:, 0], bounds[:, 1])
+
+
+def check_velocity_scale(scale: float) -> float:
+    """``scale`` as a float, or a ValueError that names it unless it lies in [0, 1]."""
+    if not 0.0 <= scale <= 1.0:
+        raise ValueError(f"command velocity scale={scale!r} must be in [0, 1]")
+    return float(scale)
 
 
 def fixed_command(command: "np.typing.ArrayLike") -> np.ndarray:

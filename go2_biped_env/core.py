@@ -185,6 +185,8 @@ class Go2BipedTask:
         self.upright_height = self._upright_start_height(template)
         n = n_envs
         self.command = np.zeros((n, 5))
+        #: Per env, the factor on the sampled velocity ranges (a command curriculum; 1 = the full ranges).
+        self.command_velocity_scale = np.ones(n)
         self.action = np.zeros((n, 12))
         self.last_action = np.zeros((n, 12))
         self.last_last_action = np.zeros((n, 12))
@@ -213,6 +215,10 @@ class Go2BipedTask:
         data.qpos[2] = height
         data.qpos[self.layout.joint_qpos] = np.array(UPRIGHT_FRONT_LEG * 2 + UPRIGHT_REAR_LEG * 2)
 
+    def set_command_velocity_scale(self, scale: float, envs: np.ndarray | slice = slice(None)) -> None:
+        """From the next sampled command on, envs ``envs`` draw (vx, vy, wyaw) from their ranges times ``scale``."""
+        self.command_velocity_scale[envs] = cmd.check_velocity_scale(scale)
+
     def seed(self, index: int, seed: int | None) -> None:
         """Seeds env ``index`` as Gymnasium's ``reset(seed=seed)`` seeds ``np_random``."""
         self.rngs[index], _ = seeding.np_random(seed)
@@ -230,7 +236,8 @@ class Go2BipedTask:
         self.domain[index] = dr.sample_domain(rng, s.randomization, nominal_friction=self.nominal.geom_friction[0, 0])
         if s.randomization.enabled:
             dr.apply_domain(model, self.nominal, self.domain[index], self.layout.base_body)
-        self.command[index] = s.command if s.command is not None else cmd.sample_command(rng, s.commands)
+        self.command[index] = (s.command if s.command is not None
+                               else cmd.sample_command(rng, s.commands, self.command_velocity_scale[index]))
         mujoco.mj_resetData(model, data)
         yaw = rng.uniform(-math.pi, math.pi)
         if rng.uniform() < s.upright_start_fraction:
@@ -333,7 +340,7 @@ class Go2BipedTask:
         live = ~terminated
         if s.command is None:
             for i in np.flatnonzero(live & (self.episode_step % command_period == 0)):
-                self.command[i] = cmd.sample_command(self.rngs[i], s.commands)
+                self.command[i] = cmd.sample_command(self.rngs[i], s.commands, self.command_velocity_scale[i])
         if s.randomization.enabled:
             for i in np.flatnonzero(live & (self.episode_step % gravity_period == 0)):
                 self.domain[i] = dr.DomainParams(**{**self.domain[i].__dict__,

@@ -82,6 +82,37 @@ class Go2TrainingCallback(BaseCallback):
                 self.logger.record(f"go2/termination/{cause}", self._causes[cause] / self._episodes)
 
 
+class CommandCurriculum(BaseCallback):
+    """Widens the command velocity ranges during training: ``start_scale`` of them at t = 0, all of them from
+    t = ``ramp_fraction`` T on, linearly in between (T: the run's total steps, as in the alpha schedule).
+
+    Each rollout start calls the envs' ``set_command_velocity_scale``, which scales (vx, vy, wyaw) of the
+    commands sampled after it, and logs ``go2/command_velocity_scale``. Evaluation commands are fixed, so
+    this changes training only.
+    """
+
+    def __init__(self, start_scale: float = 0.25, ramp_fraction: float = 0.5, verbose: int = 0) -> None:
+        super().__init__(verbose)
+        if not 0.0 <= start_scale <= 1.0:
+            raise ValueError(f"start_scale={start_scale!r} must be in [0, 1]")
+        if not 0.0 < ramp_fraction <= 1.0:
+            raise ValueError(f"ramp_fraction={ramp_fraction!r} must be in (0, 1]")
+        self.start_scale, self.ramp_fraction = start_scale, ramp_fraction
+
+    def scale(self, num_timesteps: int, total_timesteps: int) -> float:
+        """The velocity scale at step ``num_timesteps`` of ``total_timesteps``."""
+        progress = min(1.0, num_timesteps / (self.ramp_fraction * total_timesteps))
+        return self.start_scale + (1.0 - self.start_scale) * progress
+
+    def _on_rollout_start(self) -> None:
+        scale = self.scale(self.model.num_timesteps, self.model._total_timesteps)
+        self.training_env.env_method("set_command_velocity_scale", scale)
+        self.logger.record("go2/command_velocity_scale", scale)
+
+    def _on_step(self) -> bool:
+        return True
+
+
 class _Resuming:
     """A view of ``model`` whose ``learn()`` continues the step count; the model itself is untouched.
 

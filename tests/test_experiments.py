@@ -68,7 +68,8 @@ def test_zoo_training_writes_models_and_tensorboard(trained: Path) -> None:
         assert (trained / algo / "Go2Biped-v0_1" / "Go2Biped-v0" / "vecnormalize.pkl").is_file()
     dppo_tags = _scalar_tags(trained / "tb" / "Go2Biped-v0" / "DPPO_1")
     assert {"train/alpha", "train/cv", "train/cv_raw", "train/quantile_loss", "go2/reward/linear_tracking",
-            "go2/termination_rate", "go2/upright_fraction", "go2/tracking_error_x"} <= dppo_tags
+            "go2/termination_rate", "go2/upright_fraction", "go2/tracking_error_x",
+            "go2/command_velocity_scale"} <= dppo_tags
     ppo_tags = _scalar_tags(trained / "tb" / "Go2Biped-v0" / "PPO_1")
     assert "go2/reward/support_polygon" in ppo_tags and "train/alpha" not in ppo_tags
 
@@ -149,6 +150,14 @@ def test_record_video_writes_mp4(trained: Path, tmp_path: Path) -> None:
     out = run("record_video.py", "--model", str(trained / "dppo" / "Go2Biped-v0_1"), "--segment", "0.5,0,0,0.2",
               "--segment", "0,0,0.8,0.2", "--width", "160", "--height", "120", "--out", str(video), cwd=ROOT)
     assert "20 frames, 2 segments" in out and video.stat().st_size > 1000
+
+
+def test_command_curriculum_ramps_from_start_scale_to_full(load_script) -> None:
+    curriculum = load_script("go2_zoo").CommandCurriculum(start_scale=0.25, ramp_fraction=0.5)
+    scales = [curriculum.scale(t, 1000) for t in (0, 250, 500, 900)]
+    assert scales == pytest.approx([0.25, 0.625, 1.0, 1.0])
+    with pytest.raises(ValueError, match="ramp_fraction=0"):
+        load_script("go2_zoo").CommandCurriculum(ramp_fraction=0)
 
 
 def test_zoo_registration_and_optuna_sampler(load_script) -> None:

@@ -78,3 +78,28 @@ def test_vec_env_works_under_vecnormalize() -> None:
     env.reset()
     obs, rewards, _, _ = env.step(np.zeros((2, 12), np.float32))
     assert obs.shape == (2, 46) and np.all(np.isfinite(rewards))
+
+
+def test_command_velocity_scale_shrinks_sampled_velocities_only() -> None:
+    """The curriculum hook, reached through SB3 wrappers: scale 0 zeroes (vx, vy, wyaw) of env 1 alone."""
+    env = VecNormalize(make_go2_vec_env(2, seed=0, commands=dict(resample_interval_s=0.1)))
+    env.env_method("set_command_velocity_scale", 0.0, indices=[1])
+    env.reset()
+    task = env.venv.task
+    for _ in range(12):  # resamples every 5 steps
+        env.step(np.zeros((2, 12), np.float32))
+        assert np.all(task.command[1, :3] == 0.0)
+        assert 0.45 <= task.command[1, 3] <= 0.55 and 2.0 <= task.command[1, 4] <= 3.0  # z^c, f^c: full ranges
+    assert np.all(task.command[0, :3] != 0.0)
+    env.env_method("set_command_velocity_scale", 0.25)
+    env.reset()
+    assert np.all(np.abs(task.command[:, :3]) <= [0.2, 0.1, 0.25]) and np.all(task.command[:, :3] != 0.0)
+    with pytest.raises(ValueError, match="1.5"):
+        env.env_method("set_command_velocity_scale", 1.5)
+
+
+def test_single_env_command_velocity_scale_through_dummy_vec_env() -> None:
+    env = DummyVecEnv([lambda: gym.make("Go2Biped-v0")])
+    env.env_method("set_command_velocity_scale", 0.0)
+    env.reset()
+    assert np.all(env.envs[0].unwrapped.task.command[0, :3] == 0.0)

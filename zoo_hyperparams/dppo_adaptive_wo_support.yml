@@ -33,3 +33,6 @@ Go2Biped-v0:
         alpha_0: 0.0              # [paper]
         alpha_T: -0.2             # [paper]
     - go2_zoo.Go2TrainingCallback
+    - go2_zoo.CommandCurriculum:   # [ours] velocity command ranges from 1/4 to full over the first half of T
+        start_scale: 0.25
+        ramp_fraction: 0.5

@@ -28,3 +28,6 @@ Go2Biped-v0:
   alpha: 0.2                      # [paper]
   callback:
     - go2_zoo.Go2TrainingCallback
+    - go2_zoo.CommandCurriculum:   # [ours] velocity command ranges from 1/4 to full over the first half of T
+        start_scale: 0.25
+        ramp_fraction: 0.5

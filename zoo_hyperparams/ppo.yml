@@ -24,3 +24,6 @@ Go2Biped-v0:
   policy: sb3_dppo.AsymmetricActorCriticPolicy  # SB3 PPO, actor on "policy" only, critic on all keys
   callback:
     - go2_zoo.Go2TrainingCallback
+    - go2_zoo.CommandCurriculum:   # [ours] velocity command ranges from 1/4 to full over the first half of T
+        start_scale: 0.25
+        ramp_fraction: 0.5
