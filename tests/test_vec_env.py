@@ -96,6 +96,8 @@ def test_command_velocity_scale_shrinks_sampled_velocities_only() -> None:
     assert np.all(np.abs(task.command[:, :3]) <= [0.2, 0.1, 0.25]) and np.all(task.command[:, :3] != 0.0)
     with pytest.raises(ValueError, match="1.5"):
         env.env_method("set_command_velocity_scale", 1.5)
+    with pytest.raises(AttributeError, match="'set_command'"):
+        env.env_method("set_command", (0.5, 0.0, 0.0))
 
 
 def test_single_env_command_velocity_scale_through_dummy_vec_env() -> None:
