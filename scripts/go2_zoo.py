@@ -151,6 +151,21 @@ class Go2ExperimentManager(ExperimentManager):
             if isinstance(callback, CheckpointCallback):
                 callback.save_vecnormalize = True  # rl_model_vecnormalize_<steps>_steps.pkl beside the zip
 
+    def _maybe_normalize(self, env: VecEnv, eval_env: bool) -> VecEnv:
+        """rl_zoo3's, except that continuing from a checkpoint loads that checkpoint's statistics.
+
+        (rl_zoo3 looks only for ``<env_id>/vecnormalize.pkl`` beside the zip: the run's final statistics,
+        or none if the run was cut short, and then it starts fresh ones.)
+        """
+        stats = vecnormalize_path(Path(self.trained_agent), self.env_name.gym_id) if self.continue_training else None
+        if stats is None or not stats.name.startswith("rl_model_vecnormalize_"):
+            return super()._maybe_normalize(env, eval_env)
+        print(f"Loading VecNormalize stats of the checkpoint: {stats}")
+        env = VecNormalize.load(str(stats), env)
+        if eval_env:
+            env.training, env.norm_reward = False, False
+        return env
+
     def create_envs(self, n_envs: int, eval_env: bool = False, no_log: bool = False) -> VecEnv:
         if self.env_name.gym_id not in BATCHED_ENV_IDS:
             return super().create_envs(n_envs, eval_env, no_log)
@@ -214,6 +229,14 @@ class TrainedPolicy:
         return self.model.predict(self.normalize(obs), deterministic=True)[0]
 
 
+def vecnormalize_path(zip_path: Path, env_id: str) -> Path:
+    """The VecNormalize statistics saved with a model zip: a checkpoint ``rl_model_<steps>_steps.zip`` has its
+    own ``rl_model_vecnormalize_<steps>_steps.pkl``; a final model has ``<env_id>/vecnormalize.pkl`` beside it.
+    """
+    checkpoint_stats = zip_path.with_name(zip_path.stem.replace("rl_model_", "rl_model_vecnormalize_", 1) + ".pkl")
+    return checkpoint_stats if checkpoint_stats.is_file() else zip_path.parent / env_id / "vecnormalize.pkl"
+
+
 def load_trained(path: str | Path, env_id: str = "Go2Biped-v0") -> TrainedPolicy:
     """A model from a zoo run folder (``logs/dppo/Go2Biped-v0_1``) or a model ``.zip`` inside one.
 
@@ -234,8 +257,7 @@ def load_trained(path: str | Path, env_id: str = "Go2Biped-v0") -> TrainedPolicy
     if config_path.is_file():
         with open(config_path) as f:
             env_kwargs = dict(yaml.unsafe_load(f)).get("env_kwargs") or {}
-    checkpoint_stats = zip_path.with_name(zip_path.stem.replace("rl_model_", "rl_model_vecnormalize_", 1) + ".pkl")
-    stats = checkpoint_stats if checkpoint_stats.is_file() else run_dir / env_id / "vecnormalize.pkl"
+    stats = vecnormalize_path(zip_path, env_id)
     normalization = None
     if stats.is_file():
         with open(stats, "rb") as f:

@@ -94,6 +94,15 @@ def test_continuing_a_run_resumes_it(trained: Path, tmp_path: Path, load_script)
     assert stats.is_file() and trained.obs_normalization.obs_rms["policy"].count < pickle.loads(
         final_stats.read_bytes()).obs_rms["policy"].count
 
+    # continuing from that checkpoint starts from its statistics, not the run's final ones (rl_zoo3's choice)
+    out = run("train.py", "--algo", "dppo", "--env", "Go2Biped-v0", "--conf-file",
+              str(ROOT / "zoo_hyperparams/dppo_adaptive.yml"), "-i", str(checkpoint), "-f", str(tmp_path / "again"),
+              "-n", "96", "--eval-freq", "-1", *TINY[6:], cwd=ROOT)
+    assert "VecNormalize stats of the checkpoint" in out
+    again = pickle.loads((tmp_path / "again" / "dppo" / "Go2Biped-v0_1" / "Go2Biped-v0" / "vecnormalize.pkl"
+                          ).read_bytes()).obs_rms["policy"].count
+    assert again == pytest.approx(trained.obs_normalization.obs_rms["policy"].count + 96, abs=8)
+
 
 def test_enjoy_loads_the_model(trained: Path) -> None:
     out = run("train.py", "enjoy", "--algo", "dppo", "--env", "Go2Biped-v0", "-f", str(trained), "--exp-id", "1",
