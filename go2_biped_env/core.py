@@ -197,6 +197,11 @@ class Go2BipedTask:
         self.push_count = np.zeros(n, dtype=np.int64)
         self.domain = [dr.DomainParams() for _ in range(n)]
         self.rngs = [np.random.default_rng() for _ in range(n)]
+        #: Per env, whether its episodes start upright. Drawn (``upright_start_fraction``) at the env's first reset
+        #: after its generator is set, then kept: a crash must not re-roll a four-legged start into an upright one,
+        #: or crashing at once becomes the fastest way to reward (training found this with per-episode draws).
+        self.starts_upright = np.zeros(n, dtype=bool)
+        self._start_drawn = np.zeros(n, dtype=bool)
 
     # resets -----------------------------------------------------------------------------------
 
@@ -221,7 +226,12 @@ class Go2BipedTask:
 
     def seed(self, index: int, seed: int | None) -> None:
         """Seeds env ``index`` as Gymnasium's ``reset(seed=seed)`` seeds ``np_random``."""
-        self.rngs[index], _ = seeding.np_random(seed)
+        self.set_rng(index, seeding.np_random(seed)[0])
+
+    def set_rng(self, index: int, rng: np.random.Generator) -> None:
+        """Gives env ``index`` the generator ``rng``; its next reset draws its start kind anew."""
+        self.rngs[index] = rng
+        self._start_drawn[index] = False
 
     def observe(self, state: RobotState, envs: np.ndarray | slice = slice(None)) -> np.ndarray | dict[str, np.ndarray]:
         """The observation of the envs ``envs``: a Box array, or a Dict of arrays with ``privileged_obs``."""
@@ -231,7 +241,7 @@ class Go2BipedTask:
         return policy
 
     def reset(self, index: int) -> None:
-        """Starts a new episode in env ``index``: domain, command, pose (four legs unless an upright start)."""
+        """Starts a new episode in env ``index``: domain, command, pose (four legs unless the env starts upright)."""
         s, rng, model, data = self.settings, self.rngs[index], self.models[index], self.datas[index]
         self.domain[index] = dr.sample_domain(rng, s.randomization, nominal_friction=self.nominal.geom_friction[0, 0])
         if s.randomization.enabled:
@@ -240,7 +250,10 @@ class Go2BipedTask:
                                else cmd.sample_command(rng, s.commands, self.command_velocity_scale[index]))
         mujoco.mj_resetData(model, data)
         yaw = rng.uniform(-math.pi, math.pi)
-        if rng.uniform() < s.upright_start_fraction:
+        if not self._start_drawn[index]:
+            self.starts_upright[index] = rng.uniform() < s.upright_start_fraction
+            self._start_drawn[index] = True
+        if self.starts_upright[index]:
             self._set_upright_pose(data, self.upright_height, yaw)
         else:
             data.qpos[2] = NOMINAL_BASE_HEIGHT

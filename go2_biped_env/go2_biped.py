@@ -73,7 +73,8 @@ class Go2BipedEnv(gym.Env):
         target_pitch: p^c [rad], pi/2 (nose up).
         upright_threshold: "is upright" when body x . world z >= this (0.8, i.e. pitch >= 53 deg).
         min_base_height, flip_threshold: termination thresholds (0.12 m, -0.5).
-        upright_start_fraction: fraction of episodes that start already upright (a curriculum; 0).
+        upright_start_fraction: the chance that an env starts all its episodes upright (a curriculum; 0).
+            It is drawn once per seeding, not per episode, so that crashing cannot re-roll the start.
         init_joint_noise: uniform joint-position noise at reset [rad].
         render_mode: ``"rgb_array"`` (offscreen, ``MUJOCO_GL=egl``) or ``"human"``.
         width, height: frame size of ``rgb_array``.
@@ -124,7 +125,8 @@ class Go2BipedEnv(gym.Env):
 
     def reset(self, *, seed: int | None = None, options: dict[str, Any] | None = None):
         super().reset(seed=seed)
-        self.task.rngs[0] = self.np_random
+        if seed is not None or self.task.rngs[0] is not self.np_random:
+            self.task.set_rng(0, self.np_random)
         self.task.reset(0)
         self.data.xfrc_applied[:] = 0.0
         self.data.xfrc_applied[self._forearm_bodies, :3] = self.task.forearm_force

@@ -105,3 +105,32 @@ def test_single_env_command_velocity_scale_through_dummy_vec_env() -> None:
     env.env_method("set_command_velocity_scale", 0.0)
     env.reset()
     assert np.all(env.envs[0].unwrapped.task.command[0, :3] == 0.0)
+
+
+def _starts_upright(obs: np.ndarray) -> np.ndarray:
+    return obs[..., 24] < -0.5  # projected gravity along body x: nose up
+
+
+def test_each_env_keeps_its_start_kind_across_crashes() -> None:
+    """Per-episode draws let a crash re-roll a four-legged start into an upright one (training exploited it)."""
+    n_envs = 32
+    env = make_go2_vec_env(n_envs, seed=0, max_episode_steps=10, upright_start_fraction=0.5)
+    obs = env.reset()
+    kinds = _starts_upright(obs)
+    assert 8 <= kinds.sum() <= 24
+    rng = np.random.default_rng(0)
+    resets = np.zeros(n_envs, dtype=int)
+    for _ in range(45):
+        obs, _, dones, _ = env.step(rng.uniform(-1, 1, (n_envs, 12)).astype(np.float32))
+        assert np.all(_starts_upright(obs[dones]) == kinds[dones])  # the fresh episodes' first observations
+        resets += dones
+    assert np.all(resets >= 4)
+    env.seed(1)  # a new seeding draws the kinds anew
+    assert np.any(_starts_upright(env.reset()) != kinds)
+
+
+def test_single_env_draws_its_start_kind_per_seeding() -> None:
+    env = gym.make("Go2Biped-v0", upright_start_fraction=0.5)
+    seeded = [_starts_upright(env.reset(seed=seed)[0]) for seed in range(12)]
+    assert 0 < sum(seeded) < 12
+    assert len({bool(_starts_upright(env.reset()[0])) for _ in range(6)}) == 1

@@ -7,7 +7,7 @@ Go2Biped-v0:
   n_timesteps: !!float 2e7        # [ours] CPU budget; the paper uses 4000 x 24 x 20k = 1.9e9
   env_kwargs:
     privileged_obs: true          # [paper] asymmetric actor-critic: the critic also reads the privileged "critic" key
-    upright_start_fraction: 0.5   # [ours] curriculum: half the training episodes start on the hind legs (evaluation: none)
+    upright_start_fraction: 0.5   # [ours] curriculum: about half the training envs start every episode on the hind legs (evaluation: none)
   normalize: "{'norm_obs': True, 'norm_reward': False}"  # [ours] raw rewards keep the CV in return units
   n_steps: 24                     # [wtw] steps per env per iteration
   batch_size: 384                 # [wtw] 4 minibatches of 64 x 24
