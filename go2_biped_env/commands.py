@@ -29,7 +29,7 @@ def sample_command(rng: np.random.Generator, config: CommandConfig, velocity_sca
 
 def check_velocity_scale(scale: float) -> float:
     """``scale`` as a float, or a ValueError that names it unless it lies in [0, 1]."""
-    if not 0.0 <= scale <= 1.0:
+    if not (np.ndim(scale) == 0 and 0.0 <= scale <= 1.0):
         raise ValueError(f"command velocity scale={scale!r} must be in [0, 1]")
     return float(scale)
 

@@ -134,9 +134,12 @@ class Go2BipedVecEnv(VecEnv):
         """Only ``set_command_velocity_scale(scale)``, as :meth:`Go2BipedEnv.set_command_velocity_scale`."""
         if method_name != "set_command_velocity_scale":
             raise AttributeError(f"Go2BipedVecEnv has no per-env method {method_name!r}")
-        envs = np.asarray(self._get_indices(indices), dtype=np.int64)
-        self.task.set_command_velocity_scale(*method_args, envs=envs, **method_kwargs)
+        envs = np.atleast_1d(np.asarray(self._get_indices(indices), dtype=np.int64))
+        self._set_command_velocity_scale(envs, *method_args, **method_kwargs)
         return [None for _ in envs]
+
+    def _set_command_velocity_scale(self, envs: np.ndarray, scale: float) -> None:
+        self.task.set_command_velocity_scale(scale, envs)
 
     def env_is_wrapped(self, wrapper_class: type, indices: VecEnvIndices = None) -> list[bool]:
         return [False for _ in self._get_indices(indices)]

@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import os
 import pickle
+import re
 from collections import defaultdict
 from dataclasses import dataclass
 from pathlib import Path
@@ -28,6 +29,7 @@ from stable_baselines3.common.callbacks import BaseCallback, CheckpointCallback
 from stable_baselines3.common.save_util import load_from_zip_file
 from stable_baselines3.common.vec_env import VecEnv, VecMonitor, VecNormalize
 
+from go2_biped_env.commands import check_velocity_scale
 from go2_biped_env.core import TERMINATION_CAUSES
 from go2_biped_env.vec_env import make_go2_vec_env
 from sb3_dppo import DPPO
@@ -84,30 +86,41 @@ class Go2TrainingCallback(BaseCallback):
 
 class CommandCurriculum(BaseCallback):
     """Widens the command velocity ranges during training: ``start_scale`` of them at t = 0, all of them from
-    t = ``ramp_fraction`` T on, linearly in between (T: the run's total steps, as in the alpha schedule).
+    t = ``ramp_fraction`` T on, linearly in between.
 
-    Each rollout start calls the envs' ``set_command_velocity_scale``, which scales (vx, vy, wyaw) of the
-    commands sampled after it, and logs ``go2/command_velocity_scale``. Evaluation commands are fixed, so
-    this changes training only.
+    T is ``total_timesteps``, or else the run's total steps as SB3 counts them (which grow at each resume
+    with ``-n``: pass the first run's T to keep the ramp where it was, as for the alpha schedule). At the
+    training start and at each rollout start it calls the envs' ``set_command_velocity_scale``, which scales
+    (vx, vy, wyaw) of the commands sampled after it (the first ones, drawn before training starts, are full
+    range), and it logs ``go2/command_velocity_scale``. ``scripts/evaluate.py`` fixes its commands; the zoo's
+    EvalCallback samples the full ranges.
     """
 
-    def __init__(self, start_scale: float = 0.25, ramp_fraction: float = 0.5, verbose: int = 0) -> None:
+    def __init__(self, start_scale: float = 0.25, ramp_fraction: float = 0.5, total_timesteps: int | None = None,
+                 verbose: int = 0) -> None:
         super().__init__(verbose)
-        if not 0.0 <= start_scale <= 1.0:
-            raise ValueError(f"start_scale={start_scale!r} must be in [0, 1]")
         if not 0.0 < ramp_fraction <= 1.0:
             raise ValueError(f"ramp_fraction={ramp_fraction!r} must be in (0, 1]")
-        self.start_scale, self.ramp_fraction = start_scale, ramp_fraction
+        if total_timesteps is not None and total_timesteps < 1:
+            raise ValueError(f"total_timesteps={total_timesteps!r} must be >= 1")
+        self.start_scale = check_velocity_scale(start_scale)
+        self.ramp_fraction, self.total_timesteps = ramp_fraction, total_timesteps
 
     def scale(self, num_timesteps: int, total_timesteps: int) -> float:
         """The velocity scale at step ``num_timesteps`` of ``total_timesteps``."""
         progress = min(1.0, num_timesteps / (self.ramp_fraction * total_timesteps))
         return self.start_scale + (1.0 - self.start_scale) * progress
 
-    def _on_rollout_start(self) -> None:
-        scale = self.scale(self.model.num_timesteps, self.model._total_timesteps)
+    def _apply(self) -> float:
+        scale = self.scale(self.model.num_timesteps, self.total_timesteps or self.model._total_timesteps)
         self.training_env.env_method("set_command_velocity_scale", scale)
-        self.logger.record("go2/command_velocity_scale", scale)
+        return scale
+
+    def _on_training_start(self) -> None:
+        self._apply()
+
+    def _on_rollout_start(self) -> None:
+        self.logger.record("go2/command_velocity_scale", self._apply())
 
     def _on_step(self) -> bool:
         return True
@@ -157,8 +170,8 @@ class Go2ExperimentManager(ExperimentManager):
         (rl_zoo3 looks only for ``<env_id>/vecnormalize.pkl`` beside the zip: the run's final statistics,
         or none if the run was cut short, and then it starts fresh ones.)
         """
-        stats = vecnormalize_path(Path(self.trained_agent), self.env_name.gym_id) if self.continue_training else None
-        if stats is None or not stats.name.startswith("rl_model_vecnormalize_"):
+        stats = checkpoint_vecnormalize_path(Path(self.trained_agent)) if self.continue_training else None
+        if stats is None:
             return super()._maybe_normalize(env, eval_env)
         print(f"Loading VecNormalize stats of the checkpoint: {stats}")
         env = VecNormalize.load(str(stats), env)
@@ -176,8 +189,13 @@ class Go2ExperimentManager(ExperimentManager):
             raise ValueError(f"the batched {self.env_name.gym_id} does not support {unsupported}")
         log_dir = None if eval_env or no_log else self.save_path
         # rl_zoo3 replaces env_kwargs with the YAML's but leaves eval_env_kwargs as it was: evaluate on the
-        # training env's settings unless --eval-env-kwargs was given.
-        env_kwargs = self.eval_env_kwargs if eval_env and self._eval_env_kwargs_args is not None else self.env_kwargs
+        # training env's settings, started on four legs as every evaluation is, unless --eval-env-kwargs was given.
+        if eval_env and self._eval_env_kwargs_args is not None:
+            env_kwargs = self.eval_env_kwargs
+        elif eval_env:
+            env_kwargs = {**self.env_kwargs, "upright_start_fraction": 0.0}
+        else:
+            env_kwargs = self.env_kwargs
         env = make_go2_vec_env(n_envs, seed=self.seed, **env_kwargs)
         env = VecMonitor(env, filename=os.path.join(log_dir, "0") if log_dir else None)
         if self.vec_env_wrapper is not None:
@@ -229,12 +247,11 @@ class TrainedPolicy:
         return self.model.predict(self.normalize(obs), deterministic=True)[0]
 
 
-def vecnormalize_path(zip_path: Path, env_id: str) -> Path:
-    """The VecNormalize statistics saved with a model zip: a checkpoint ``rl_model_<steps>_steps.zip`` has its
-    own ``rl_model_vecnormalize_<steps>_steps.pkl``; a final model has ``<env_id>/vecnormalize.pkl`` beside it.
-    """
-    checkpoint_stats = zip_path.with_name(zip_path.stem.replace("rl_model_", "rl_model_vecnormalize_", 1) + ".pkl")
-    return checkpoint_stats if checkpoint_stats.is_file() else zip_path.parent / env_id / "vecnormalize.pkl"
+def checkpoint_vecnormalize_path(zip_path: Path) -> Path | None:
+    """``rl_model_vecnormalize_<steps>_steps.pkl`` of a checkpoint ``rl_model_<steps>_steps.zip``, if saved."""
+    match = re.fullmatch(r"rl_model_(\d+)_steps", zip_path.stem)
+    stats = zip_path.with_name(f"rl_model_vecnormalize_{match.group(1)}_steps.pkl") if match else None
+    return stats if stats is not None and stats.is_file() else None
 
 
 def load_trained(path: str | Path, env_id: str = "Go2Biped-v0") -> TrainedPolicy:
@@ -257,7 +274,7 @@ def load_trained(path: str | Path, env_id: str = "Go2Biped-v0") -> TrainedPolicy
     if config_path.is_file():
         with open(config_path) as f:
             env_kwargs = dict(yaml.unsafe_load(f)).get("env_kwargs") or {}
-    stats = vecnormalize_path(zip_path, env_id)
+    stats = checkpoint_vecnormalize_path(zip_path) or run_dir / env_id / "vecnormalize.pkl"
     normalization = None
     if stats.is_file():
         with open(stats, "rb") as f:

@@ -41,6 +41,10 @@ def test_methods_share_every_hyperparameter_that_applies() -> None:
             assert config[key] == reference[key], f"{name}.{key} differs from dppo_adaptive"
         assert config["env_kwargs"]["privileged_obs"] is True
     assert {c["alpha"] for n, c in configs.items() if n != "ppo"} == {0.0, 0.2, -0.2}
+    curriculum = [c for c in reference["callback"] if isinstance(c, dict) and "go2_zoo.CommandCurriculum" in c]
+    for name, config in configs.items():  # every method trains under the same command curriculum
+        assert [c for c in config["callback"] if isinstance(c, dict) and "go2_zoo.CommandCurriculum" in c
+                ] == curriculum != [], name
     assert configs["dppo_adaptive_wo_support"]["env_kwargs"]["reward_scales"] == {"support_polygon": 0.0}
     assert configs["dppo_adaptive_wo_balance"]["env_kwargs"]["reward_scales"] == {"upright_balance": 0.0}
 
@@ -162,11 +166,23 @@ def test_record_video_writes_mp4(trained: Path, tmp_path: Path) -> None:
 
 
 def test_command_curriculum_ramps_from_start_scale_to_full(load_script) -> None:
-    curriculum = load_script("go2_zoo").CommandCurriculum(start_scale=0.25, ramp_fraction=0.5)
+    from stable_baselines3 import PPO
+
+    from go2_biped_env.vec_env import make_go2_vec_env
+
+    curriculum_cls = load_script("go2_zoo").CommandCurriculum
+    curriculum = curriculum_cls(start_scale=0.25, ramp_fraction=0.5)
     scales = [curriculum.scale(t, 1000) for t in (0, 250, 500, 900)]
     assert scales == pytest.approx([0.25, 0.625, 1.0, 1.0])
-    with pytest.raises(ValueError, match="ramp_fraction=0"):
-        load_script("go2_zoo").CommandCurriculum(ramp_fraction=0)
+    # in training, the envs get the scale of the last rollout start: t = 16 of 32 steps (2 envs x 8 per rollout)
+    for total, expected in ((None, 0.625), (64, 0.4375)):  # T: the run's, or a given one (a resumed run's)
+        env = make_go2_vec_env(2, seed=0)
+        model = PPO("MlpPolicy", env, n_steps=8, batch_size=16, n_epochs=1, policy_kwargs=dict(net_arch=[8]))
+        model.learn(32, callback=curriculum_cls(start_scale=0.25, ramp_fraction=1.0, total_timesteps=total))
+        assert env.task.command_velocity_scale == pytest.approx([expected] * 2)
+    for bad in (dict(ramp_fraction=0), dict(start_scale=1.5), dict(total_timesteps=0)):
+        with pytest.raises(ValueError, match=f"{next(iter(bad.values()))!r}"):
+            curriculum_cls(**bad)
 
 
 def test_zoo_registration_and_optuna_sampler(load_script) -> None:

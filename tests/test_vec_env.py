@@ -28,11 +28,18 @@ def test_batched_env_equals_independent_envs(privileged: bool) -> None:
     batched = make_go2_vec_env(n, seed=7, max_episode_steps=horizon, **kwargs)
     reference = DummyVecEnv([lambda: gym.make("Go2Biped-v0", max_episode_steps=horizon, **kwargs) for _ in range(n)])
     reference.seed(7)
+    for env in (batched, reference):  # a command curriculum on two of the envs
+        env.env_method("set_command_velocity_scale", 0.5, indices=[1, 3])
     obs_b, obs_r = batched.reset(), reference.reset()
     np.testing.assert_allclose(_flat(obs_b), _flat(obs_r), atol=1e-6)
     rng = np.random.default_rng(0)
     dones_seen = truncations_seen = pushes_seen = 0
-    for _ in range(steps):
+    for step in range(steps):
+        if step == steps // 2:  # seeding again mid-run draws the start kinds anew, in both alike
+            batched.seed(8)
+            reference.seed(8)
+            obs_b, obs_r = batched.reset(), reference.reset()
+            np.testing.assert_allclose(_flat(obs_b), _flat(obs_r), atol=1e-6)
         action = rng.uniform(-1, 1, size=(n, 12)).astype(np.float32)
         obs_b, rew_b, done_b, info_b = batched.step(action)
         obs_r, rew_r, done_r, info_r = reference.step(action)
@@ -131,6 +138,6 @@ def test_each_env_keeps_its_start_kind_across_crashes() -> None:
 
 def test_single_env_draws_its_start_kind_per_seeding() -> None:
     env = gym.make("Go2Biped-v0", upright_start_fraction=0.5)
-    seeded = [_starts_upright(env.reset(seed=seed)[0]) for seed in range(12)]
+    seeded = [bool(_starts_upright(env.reset(seed=seed)[0])) for seed in range(12)]
     assert 0 < sum(seeded) < 12
-    assert len({bool(_starts_upright(env.reset()[0])) for _ in range(6)}) == 1
+    assert {bool(_starts_upright(env.reset()[0])) for _ in range(6)} == {seeded[-1]}
