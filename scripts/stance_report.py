@@ -59,9 +59,12 @@ def main(argv: list[str] | None = None) -> None:
     env.close()
     live, upright, forearms, speed = live[settle:], upright[settle:], forearms[settle:], speed[settle:]
     print(f"survived {alive.mean():.2f} of {args.n_envs} episodes of {args.seconds:g} s at vx = {args.vx:g} m/s")
+    if not live.any():
+        print(f"every episode crashed within the first {SETTLE_S:g} s")
+        return
+    front_feet = f"{forearms[live & upright].mean():.2f}" if (live & upright).any() else "- (never upright)"
     print(f"after the first {SETTLE_S:g} s: upright in {upright[live].mean():.2f} of the live steps, "
-          f"front feet on the floor {forearms[live & upright].mean():.2f} per upright step, "
-          f"mean vx {speed[live].mean():.3f} m/s")
+          f"front feet on the floor {front_feet} per upright step, mean vx {speed[live].mean():.3f} m/s")
 
 
 if __name__ == "__main__":
