@@ -104,7 +104,7 @@ class Go2BipedEnv(gym.Env):
         self.task.command[0] = fixed_command(command)
 
     def set_command_velocity_scale(self, scale: float) -> None:
-        """A command curriculum's hook: later commands draw (vx, vy, wyaw) from their ranges times ``scale`` in [0, 1]."""
+        """A command curriculum's hook: later commands draw (vx, vy, wyaw) from their ranges times ``scale``."""
         self.task.set_command_velocity_scale(scale, 0)
 
     def build_scene(self, spec: mujoco.MjSpec) -> None:
