@@ -72,7 +72,9 @@ class RandomizationConfig:
 
     enabled: bool = True
     friction: Range = (0.1, 3.0)  # sliding friction of every geom
-    restitution: Range = (0.0, 0.4)  # mapped to the contact damping ratio, see randomization.py
+    # wtw draws restitution in [0, 0.4]; MuJoCo's soft contacts have no restitution, and mapped to a damping ratio
+    # below 1 it made still feet chatter (a foot off the floor in 22 % of the steps of a still stand). Off.
+    restitution: Range = (0.0, 0.0)
     added_base_mass: Range = (-1.0, 3.0)  # kg
     com_shift: Range = (0.0, 0.0)  # m, per axis of the base CoM
     motor_strength: Range = (0.9, 1.1)  # factor on the PD torque
@@ -139,9 +141,10 @@ class NoiseConfig:
     joint_pos: float = 0.01  # rad
     joint_vel: float = 1.5  # rad/s
     gravity: float = 0.05
+    ang_vel: float = 0.2  # rad/s, the IMU gyro (``imu_gyro``)
 
     def __post_init__(self) -> None:
-        if min(self.joint_pos, self.joint_vel, self.gravity) < 0:
+        if min(self.joint_pos, self.joint_vel, self.gravity, self.ang_vel) < 0:
             raise ValueError(f"NoiseConfig scales must be >= 0, got {self}")
 
 
@@ -159,6 +162,9 @@ class RewardConfig:
     scales: Mapping[str, float] = field(default_factory=lambda: dict(DEFAULT_REWARD_SCALES))
     tracking_sigma: float = 0.25  # sigma of Linear Tracking and Upright Balance (walk-these-ways)
     tracking_sigma_yaw: float = 0.25  # sigma_yaw of Angular Tracking and Upright Balance
+    # "divide": exp(-e^2 / sigma_yaw), walk-these-ways' kernel; "multiply": exp(-e^2 * sigma_yaw), Table I as printed,
+    # under which turning at 0.8 rad/s scored only 2 % more than standing still.
+    angular_tracking_kernel: str = "divide"
     negative_sigma: float = 0.02  # total = r+ * exp(r- / negative_sigma)
     scale_by_dt: bool = True  # walk-these-ways multiplies every weight by the control dt
     soft_joint_limit: float = 0.9  # fraction of the joint range past which joint_limits penalizes
@@ -171,6 +177,9 @@ class RewardConfig:
         for name in ("tracking_sigma", "tracking_sigma_yaw", "negative_sigma"):
             if getattr(self, name) <= 0:
                 raise ValueError(f"RewardConfig.{name}={getattr(self, name)!r} must be > 0")
+        if self.angular_tracking_kernel not in ("divide", "multiply"):
+            raise ValueError(f"RewardConfig.angular_tracking_kernel={self.angular_tracking_kernel!r} must be "
+                             "'divide' or 'multiply'")
         if not 0 < self.soft_joint_limit <= 1:
             raise ValueError(f"RewardConfig.soft_joint_limit={self.soft_joint_limit!r} must be in (0, 1]")
 
@@ -178,12 +187,14 @@ class RewardConfig:
 #: Default weights. Table I terms (paper); auxiliary terms adapted from walk-these-ways (wtw).
 DEFAULT_REWARD_SCALES: dict[str, float] = {
     # Table I
-    "base_height": 1.0,  # -(z - z^c)^2
+    # Table I's forms with weights that let each term be felt through exp(r- / 0.02): a 5 cm height error costs
+    # 9.5 % of the step reward (0.25 % at weight 1), a 10 degree support lag at 0.5 m/s 10 % (0.8 % at weight 1).
+    "base_height": 40.0,  # -(z - z^c)^2
     "base_pitch": -1.0,  # -cos(p^c - p), negative weight: see RewardConfig
     "upright_balance": 0.5,
     "linear_tracking": 3.0,  # 3x wtw's 1.0: our upright terms (pitch, balance) dilute r+, which in wtw is tracking only
     "angular_tracking": 1.0,  # 2x wtw's 0.5, same reason
-    "support_polygon": 1.0,
+    "support_polygon": 14.0,
     # auxiliary (wtw weights where wtw has the term)
     "front_feet_contact": -2.0,  # ours; -0.5 let a tripod (pitch 55 deg, one forearm down) beat standing
     "gait": 0.5,  # ours: rear feet follow the gait clock at f^c

@@ -24,37 +24,77 @@ from go2_biped_env import perturbations as pert
 from go2_biped_env import randomization as dr
 from go2_biped_env.config import (CommandConfig, NoiseConfig, PerturbationConfig, RandomizationConfig, RewardConfig,
                                   merge)
-from go2_biped_env.kinematics import RobotState, robot_state
+from go2_biped_env.kinematics import RobotState, nose_up_quat, robot_state
 from go2_biped_env.rewards import RewardInputs, compute_reward
-from go2_biped_env.robot import (JOINT_NAMES, NOMINAL_BASE_HEIGHT, NOMINAL_JOINT_POS, SceneBuilder, SensorLayout,
-                                 compile_go2)
+from go2_biped_env.robot import (JOINT_NAMES, NOMINAL_BASE_HEIGHT, NOMINAL_JOINT_POS, JointDynamics, SceneBuilder,
+                                 SensorLayout, compile_go2)
+from go2_biped_env.stance import UPRIGHT_FRONT_LEG, UPRIGHT_REAR_LEG, settled_four_legged_stand
 
 #: Actor observation scales (walk-these-ways): joint velocity 0.05, and per command component.
 JOINT_VEL_SCALE = 0.05
 COMMAND_SCALE = np.array([2.0, 2.0, 0.25, 2.0, 0.3])
 LIN_VEL_SCALE, ANG_VEL_SCALE, PUSH_FORCE_SCALE, FOREARM_FORCE_SCALE = 2.0, 0.25, 0.01, 0.1
-#: Hind-leg stance used for upright starts, per leg (hip, thigh, calf) [rad]: front legs folded, the whole-body
-#: CoM over the rear feet at a base height of about 0.51 m. Reaching it takes a rear-thigh offset of 1.45 rad.
-UPRIGHT_FRONT_LEG, UPRIGHT_REAR_LEG = (0.0, 0.3, -2.4), (0.0, 2.35, -1.6)
 TERMINATION_CAUSES = ("physics_diverged", "base_contact", "thigh_contact", "flipped", "low_base")
+#: When a thigh on the floor ends the episode: always (version 1), only when upright (sitting down from the hind-leg
+#: stance), or never (walk-these-ways: the collision penalty only).
+THIGH_CONTACT_RULES = ("always", "upright", "never")
 #: A state component past this magnitude (or not finite) counts as diverged physics.
 DIVERGENCE_LIMIT = 1e8
 PAPER_OBS_DIM = 44
 PRIVILEGED_OBS_DIM = 29
+
+#: The task's revision. When a default changes (rewards, action map, physics, observations), the revision goes up
+#: and :data:`TASK_REVISIONS` keeps the old defaults, so that a model trained before evaluates as it was trained:
+#: its run folder records ``task_version`` (zoo YAMLs set it), and a run folder without it is version 1.
+TASK_VERSION = 2
+TASK_REVISIONS: dict[int, dict[str, Any]] = {
+    # Sessions 1-3, the shipped models/dppo_adaptive: issue 20 changed all of these.
+    1: {
+        "rear_thigh_action_scale": 1.5,
+        "joint_damping": 2.0,
+        "joint_frictionloss": 0.2,
+        "imu_gyro": False,
+        "settled_start": False,
+        "thigh_contact_terminates": "always",
+        "reward": {"angular_tracking_kernel": "multiply", "scales": {"base_height": 1.0, "support_polygon": 1.0}},
+        "randomization": {"restitution": (0.0, 0.4)},
+    },
+    2: {},
+}
+_NESTED_SETTINGS = (("commands", CommandConfig), ("reward", RewardConfig), ("randomization", RandomizationConfig),
+                    ("perturbations", PerturbationConfig), ("noise", NoiseConfig))
+
+
+def _over(defaults: Mapping[str, Any], given: Any) -> Any:
+    """``given`` (an instance or a dict of overrides) over a revision's ``defaults`` for one nested config."""
+    if given is None:
+        return dict(defaults)
+    if not isinstance(given, Mapping):
+        return given  # a complete instance
+    merged = {**defaults, **given}
+    if "scales" in defaults and "scales" in given:
+        merged["scales"] = {**defaults["scales"], **given["scales"]}
+    return merged
 
 
 @dataclass(frozen=True)
 class TaskSettings:
     """Every setting of Go2Biped-v0 except rendering; the environment's kwargs, validated."""
 
+    task_version: int = TASK_VERSION
     robot_model: str | os.PathLike = "primitive"
     sim_dt: float = 0.005
     n_substeps: int = 4
     kp: float = 25.0
     kd: float = 0.6
+    joint_damping: float | None = 0.0
+    joint_armature: float | None = 0.01
+    joint_frictionloss: float | None = 0.0
     action_scale: float = 1.5
     hip_scale_reduction: float = 0.5
+    rear_thigh_action_scale: float = 2.2
     gait_clock: bool = True
+    imu_gyro: bool = False
     privileged_obs: bool = False
     command: tuple[float, ...] | None = None
     commands: CommandConfig = CommandConfig()
@@ -67,18 +107,28 @@ class TaskSettings:
     min_base_height: float = 0.12
     flip_threshold: float = -0.5
     upright_start_fraction: float = 0.0
+    settled_start: bool = True
+    thigh_contact_terminates: str = "upright"
     init_joint_noise: float = 0.1
 
     @classmethod
     def from_kwargs(cls, reward_scales: Mapping[str, float] | None = None, **kwargs: Any) -> "TaskSettings":
-        """Validated settings; dataclass fields accept dicts of overrides, ``reward_scales`` is a shortcut."""
+        """Validated settings; dataclass fields accept dicts of overrides, ``reward_scales`` is a shortcut.
+
+        Settings not given take the defaults of ``task_version`` (see :data:`TASK_REVISIONS`).
+        """
         known = set(cls.__dataclass_fields__)
         unknown = sorted(set(kwargs) - known)
         if unknown:
             raise TypeError(f"unknown Go2Biped setting(s) {unknown}; known: {sorted(known | {'reward_scales'})}")
-        for name, kind in (("commands", CommandConfig), ("reward", RewardConfig), ("randomization", RandomizationConfig),
-                           ("perturbations", PerturbationConfig), ("noise", NoiseConfig)):
-            kwargs[name] = merge(kind, kwargs.get(name))
+        version = kwargs.setdefault("task_version", TASK_VERSION)
+        if version not in TASK_REVISIONS:
+            raise ValueError(f"task_version={version!r} must be one of {sorted(TASK_REVISIONS)}")
+        revision = TASK_REVISIONS[version]
+        nested = {name for name, _ in _NESTED_SETTINGS}
+        kwargs = {**{k: v for k, v in revision.items() if k not in nested}, **kwargs}
+        for name, kind in _NESTED_SETTINGS:
+            kwargs[name] = merge(kind, _over(revision.get(name, {}), kwargs.get(name)))
         if reward_scales is not None:
             reward = kwargs["reward"]
             kwargs["reward"] = RewardConfig(**{**reward.__dict__, "scales": {**reward.scales, **reward_scales}})
@@ -87,14 +137,16 @@ class TaskSettings:
         return cls(**kwargs)
 
     def __post_init__(self) -> None:
-        positive = ("sim_dt", "kp", "action_scale")
+        positive = ("sim_dt", "kp", "action_scale", "rear_thigh_action_scale")
         for name in positive:
             if not getattr(self, name) > 0:
                 raise ValueError(f"{name}={getattr(self, name)!r} must be > 0")
         if not (isinstance(self.n_substeps, int) and self.n_substeps >= 1):
             raise ValueError(f"n_substeps={self.n_substeps!r} must be an integer >= 1")
-        if self.kd < 0:
-            raise ValueError(f"kd={self.kd!r} must be >= 0")
+        for name in ("kd", "joint_damping", "joint_armature", "joint_frictionloss"):
+            value = getattr(self, name)
+            if value is not None and not value >= 0:
+                raise ValueError(f"{name}={value!r} must be >= 0 (or None for the robot model's own)")
         for name in ("hip_scale_reduction", "upright_start_fraction"):
             if not 0 <= getattr(self, name) <= 1:
                 raise ValueError(f"{name}={getattr(self, name)!r} must be in [0, 1]")
@@ -102,6 +154,9 @@ class TaskSettings:
             raise ValueError(f"upright_threshold={self.upright_threshold!r} must be in (-1, 1)")
         if not -1 <= self.flip_threshold < 1:
             raise ValueError(f"flip_threshold={self.flip_threshold!r} must be in [-1, 1)")
+        if self.thigh_contact_terminates not in THIGH_CONTACT_RULES:
+            raise ValueError(f"thigh_contact_terminates={self.thigh_contact_terminates!r} must be one of "
+                             f"{THIGH_CONTACT_RULES}")
         if self.min_base_height < 0 or self.init_joint_noise < 0:
             raise ValueError(f"min_base_height={self.min_base_height!r} and init_joint_noise="
                              f"{self.init_joint_noise!r} must be >= 0")
@@ -112,7 +167,11 @@ class TaskSettings:
 
     @property
     def actor_obs_dim(self) -> int:
-        return PAPER_OBS_DIM + (2 if self.gait_clock else 0)
+        return PAPER_OBS_DIM + (2 if self.gait_clock else 0) + (3 if self.imu_gyro else 0)
+
+    @property
+    def joint_dynamics(self) -> JointDynamics:
+        return JointDynamics(self.joint_damping, self.joint_armature, self.joint_frictionloss)
 
     def observation_space(self) -> spaces.Box | spaces.Dict:
         """The actor Box, or with ``privileged_obs`` a Dict of ``"policy"`` and ``"critic"``."""
@@ -128,8 +187,15 @@ class TaskSettings:
 
 
 def action_scales(settings: TaskSettings) -> np.ndarray:
-    """(12,) factors from action to joint-target offset: ``action_scale`` x (``hip_scale_reduction``, 1, 1) per leg."""
-    return settings.action_scale * np.tile([settings.hip_scale_reduction, 1.0, 1.0], 4)
+    """(12,) factors from action to joint-target offset [rad].
+
+    ``action_scale`` x (``hip_scale_reduction``, 1, 1) per leg, except the rear thighs, which take
+    ``rear_thigh_action_scale``: a balanced vertical stance needs them 1.35-1.67 rad past the nominal
+    pose for z^c in [0.45, 0.55] (:mod:`go2_biped_env.stance`), out of reach of the other joints' 1.5.
+    """
+    scales = settings.action_scale * np.tile([settings.hip_scale_reduction, 1.0, 1.0], 4)
+    scales[[JOINT_NAMES.index("RL_thigh_joint"), JOINT_NAMES.index("RR_thigh_joint")]] = settings.rear_thigh_action_scale
+    return scales
 
 
 def joint_targets(action: np.ndarray, scales: np.ndarray) -> np.ndarray:
@@ -143,10 +209,11 @@ def advance_gait_phase(phase: np.ndarray, step_frequency: np.ndarray, control_dt
 
 
 def assemble_actor_observation(joint_pos: np.ndarray, joint_vel: np.ndarray, projected_gravity: np.ndarray,
-                               command: np.ndarray, last_action: np.ndarray, gait_phase: np.ndarray | None
-                               ) -> np.ndarray:
-    """Actor observations (N, 44 or 46) float32 from measured quantities of N envs, scaled as documented in
-    :class:`go2_biped_env.Go2BipedEnv`; ``gait_phase`` (N,) appends the gait clock, None leaves it out.
+                               command: np.ndarray, last_action: np.ndarray, gait_phase: np.ndarray | None,
+                               gyro: np.ndarray | None = None) -> np.ndarray:
+    """Actor observations (N, 44 to 49) float32 from measured quantities of N envs, scaled as documented in
+    :class:`go2_biped_env.Go2BipedEnv`; ``gait_phase`` (N,) appends the gait clock and ``gyro`` (N, 3), the
+    IMU's body-frame angular velocity [rad/s], appends that; None leaves each out.
 
     ``joint_pos`` (N, 12) are absolute joint angles, ``joint_vel`` (N, 12) in rad/s, ``command`` (N, 5).
     """
@@ -155,6 +222,8 @@ def assemble_actor_observation(joint_pos: np.ndarray, joint_vel: np.ndarray, pro
     if gait_phase is not None:
         angle = 2 * np.pi * gait_phase
         parts += [np.sin(angle)[:, None], np.cos(angle)[:, None]]
+    if gyro is not None:
+        parts.append(ANG_VEL_SCALE * gyro)
     return np.concatenate(parts, axis=1).astype(np.float32)
 
 
@@ -169,7 +238,7 @@ class Go2BipedTask:
             raise ValueError(f"n_envs={n_envs!r} must be >= 1")
         self.n_envs, self.settings = n_envs, settings
         template = compile_go2(settings.robot_model, kp=settings.kp, kd=settings.kd, sim_dt=settings.sim_dt,
-                               scene=scene)
+                               scene=scene, joint_dynamics=settings.joint_dynamics)
         self.models = [copy.copy(template) for _ in range(n_envs)] if n_envs > 1 else [template]
         self.datas = [mujoco.MjData(m) for m in self.models]
         self.layout = SensorLayout.from_model(template)
@@ -183,6 +252,9 @@ class Go2BipedTask:
         self.push_period, self.push_duration = pert.push_window(settings.perturbations, self.control_dt)
         self.forearm_force = np.asarray(settings.perturbations.forearm_force, dtype=np.float64)
         self.upright_height = self._upright_start_height(template)
+        self.four_legged_start = (settled_four_legged_stand(settings.robot_model, settings.kp, settings.kd,
+                                                            settings.sim_dt, settings.joint_dynamics)
+                                  if settings.settled_start else None)
         n = n_envs
         self.command = np.zeros((n, 5))
         #: Per env, the factor on the sampled velocity ranges (a command curriculum; 1 = the full ranges).
@@ -214,9 +286,7 @@ class Go2BipedTask:
         return 1.0 - rear_z + 0.022
 
     def _set_upright_pose(self, data: mujoco.MjData, height: float, yaw: float) -> None:
-        nose_up = np.array([math.cos(-math.pi / 4), 0.0, math.sin(-math.pi / 4), 0.0])
-        turn = np.array([math.cos(yaw / 2), 0.0, 0.0, math.sin(yaw / 2)])
-        mujoco.mju_mulQuat(data.qpos[3:7], turn, nose_up)
+        data.qpos[3:7] = nose_up_quat(yaw)
         data.qpos[2] = height
         data.qpos[self.layout.joint_qpos] = np.array(UPRIGHT_FRONT_LEG * 2 + UPRIGHT_REAR_LEG * 2)
 
@@ -253,11 +323,17 @@ class Go2BipedTask:
         if not self._start_drawn[index]:
             self.starts_upright[index] = rng.uniform() < s.upright_start_fraction
             self._start_drawn[index] = True
+        turn = np.array([math.cos(yaw / 2), 0.0, 0.0, math.sin(yaw / 2)])
         if self.starts_upright[index]:
             self._set_upright_pose(data, self.upright_height, yaw)
+        elif self.four_legged_start is not None:
+            height, pitch, joints = self.four_legged_start
+            data.qpos[2] = height
+            mujoco.mju_mulQuat(data.qpos[3:7], turn, pitch)
+            data.qpos[self.layout.joint_qpos] = joints
         else:
             data.qpos[2] = NOMINAL_BASE_HEIGHT
-            data.qpos[3:7] = [math.cos(yaw / 2), 0.0, 0.0, math.sin(yaw / 2)]
+            data.qpos[3:7] = turn
             data.qpos[self.layout.joint_qpos] = NOMINAL_JOINT_POS
         data.qpos[self.layout.joint_qpos] += rng.uniform(-s.init_joint_noise, s.init_joint_noise, size=12)
         data.ctrl[:] = data.qpos[self.layout.joint_qpos]
@@ -321,7 +397,7 @@ class Go2BipedTask:
         self.last_joint_vel = state.joint_vel
         causes = {
             "base_contact": state.base_contact,
-            "thigh_contact": state.thigh_contact.any(axis=1),
+            "thigh_contact": state.thigh_contact.any(axis=1) & self._thigh_contact_ends(state),
             "flipped": state.rotation[:, 2, 2] < s.flip_threshold,
             "low_base": state.base_height < s.min_base_height,
             "physics_diverged": diverged,
@@ -345,6 +421,10 @@ class Go2BipedTask:
         self._resample(terminated)
         return state, reward, terminated, infos
 
+    def _thigh_contact_ends(self, state: RobotState) -> np.ndarray | bool:
+        rule = self.settings.thigh_contact_terminates
+        return state.is_upright if rule == "upright" else rule == "always"
+
     def _resample(self, terminated: np.ndarray) -> None:
         """Command and gravity resampling on their intervals (live envs only)."""
         s = self.settings
@@ -364,21 +444,26 @@ class Go2BipedTask:
     # observations -------------------------------------------------------------------------------
 
     def actor_observation(self, state: RobotState, envs: np.ndarray | slice = slice(None)) -> np.ndarray:
-        """Actor observation (44 or 46 float32 per env) of the envs ``envs``, whose ``state`` is given.
+        """Actor observation (44 to 49 float32 per env) of the envs ``envs``, whose ``state`` is given.
 
         The layout is documented in :class:`go2_biped_env.Go2BipedEnv`.
         """
+        s = self.settings
         joint_pos, joint_vel = state.joint_pos, state.joint_vel
         gravity = state.projected_gravity
-        noise = self.settings.noise
+        gyro = state.ang_vel if s.imu_gyro else None
+        noise = s.noise
         if noise.enabled:
-            draws = np.stack([rng.uniform(-1.0, 1.0, size=27) for rng in np.asarray(self.rngs, dtype=object)[envs]])
+            size = 30 if s.imu_gyro else 27
+            draws = np.stack([rng.uniform(-1.0, 1.0, size=size) for rng in np.asarray(self.rngs, dtype=object)[envs]])
             joint_pos = joint_pos + noise.joint_pos * draws[:, :12]
             joint_vel = joint_vel + noise.joint_vel * draws[:, 12:24]
             gravity = gravity + noise.gravity * draws[:, 24:27]
-        gait_phase = self.gait_phase[envs] if self.settings.gait_clock else None
+            if gyro is not None:
+                gyro = gyro + noise.ang_vel * draws[:, 27:30]
+        gait_phase = self.gait_phase[envs] if s.gait_clock else None
         return assemble_actor_observation(joint_pos, joint_vel, gravity, self.command[envs], self.action[envs],
-                                          gait_phase)
+                                          gait_phase, gyro)
 
     def privileged_observation(self, state: RobotState, envs: np.ndarray | slice = slice(None)) -> np.ndarray:
         """Privileged observation (29 float32 per env) of the envs ``envs``: domain parameters (12), base velocity in the heading frame (3), base angular

@@ -20,11 +20,14 @@ class Go2BipedEnv(gym.Env):
     yaw; standing up is learned. The policy runs at 50 Hz (``sim_dt`` 0.005 s x ``n_substeps`` 4).
 
     **Action** (12,) in [-1, 1], order FL, FR, RL, RR x (hip, thigh, calf). Joint targets are
-    ``q* = q_nominal + action_scale * s * a`` with ``s = hip_scale_reduction`` (0.5) for the hips
-    and 1 otherwise, so thighs and calves reach +-1.5 rad about the nominal (0, 0.9, -1.8): a
-    statically balanced hind-leg stance needs the rear thighs at about 2.35 rad. A PD law
+    offsets about the four-legged pose (0, 0.9, -1.8), ``q* = q_nominal + s * a``, with per-joint
+    scales ``s``: hips ``action_scale * hip_scale_reduction`` (0.75 rad), front thighs and all calves
+    ``action_scale`` (1.5 rad), rear thighs ``rear_thigh_action_scale`` (2.2 rad). A statically balanced
+    vertical hind-leg stance needs rear-thigh targets 1.35-1.67 rad past the nominal for z^c in
+    [0.45, 0.55] (:func:`go2_biped_env.stance.balanced_stance`), i.e. |a| <= 0.76. A PD law
     ``tau = kp (q* - q) - kd qdot`` (25, 0.6), clipped to +-23.7 / 23.7 / 45.43 N m, runs in
-    MuJoCo's actuators at every physics step.
+    MuJoCo's actuators at every physics step. The joints carry no passive damping or friction loss
+    (as the paper's Isaac Gym assets), and the rotor inertia (armature 0.01 kg m^2) of the real Go2.
 
     **Actor observation** (paper section IV-A), float32:
 
@@ -37,10 +40,13 @@ class Go2BipedEnv(gym.Env):
     27-31  command vx, vy [m/s], wyaw [rad/s], z^c [m], f^c [Hz] 2, 2, 0.25, 2, 0.3
     32-43  last action                                           1
     44-45  gait clock sin, cos(2 pi phase) (``gait_clock=True``) 1
+    46-48  IMU gyro, base angular velocity, body frame [rad/s]   0.25
+           (``imu_gyro=True``; at 44-46 without the clock)
     ====== ===================================================== ===========
 
     ``gait_clock=False`` gives the paper's exact 44-d layout; the clock (phase advancing at f^c)
-    is what makes the stepping-frequency command something a policy can follow.
+    is what makes the stepping-frequency command something a policy can follow. ``imu_gyro``
+    adds what the real Go2's IMU measures and walk-these-ways' actor sees.
 
     **Privileged observation** (``privileged_obs=True``): the observation becomes a Dict with
     ``"policy"`` (the vector above) and ``"critic"`` (29,): friction, restitution, added base mass,
@@ -50,19 +56,28 @@ class Go2BipedEnv(gym.Env):
 
     **Rewards**: Table I and auxiliary terms, see :mod:`go2_biped_env.rewards`; every weighted term
     of the step is in ``info["reward_terms"]``. **Termination** (a crash): trunk or head on the
-    floor, a thigh on the floor, a flipped body (body z . world z < ``flip_threshold``), base lower
-    than ``min_base_height``, or diverged physics (``info["physics_diverged"]``).
+    floor, a flipped body (body z . world z < ``flip_threshold``), base lower than
+    ``min_base_height``, diverged physics (``info["physics_diverged"]``), or a thigh on the floor
+    while upright (sitting down from the hind-leg stance). On four legs a thigh or calf on the floor
+    only costs the collision penalty, as in walk-these-ways: at Kp 25 the robot at rest has its
+    thighs 1-2 cm above the floor (the official model's touch it), and when any thigh contact ended
+    the episode (version 1), exploration noise ended four-legged episodes within 0.7 s.
     ``info["termination"]`` names the cause; the 1000-step time limit is a truncation.
 
     Every keyword is a setting; dataclass settings take instances or dicts of overrides:
 
     Args:
+        task_version: the task's revision (2, the default); 1 gives the defaults that
+            models/dppo_adaptive trained under (see :data:`go2_biped_env.core.TASK_REVISIONS`).
         robot_model: ``"primitive"`` (our own model), ``"menagerie"`` (the official one, through the
             ``mujoco-menagerie`` package, offline), or a path to a Go2 MJCF with the same joint names.
         sim_dt, n_substeps: physics step [s] and physics steps per control step.
         kp, kd: PD gains [N m/rad, N m s/rad].
-        action_scale, hip_scale_reduction: see Action.
+        joint_damping, joint_armature, joint_frictionloss: passive joint dynamics (0, 0.01, 0); None
+            keeps the robot model's own.
+        action_scale, hip_scale_reduction, rear_thigh_action_scale: see Action.
         gait_clock: append the gait clock to the actor observation.
+        imu_gyro: append the base angular velocity to the actor observation.
         privileged_obs: Dict observation with the privileged ``"critic"`` entry.
         command: a fixed command (vx, vy, wyaw) or (vx, vy, wyaw, z^c, f^c), for evaluation.
         commands: :class:`~go2_biped_env.config.CommandConfig`, ranges and resampling interval.
@@ -75,6 +90,11 @@ class Go2BipedEnv(gym.Env):
         min_base_height, flip_threshold: termination thresholds (0.12 m, -0.5).
         upright_start_fraction: the chance that an env starts all its episodes upright (a curriculum; 0).
             It is drawn once per seeding, not per episode, so that crashing cannot re-roll the start.
+        settled_start: four-legged episodes start at rest, where the PD holds the nominal pose under
+            gravity (about 0.21 m), rather than at the menagerie's home height 0.27 m, which drops
+            and lands the rear thighs on the floor without passive damping.
+        thigh_contact_terminates: when a thigh on the floor ends the episode: ``"upright"`` (the
+            default), ``"always"`` (version 1) or ``"never"``.
         init_joint_noise: uniform joint-position noise at reset [rad].
         render_mode: ``"rgb_array"`` (offscreen, ``MUJOCO_GL=egl``) or ``"human"``.
         width, height: frame size of ``rgb_array``.

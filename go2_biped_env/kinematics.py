@@ -15,6 +15,7 @@ observation alike:
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 
 import numpy as np
@@ -30,6 +31,14 @@ def quat_to_mat(quat: np.ndarray) -> np.ndarray:
     matrix[..., 1, 0], matrix[..., 1, 1], matrix[..., 1, 2] = 2 * (x * y + w * z), 1 - 2 * (x * x + z * z), 2 * (y * z - w * x)
     matrix[..., 2, 0], matrix[..., 2, 1], matrix[..., 2, 2] = 2 * (x * z - w * y), 2 * (y * z + w * x), 1 - 2 * (x * x + y * y)
     return matrix
+
+
+def nose_up_quat(yaw: float = 0.0) -> np.ndarray:
+    """The base orientation (w, x, y, z) pitched 90 degrees nose-up, its chest (body -z) facing world ``yaw``."""
+    half_pitch, half_yaw = -math.pi / 4, yaw / 2
+    # turn about world z, times nose-up about body y: (cos y, 0, 0, sin y) * (cos p, 0, sin p, 0)
+    return np.array([math.cos(half_yaw) * math.cos(half_pitch), -math.sin(half_yaw) * math.sin(half_pitch),
+                     math.cos(half_yaw) * math.sin(half_pitch), math.sin(half_yaw) * math.cos(half_pitch)])
 
 
 @dataclass

@@ -68,12 +68,17 @@ def linear_tracking(x: RewardInputs) -> np.ndarray:
 
 
 def angular_tracking(x: RewardInputs) -> np.ndarray:
-    """Angular Tracking: ``exp(-|w_yaw - w^c_yaw|^2 * sigma_yaw)`` if upright, else 0.
+    """Angular Tracking: ``exp(-|w_yaw - w^c_yaw|^2 / sigma_yaw)`` if upright, else 0.
 
-    As written in Table I, sigma_yaw multiplies here, where the other terms divide.
+    Table I prints ``exp(-e^2 * sigma_yaw)``, where every other kernel divides; with sigma_yaw 0.25 that
+    kernel gives 0.85 at an error of 0.8 rad/s, so turning earns almost nothing over standing still. We
+    follow walk-these-ways (the paper's code base), which divides; ``angular_tracking_kernel="multiply"``
+    restores the printed form.
     """
     error = np.square(x.state.yaw_rate - x.command[:, 2])
-    return np.where(x.state.is_upright, np.exp(-error * x.config.tracking_sigma_yaw), 0.0)
+    sigma = x.config.tracking_sigma_yaw
+    exponent = error * sigma if x.config.angular_tracking_kernel == "multiply" else error / sigma
+    return np.where(x.state.is_upright, np.exp(-exponent), 0.0)
 
 
 def support_lead_angle(state: RobotState) -> np.ndarray:

@@ -66,7 +66,8 @@ _JOINT_RANGES = {
     "rear_thigh": (-0.5236, 4.5379),
     "calf": (-2.7227, -0.83776),
 }
-# Joint dynamics of the official model: damping [N m s/rad], armature [kg m^2], friction loss [N m].
+# Joint dynamics of the official model: damping [N m s/rad], armature [kg m^2], friction loss [N m]. Go2Biped-v0
+# replaces them with its own settings (see TaskSettings.joint_damping); they stay here so that the model matches.
 _JOINT_DAMPING, _JOINT_ARMATURE, _JOINT_FRICTIONLOSS = 2.0, 0.01, 0.2
 
 
@@ -180,18 +181,40 @@ def _contact_sensor(spec: mujoco.MjSpec, name: str, objtype: mujoco.mjtObj, objn
     sensor.intprm[2] = 1  # num = 1
 
 
-def instrument(spec: mujoco.MjSpec, kp: float, kd: float, sim_dt: float) -> mujoco.MjSpec:
+@dataclass(frozen=True)
+class JointDynamics:
+    """Passive joint dynamics written into every Go2 joint; a field left None keeps the model's own value."""
+
+    damping: float | None = None  # N m s / rad
+    armature: float | None = None  # kg m^2, the reflected rotor inertia
+    frictionloss: float | None = None  # N m, dry friction
+
+    def apply(self, spec: mujoco.MjSpec) -> None:
+        for name in JOINT_NAMES:
+            joint = spec.joint(name)
+            if self.damping is not None:
+                joint.damping = [self.damping, 0.0, 0.0]  # linear damping only
+            if self.armature is not None:
+                joint.armature = self.armature
+            if self.frictionloss is not None:
+                joint.frictionloss = self.frictionloss
+
+
+def instrument(spec: mujoco.MjSpec, kp: float, kd: float, sim_dt: float,
+               joint_dynamics: JointDynamics = JointDynamics()) -> mujoco.MjSpec:
     """Adds floor, light, PD actuators, foot sites, sensors and a tracking camera to a Go2 spec.
 
     The PD law ``tau = kp (q* - q) - kd qdot`` is a MuJoCo general actuator (gain ``kp``, bias
     ``-kp q - kd qdot``) with ``ctrl = q*``, clipped to the torque limits by ``forcerange``: exact,
     evaluated in C at every physics step. Existing actuators, keyframes and sensors are replaced so
-    that the actuator order is :data:`JOINT_NAMES` for every model.
+    that the actuator order is :data:`JOINT_NAMES` for every model. ``joint_dynamics`` replaces the
+    joints' passive damping, armature and friction loss.
     """
     joint_names = {j.name for j in spec.joints}
     missing = [name for name in JOINT_NAMES if name not in joint_names]
     if missing:
         raise ValueError(f"the robot model lacks the Go2 joints {missing}")
+    joint_dynamics.apply(spec)
     for element in list(spec.actuators) + list(spec.keys) + list(spec.sensors):
         spec.delete(element)
     spec.option.timestep = sim_dt
@@ -301,13 +324,14 @@ SceneBuilder = Callable[[mujoco.MjSpec], None]
 
 
 def compile_go2(robot_model: str | os.PathLike = "primitive", kp: float = 25.0, kd: float = 0.6,
-                sim_dt: float = 0.005, scene: SceneBuilder | None = None) -> mujoco.MjModel:
+                sim_dt: float = 0.005, scene: SceneBuilder | None = None,
+                joint_dynamics: JointDynamics = JointDynamics()) -> mujoco.MjModel:
     """Loads, instruments and compiles a Go2 model; ``scene`` adds its elements to the spec first.
 
     Scene bodies are added to the world body after the robot, so their joints come after the
     base's free joint in ``qpos`` and ``qvel``; scene sensors come after the robot's in ``sensordata``.
     """
-    spec = instrument(load_robot_spec(robot_model), kp=kp, kd=kd, sim_dt=sim_dt)
+    spec = instrument(load_robot_spec(robot_model), kp=kp, kd=kd, sim_dt=sim_dt, joint_dynamics=joint_dynamics)
     if scene is not None:
         scene(spec)
     return spec.compile()

@@ -7,7 +7,8 @@ Measures (env steps per second):
   (a) physics only: ``mj_step`` x n_substeps on one MjData, no Python env around it;
   (b) one Go2Biped-v0 env (``gymnasium.make``), zero actions;
   (c) SB3 DummyVecEnv of N Go2Biped-v0 envs;
-  (d) the batched Go2BipedVecEnv of N envs, and (d') the same without restitution randomization;
+  (d) the batched Go2BipedVecEnv of N envs, and (d') the same on task version 1 (restitution
+      randomized, joint damping and friction loss);
   (e) SB3 PPO ``learn()`` and (f) DPPO ``learn()`` end to end on (d), with equal settings
       (same nets, n_steps, batch size and epochs).
 Targets of the fast-rollouts issue: P1 (b) costs <= 1.25x (a) per step; P2 (d) >= 15k steps/s
@@ -111,7 +112,7 @@ def main() -> None:
     b = single_env(args.seconds)
     c = vec_env_rate(DummyVecEnv([lambda: gym.make("Go2Biped-v0") for _ in range(n)]), n, args.seconds)
     d = vec_env_rate(make_go2_vec_env(n), n, args.seconds)
-    d_fixed = vec_env_rate(make_go2_vec_env(n, randomization={"restitution": (0.0, 0.0)}), n, args.seconds)
+    d_v1 = vec_env_rate(make_go2_vec_env(n, task_version=1), n, args.seconds)
     e, e_wall = learn_rate(PPO, n, args.learn_steps)
     f, f_wall = learn_rate(DPPO, n, args.learn_steps)
     rows = [
@@ -119,8 +120,7 @@ def main() -> None:
         ("(b) one Go2Biped-v0 env", b, f"P1: (a)/(b) cost ratio {a / b:.2f} (target <= 1.25)"),
         (f"(c) DummyVecEnv, {n} envs", c, ""),
         (f"(d) Go2BipedVecEnv, {n} envs", d, f"P2: {d:.0f} steps/s (target >= 15000), (d)/(c) {d / c:.2f} (target >= 2)"),
-        ("(d') as (d), restitution not randomized", d_fixed,
-         "bouncy contacts (damping ratio < 1) cost the solver; see the note below"),
+        ("(d') as (d), task version 1", d_v1, f"(d)/(d') {d / d_v1:.2f}; see the note below"),
         ("(e) PPO learn()", e, ""),
         ("(f) DPPO learn()", f, f"P3: {f:.0f} steps/s (target >= 6000), (f)/(e) wall {f_wall / e_wall:.2f} (target <= 1.10)"),
     ]
@@ -135,9 +135,9 @@ def main() -> None:
         *table, "",
         "learn() settings for (e) and (f): MlpPolicy, nets [512, 256, 128] (ELU) for actor and critic, n_steps 24, "
         f"batch size {n * 24 // 4}, 5 epochs; DPPO with 64 quantiles.", "",
-        "Restitution randomization maps e in [0, 0.4] to a contact damping ratio below 1; the underdamped contacts "
-        "bounce and the constraint solver works harder, which is the gap between (d) and (d'). "
-        "`randomization={\"restitution\": (0, 0)}` trades that realism for speed.", "",
+        "Task version 1 randomized restitution, mapped to a contact damping ratio below 1: the underdamped contacts "
+        "bounce and the constraint solver works harder. Its joints also had friction loss, one more constraint row "
+        "each. Version 2 has neither, which is most of the gap between (d') and (d).", "",
     ])
     print(report)
     args.output.write_text(report)

@@ -3,17 +3,21 @@
 Usage::
 
     python scripts/deploy_sim.py exported/policy.onnx [--steps 500] [--command 0.3 0 0]
-                                 [--robot primitive|menagerie|PATH] [--realtime]
+                                 [--robot primitive|menagerie|PATH] [--task-version N] [--realtime]
 
 The loop is what runs on the robot, with MuJoCo in place of the hardware:
 
-1. read the sensors: joint encoders (``jointpos``/``jointvel`` sensors) and the IMU (a
-   ``framequat`` sensor on the ``imu`` site); projected gravity comes from the IMU quaternion;
-2. assemble the actor observation exactly as Go2Biped-v0 does (:mod:`go2_biped_env.core`), with
-   the gait clock when the policy takes 46 inputs (44: the paper's layout without it);
+1. read the sensors: joint encoders (``jointpos``/``jointvel`` sensors) and the IMU (``framequat``
+   and ``gyro`` sensors on the ``imu`` site); projected gravity comes from the IMU quaternion;
+2. assemble the actor observation exactly as Go2Biped-v0 does (:mod:`go2_biped_env.core`): the
+   policy's input size tells the layout, 44 (the paper's), 46 (with the gait clock), 47 (with the
+   gyro) or 49 (both);
 3. run the policy with onnxruntime (its latency is timed);
 4. joint targets ``q* = q_nominal + scale * a`` (the env's :func:`~go2_biped_env.core.joint_targets`),
    tracked by the model's PD actuators (Kp 25, Kd 0.6, torque limits), for 4 physics steps of 5 ms.
+
+The action scales and joint dynamics are those of the task version the policy was trained on
+(``--task-version``, the latest by default; models/dppo_adaptive is version 1).
 
 The robot starts from the nominal four-legged stand. The report gives the policy latency (median,
 p99), the velocity tracking RMSE in the heading frame (from the simulator's ground truth, which
@@ -33,17 +37,20 @@ import mujoco
 import numpy as np
 
 from go2_biped_env.commands import fixed_command
-from go2_biped_env.core import (PAPER_OBS_DIM, TaskSettings, action_scales, advance_gait_phase,
-                                assemble_actor_observation, joint_targets)
+from go2_biped_env.core import (PAPER_OBS_DIM, TASK_REVISIONS, TASK_VERSION, TaskSettings, action_scales,
+                                advance_gait_phase, assemble_actor_observation, joint_targets)
 from go2_biped_env.kinematics import quat_to_mat, robot_state
 from go2_biped_env.robot import (JOINT_NAMES, NOMINAL_BASE_HEIGHT, NOMINAL_JOINT_POS, SensorLayout,
                                  compile_go2)
 
-_ENCODER_POS, _ENCODER_VEL, _IMU_QUAT = "{joint}_encoder_pos", "{joint}_encoder_vel", "imu_quat"
+_ENCODER_POS, _ENCODER_VEL, _IMU_QUAT, _IMU_GYRO = "{joint}_encoder_pos", "{joint}_encoder_vel", "imu_quat", "imu_gyro"
+#: Actor input sizes: (gait clock, gyro) of each.
+OBS_LAYOUTS = {PAPER_OBS_DIM: (False, False), PAPER_OBS_DIM + 2: (True, False), PAPER_OBS_DIM + 3: (False, True),
+               PAPER_OBS_DIM + 5: (True, True)}
 
 
 def add_hardware_sensors(spec: mujoco.MjSpec) -> None:
-    """Adds the robot's own sensors: an encoder (position, velocity) per joint and the IMU orientation."""
+    """Adds the robot's own sensors: an encoder (position, velocity) per joint, the IMU orientation and gyro."""
     joint, site = mujoco.mjtObj.mjOBJ_JOINT, mujoco.mjtObj.mjOBJ_SITE
     for name in JOINT_NAMES:
         spec.add_sensor(name=_ENCODER_POS.format(joint=name), type=mujoco.mjtSensor.mjSENS_JOINTPOS, objtype=joint,
@@ -51,6 +58,7 @@ def add_hardware_sensors(spec: mujoco.MjSpec) -> None:
         spec.add_sensor(name=_ENCODER_VEL.format(joint=name), type=mujoco.mjtSensor.mjSENS_JOINTVEL, objtype=joint,
                         objname=name)
     spec.add_sensor(name=_IMU_QUAT, type=mujoco.mjtSensor.mjSENS_FRAMEQUAT, objtype=site, objname="imu")
+    spec.add_sensor(name=_IMU_GYRO, type=mujoco.mjtSensor.mjSENS_GYRO, objtype=site, objname="imu")
 
 
 class HardwareSensors:
@@ -63,9 +71,11 @@ class HardwareSensors:
         self.joint_pos = np.array([adr(_ENCODER_POS.format(joint=name)) for name in JOINT_NAMES])
         self.joint_vel = np.array([adr(_ENCODER_VEL.format(joint=name)) for name in JOINT_NAMES])
         self.imu_quat = slice(adr(_IMU_QUAT), adr(_IMU_QUAT) + 4)
+        self.imu_gyro = slice(adr(_IMU_GYRO), adr(_IMU_GYRO) + 3)
         # The IMU's mounting rotation in the base, to recover the base orientation from the IMU's.
+        self._imu_in_base = model.site_quat[model.site("imu").id].copy()
         self._imu_to_base = np.zeros(4)
-        mujoco.mju_negQuat(self._imu_to_base, model.site_quat[model.site("imu").id])
+        mujoco.mju_negQuat(self._imu_to_base, self._imu_in_base)
 
     def projected_gravity(self, data: mujoco.MjData) -> np.ndarray:
         """Unit gravity direction in the base frame, from the IMU quaternion."""
@@ -73,13 +83,20 @@ class HardwareSensors:
         mujoco.mju_mulQuat(base_quat, data.sensordata[self.imu_quat], self._imu_to_base)
         return -quat_to_mat(base_quat)[2, :]
 
+    def base_angular_velocity(self, data: mujoco.MjData) -> np.ndarray:
+        """Angular velocity of the base in its own frame [rad/s], from the IMU gyro."""
+        rate = np.zeros(3)
+        mujoco.mju_rotVecQuat(rate, data.sensordata[self.imu_gyro], self._imu_in_base)
+        return rate
+
     def observation(self, data: mujoco.MjData, command: np.ndarray, last_action: np.ndarray,
-                    gait_phase: float | None) -> np.ndarray:
-        """The actor observation (44 or 46,) of Go2Biped-v0 from the current sensor readings."""
+                    gait_phase: float | None, gyro: bool = False) -> np.ndarray:
+        """The actor observation (44 to 49,) of Go2Biped-v0 from the current sensor readings."""
         phase = None if gait_phase is None else np.array([gait_phase])
+        rate = self.base_angular_velocity(data)[None] if gyro else None
         return assemble_actor_observation(data.sensordata[self.joint_pos][None], data.sensordata[self.joint_vel][None],
                                           self.projected_gravity(data)[None], command[None], last_action[None],
-                                          phase)[0]
+                                          phase, rate)[0]
 
 
 class OnnxPolicy:
@@ -93,9 +110,9 @@ class OnnxPolicy:
         self.session = onnxruntime.InferenceSession(path, providers=["CPUExecutionProvider"])
         self.input_name = self.session.get_inputs()[0].name
         self.obs_dim = self.session.get_inputs()[0].shape[-1]
-        if self.obs_dim not in (PAPER_OBS_DIM, PAPER_OBS_DIM + 2):
-            raise ValueError(f"{path!r} takes {self.obs_dim} inputs; a Go2Biped actor takes {PAPER_OBS_DIM} "
-                             f"or {PAPER_OBS_DIM + 2} (with the gait clock)")
+        if self.obs_dim not in OBS_LAYOUTS:
+            raise ValueError(f"{path!r} takes {self.obs_dim} inputs; a Go2Biped actor takes one of "
+                             f"{sorted(OBS_LAYOUTS)} (the paper's layout, with the gait clock, the gyro, or both)")
 
     def __call__(self, obs: np.ndarray) -> np.ndarray:
         return self.session.run(None, {self.input_name: obs[None].astype(np.float32)})[0][0]
@@ -124,18 +141,20 @@ class Deployment:
         policy_path: ONNX file from ``scripts/export_policy.py``.
         robot_model: ``"primitive"``, ``"menagerie"`` or an MJCF path, as Go2Biped-v0's ``robot_model``.
         command: (vx, vy, wyaw) or (vx, vy, wyaw, z^c, f^c); :attr:`command` can change between steps.
+        task_version: the Go2Biped-v0 version the policy trained on (action scales, joint dynamics).
     """
 
     def __init__(self, policy_path: str, robot_model: str = "primitive",
-                 command: Sequence[float] = (0.0, 0.0, 0.0)) -> None:
-        self.settings = TaskSettings(robot_model=robot_model)  # Kp 25, Kd 0.6, 5 ms x 4, action scales
+                 command: Sequence[float] = (0.0, 0.0, 0.0), task_version: int = TASK_VERSION) -> None:
+        # Kp 25, Kd 0.6, 5 ms x 4, action scales and joint dynamics of that version
+        self.settings = TaskSettings.from_kwargs(robot_model=robot_model, task_version=task_version)
         self.model = compile_go2(robot_model, kp=self.settings.kp, kd=self.settings.kd, sim_dt=self.settings.sim_dt,
-                                 scene=add_hardware_sensors)
+                                 scene=add_hardware_sensors, joint_dynamics=self.settings.joint_dynamics)
         self.data = mujoco.MjData(self.model)
         self.sensors = HardwareSensors(self.model)
         self.layout = SensorLayout.from_model(self.model)  # ground truth, for the report only
         self.policy = OnnxPolicy(policy_path)
-        self.gait_clock = self.policy.obs_dim == PAPER_OBS_DIM + 2
+        self.gait_clock, self.gyro = OBS_LAYOUTS[self.policy.obs_dim]
         self.scales = action_scales(self.settings)
         self.command = fixed_command(command)
         self.reset()
@@ -154,7 +173,8 @@ class Deployment:
         """One control step: sense, infer, actuate, 4 physics steps. Returns the policy's latency [s]."""
         m, d = self.model, self.data
         mujoco.mj_step1(m, d)  # positions and velocities, and the sensors that read them, at the current state
-        obs = self.sensors.observation(d, self.command, self.last_action, self.gait_phase if self.gait_clock else None)
+        obs = self.sensors.observation(d, self.command, self.last_action, self.gait_phase if self.gait_clock else None,
+                                       self.gyro)
         start = time.perf_counter()
         action = self.policy(obs)
         latency = time.perf_counter() - start
@@ -206,6 +226,8 @@ def main(argv: list[str] | None = None) -> DeployReport:
                         help="vx [m/s] vy [m/s] wyaw [rad/s] (+ z^c [m] f^c [Hz]); default: 0.3 0 0")
     parser.add_argument("--robot", default="primitive",
                         help="'primitive' (ours), 'menagerie' (official; set MENAGERIE_ROOT) or an MJCF path")
+    parser.add_argument("--task-version", type=int, default=TASK_VERSION, choices=sorted(TASK_REVISIONS),
+                        help=f"the Go2Biped-v0 version the policy trained on (default: {TASK_VERSION})")
     parser.add_argument("--realtime", action="store_true", help="pace the loop at 50 Hz wall-clock")
     args = parser.parse_args(argv)
     if args.steps < 1:
@@ -214,7 +236,7 @@ def main(argv: list[str] | None = None) -> DeployReport:
         command = fixed_command(args.command)
     except ValueError as err:
         parser.error(str(err))
-    report = Deployment(args.policy, args.robot, command).run(args.steps, realtime=args.realtime)
+    report = Deployment(args.policy, args.robot, command, args.task_version).run(args.steps, realtime=args.realtime)
     print(report.summary())
     return report
 

@@ -11,6 +11,7 @@ from __future__ import annotations
 import os
 import pickle
 import re
+import sys
 from collections import defaultdict
 from dataclasses import dataclass
 from pathlib import Path
@@ -28,6 +29,9 @@ from stable_baselines3.common.base_class import BaseAlgorithm
 from stable_baselines3.common.callbacks import BaseCallback, CheckpointCallback
 from stable_baselines3.common.save_util import load_from_zip_file
 from stable_baselines3.common.vec_env import VecEnv, VecMonitor, VecNormalize
+
+from sb3_dppo.common.checkpoints import (AtomicCheckpointCallback, Checkpoint, atomic_write, is_complete,
+                                         newest_complete_checkpoint, saved_timesteps)
 
 from go2_biped_env.commands import check_velocity_scale
 from go2_biped_env.core import TERMINATION_CAUSES
@@ -149,7 +153,39 @@ class Go2ExperimentManager(ExperimentManager):
     Continuing a run (``-i model.zip``) resumes it: ``learn(reset_num_timesteps=False)``, so the step
     count, the alpha schedule (T grows by ``-n``) and the TensorBoard steps go on from the checkpoint,
     and the model keeps its saved ``alpha`` rather than the YAML's.
+
+    Checkpoints (``--save-freq``) and the final save are atomic, and only the newest ``keep_checkpoints``
+    checkpoints stay on disk (the EvalCallback's ``best_model.zip`` is separate). With ``resume_dir`` set
+    (``scripts/train.py --resume``), the run writes into that folder instead of a new one: its checkpoints,
+    a new monitor file, and the same TensorBoard run; its ``config.yml`` and ``args.yml`` stay the first
+    run's, and ``command.txt`` gets the resuming command appended.
     """
+
+    #: Checkpoints kept on disk (None: all); set by :func:`install`.
+    keep_checkpoints: int | None = None
+    #: The run folder that this run continues in place; set by :func:`install`.
+    resume_dir: Path | None = None
+
+    def __init__(self, *args: Any, **kwargs: Any) -> None:
+        super().__init__(*args, **kwargs)
+        if self.resume_dir is not None:
+            self.save_path = str(self.resume_dir)
+            self.params_path = f"{self.save_path}/{self.env_name}"
+
+    def _save_config(self, saved_hyperparams: dict[str, Any]) -> None:
+        if self.resume_dir is None:
+            return super()._save_config(saved_hyperparams)
+        with open(Path(self.params_path) / "command.txt", "a") as f:  # the command, and the zoo arguments it gave
+            f.write(f"\n{' '.join(getattr(sys, 'orig_argv', sys.argv))}\n# rl_zoo3 train {' '.join(sys.argv[1:])}")
+
+    def save_trained_model(self, model: BaseAlgorithm) -> None:
+        """rl_zoo3's final save, each file written atomically."""
+        print(f"Saving to {self.save_path}")
+        atomic_write(model.save, f"{self.save_path}/{self.env_name}.zip")
+        if self.normalize:
+            vec_normalize = model.get_vec_normalize_env()
+            assert vec_normalize is not None
+            atomic_write(vec_normalize.save, os.path.join(self.params_path, "vecnormalize.pkl"))
 
     def _load_pretrained_agent(self, hyperparams: dict[str, Any], env: VecEnv) -> BaseAlgorithm:
         return super()._load_pretrained_agent({k: v for k, v in hyperparams.items() if k != "alpha"}, env)
@@ -158,11 +194,14 @@ class Go2ExperimentManager(ExperimentManager):
         super().learn(_Resuming(model) if self.continue_training else model)  # type: ignore[arg-type]
 
     def create_callbacks(self) -> None:
-        """rl_zoo3's callbacks; ``--save-freq`` checkpoints also save the VecNormalize statistics."""
+        """rl_zoo3's callbacks; ``--save-freq`` checkpoints are atomic and save the VecNormalize statistics too."""
         super().create_callbacks()
-        for callback in self.callbacks:
-            if isinstance(callback, CheckpointCallback):
-                callback.save_vecnormalize = True  # rl_model_vecnormalize_<steps>_steps.pkl beside the zip
+        self.callbacks = [
+            AtomicCheckpointCallback(callback.save_freq, callback.save_path, save_vecnormalize=True,
+                                     keep_last=self.keep_checkpoints, verbose=callback.verbose)
+            if isinstance(callback, CheckpointCallback) else callback
+            for callback in self.callbacks
+        ]
 
     def _maybe_normalize(self, env: VecEnv, eval_env: bool) -> VecEnv:
         """rl_zoo3's, except that continuing from a checkpoint loads that checkpoint's statistics.
@@ -188,6 +227,9 @@ class Go2ExperimentManager(ExperimentManager):
         if unsupported:
             raise ValueError(f"the batched {self.env_name.gym_id} does not support {unsupported}")
         log_dir = None if eval_env or no_log else self.save_path
+        monitor = "0"
+        if log_dir is not None and self.resume_dir is not None:  # one monitor file per (re)start; none overwritten
+            monitor = str(len(list(Path(log_dir).glob("*.monitor.csv"))))
         # rl_zoo3 replaces env_kwargs with the YAML's but leaves eval_env_kwargs as it was: evaluate on the
         # training env's settings, started on four legs as every evaluation is, unless --eval-env-kwargs was given.
         if eval_env and self._eval_env_kwargs_args is not None:
@@ -197,7 +239,7 @@ class Go2ExperimentManager(ExperimentManager):
         else:
             env_kwargs = self.env_kwargs
         env = make_go2_vec_env(n_envs, seed=self.seed, **env_kwargs)
-        env = VecMonitor(env, filename=os.path.join(log_dir, "0") if log_dir else None)
+        env = VecMonitor(env, filename=os.path.join(log_dir, monitor) if log_dir else None)
         if self.vec_env_wrapper is not None:
             env = self.vec_env_wrapper(env)
         return self._maybe_normalize(env, eval_env)
@@ -223,11 +265,59 @@ def sample_dppo_params(trial: optuna.Trial, n_actions: int, n_envs: int, additio
     }
 
 
-def install() -> None:
-    """Registers DPPO and the Go2 experiment manager into rl_zoo3 (idempotent)."""
+def install(keep_checkpoints: int | None = None, resume_dir: Path | None = None) -> None:
+    """Registers DPPO and the Go2 experiment manager into rl_zoo3 (idempotent); see :class:`Go2ExperimentManager`
+    for ``keep_checkpoints`` and ``resume_dir``."""
     rl_zoo3.utils.ALGOS["dppo"] = DPPO
     rl_zoo3.hyperparams_opt.HYPERPARAMS_SAMPLER["dppo"] = sample_dppo_params
+    Go2ExperimentManager.keep_checkpoints = keep_checkpoints
+    Go2ExperimentManager.resume_dir = resume_dir
     rl_zoo3.train.ExperimentManager = Go2ExperimentManager
+
+
+def newest_saved_model(run_dir: Path, env_id: str, with_vecnormalize: bool) -> Checkpoint | None:
+    """The complete save with the most steps in a zoo run folder: a checkpoint, or the final model (Ctrl-C, SIGTERM)."""
+    newest = newest_complete_checkpoint(run_dir, with_vecnormalize)
+    final = Checkpoint(saved_timesteps(run_dir / f"{env_id}.zip") or -1, run_dir / f"{env_id}.zip",
+                       run_dir / env_id / "vecnormalize.pkl")
+    if final.steps >= 0 and is_complete(final, with_vecnormalize) and (newest is None or final.steps >= newest.steps):
+        return final
+    return newest
+
+
+#: The rl_zoo3 arguments that ``--resume`` carries over from the run's args.yml, as (flag, key).
+_RESUMED_ARGS = (("--algo", "algo"), ("--env", "env"), ("--conf-file", "conf_file"), ("-f", "log_folder"),
+                 ("--seed", "seed"), ("--tensorboard-log", "tensorboard_log"), ("--save-freq", "save_freq"),
+                 ("--eval-freq", "eval_freq"), ("--eval-episodes", "eval_episodes"), ("--n-eval-envs", "n_eval_envs"),
+                 ("--verbose", "verbose"), ("--log-interval", "log_interval"), ("--device", "device"))
+
+
+def resume_arguments(run_dir: Path, env_id: str = "Go2Biped-v0") -> list[str] | None:
+    """rl_zoo3 train arguments that continue the run in ``run_dir`` from its newest complete save to its total steps.
+
+    The total is the first run's ``-n`` (its ``args.yml``, which resumes leave as it was), so the alpha schedule and
+    the command curriculum keep their T. Returns None when the run has already reached it; raises
+    ``FileNotFoundError`` when the folder is not a zoo run or holds no complete save.
+    """
+    args_path = run_dir / env_id / "args.yml"
+    if not args_path.is_file():
+        raise FileNotFoundError(f"--resume {run_dir}: no {env_id}/args.yml, not a zoo run folder of {env_id}")
+    with open(args_path) as f:
+        args = dict(yaml.unsafe_load(f))
+    with open(run_dir / env_id / "config.yml") as f:
+        normalized = bool(dict(yaml.unsafe_load(f)).get("normalize"))
+    saved = newest_saved_model(run_dir, env_id, with_vecnormalize=normalized)
+    if saved is None:
+        raise FileNotFoundError(f"--resume {run_dir}: no complete checkpoint (model zip and its statistics)")
+    total = int(args["n_timesteps"])
+    if saved.steps >= total:
+        return None
+    argv = [str(item) for flag, key in _RESUMED_ARGS if args.get(key) not in (None, "")
+            for item in (flag, args[key])]
+    for flag, key in (("--env-kwargs", "env_kwargs"), ("-params", "hyperparams")):
+        if args.get(key):
+            argv += [flag, *(f"{name}:{value!r}" for name, value in args[key].items())]
+    return argv + ["-n", str(total - saved.steps), "-i", str(saved.model)]
 
 
 @dataclass
@@ -258,7 +348,9 @@ def load_trained(path: str | Path, env_id: str = "Go2Biped-v0") -> TrainedPolicy
     """A model from a zoo run folder (``logs/dppo/Go2Biped-v0_1``) or a model ``.zip`` inside one.
 
     The algorithm (DPPO or PPO) is read from the file; env settings and VecNormalize statistics come
-    from the run's ``<env_id>/config.yml`` and ``<env_id>/vecnormalize.pkl`` when present. A
+    from the run's ``<env_id>/config.yml`` and ``<env_id>/vecnormalize.pkl`` when present. Settings
+    without a ``task_version`` (runs from before it existed, or a bare zip) get version 1, the task they
+    trained on (see :data:`go2_biped_env.core.TASK_REVISIONS`). A
     checkpoint ``rl_model_<steps>_steps.zip`` uses its own ``rl_model_vecnormalize_<steps>_steps.pkl``.
     """
     path = Path(path)
@@ -273,7 +365,9 @@ def load_trained(path: str | Path, env_id: str = "Go2Biped-v0") -> TrainedPolicy
     env_kwargs: dict[str, Any] = {}
     if config_path.is_file():
         with open(config_path) as f:
-            env_kwargs = dict(yaml.unsafe_load(f)).get("env_kwargs") or {}
+            env_kwargs = dict(dict(yaml.unsafe_load(f)).get("env_kwargs") or {})
+    # A run recorded before task versions existed trained under version 1's defaults.
+    env_kwargs.setdefault("task_version", 1)
     stats = checkpoint_vecnormalize_path(zip_path) or run_dir / env_id / "vecnormalize.pkl"
     normalization = None
     if stats.is_file():

@@ -4,13 +4,23 @@
     python scripts/train.py enjoy --algo dppo --env Go2Biped-v0 -f logs --exp-id 1
     python scripts/train.py record_video --algo dppo --env Go2Biped-v0 -f logs -n 500
 
+    python scripts/train.py --resume logs/dppo/Go2Biped-v0_1
+
 The first word picks rl_zoo3's entry point (``train`` by default, ``enjoy`` or ``record_video``);
-every other argument is rl_zoo3's own (``--help`` lists them). Go2Biped-v0 trains on the batched
-VecEnv, ``--progress`` shows SB3's progress bar, and Ctrl-C saves the model as the zoo does.
+every other argument is rl_zoo3's own (``--help`` lists them), except two of ours for training:
+
+- ``--resume RUN_FOLDER`` continues a zoo run in its own folder from its newest complete checkpoint
+  (or final save), to the total steps it was started with: the step count, alpha, the curriculum
+  and the TensorBoard run go on. Every other argument comes from the run's ``args.yml``.
+- ``--keep-checkpoints K`` keeps only the newest K ``--save-freq`` checkpoints (default 5; 0 keeps all).
+
+Go2Biped-v0 trains on the batched VecEnv, ``--progress`` shows SB3's progress bar, and Ctrl-C or
+SIGTERM saves the model and exits 0. Checkpoints and the final save are written atomically.
 """
 
 from __future__ import annotations
 
+import argparse
 import runpy
 import sys
 from pathlib import Path
@@ -19,6 +29,8 @@ sys.path.insert(0, str(Path(__file__).resolve().parent))  # go2_zoo, for the YAM
 
 import go2_zoo  # noqa: E402  (importing it registers the Go2Biped envs too)
 
+from sb3_dppo.common.checkpoints import interrupt_on_sigterm  # noqa: E402
+
 ENTRY_POINTS = {"train": "rl_zoo3.train", "enjoy": "rl_zoo3.enjoy", "record_video": "rl_zoo3.record_video"}
 
 
@@ -26,14 +38,31 @@ def main(argv: list[str]) -> None:
     entry = "train"
     if argv and argv[0] in ENTRY_POINTS:
         entry, argv = argv[0], argv[1:]
-    go2_zoo.install()
-    sys.argv = [f"rl_zoo3 {entry}", *argv]
-    if entry == "train":
-        import rl_zoo3.train
-
-        rl_zoo3.train.train()
-    else:
+    if entry != "train":
+        go2_zoo.install()
+        sys.argv = [f"rl_zoo3 {entry}", *argv]
         runpy.run_module(ENTRY_POINTS[entry], run_name="__main__")
+        return
+    ours = argparse.ArgumentParser(add_help=False)
+    ours.add_argument("--resume", type=Path, default=None)
+    ours.add_argument("--keep-checkpoints", type=int, default=5)
+    options, argv = ours.parse_known_args(argv)
+    if options.keep_checkpoints < 0:
+        raise SystemExit(f"--keep-checkpoints {options.keep_checkpoints} must be >= 0 (0 keeps all)")
+    if options.resume is not None:
+        if argv:
+            raise SystemExit(f"--resume takes every argument from the run's args.yml; got also {argv}")
+        argv = go2_zoo.resume_arguments(options.resume)
+        if argv is None:
+            print(f"{options.resume} has already reached its total steps; nothing to resume")
+            return
+        print(f"Resuming {options.resume}: rl_zoo3 train {' '.join(argv)}")
+    go2_zoo.install(keep_checkpoints=options.keep_checkpoints or None, resume_dir=options.resume)
+    interrupt_on_sigterm()
+    sys.argv = [f"rl_zoo3 {entry}", *argv]
+    import rl_zoo3.train
+
+    rl_zoo3.train.train()
 
 
 if __name__ == "__main__":

@@ -49,11 +49,17 @@ def test_deploy_loop_runs_headless_and_reports(deploy_sim: ModuleType, tiny_poli
     assert "policy latency median" in capsys.readouterr().out
 
 
-def test_deploy_loop_reproduces_the_env_step_for_step(deploy_sim: ModuleType, tiny_policy: str) -> None:
+@pytest.mark.parametrize("settings", [{}, {"imu_gyro": True}, {"task_version": 1}])
+def test_deploy_loop_reproduces_the_env_step_for_step(deploy_sim: ModuleType, load_script: Callable[[str], ModuleType],
+                                                      tmp_path: Path, settings: dict) -> None:
     command = (0.3, 0.1, 0.2, 0.5, 2.5)
-    env = Go2BipedEnv(randomization={"enabled": False}, perturbations={"push_force_max": 0.0}, command=command)
+    env = Go2BipedEnv(randomization={"enabled": False}, perturbations={"push_force_max": 0.0}, command=command,
+                      **settings)
     obs, _ = env.reset(seed=3)
-    deployment = deploy_sim.Deployment(tiny_policy, command=command)
+    export_policy = load_script("export_policy")
+    model = PPO("MlpPolicy", env, n_steps=16, batch_size=16, policy_kwargs=dict(net_arch=[4]), device="cpu")
+    onnx_path, _ = export_policy.export(export_policy.DeterministicActor(model.policy), tmp_path)
+    deployment = deploy_sim.Deployment(str(onnx_path), command=command, task_version=env.settings.task_version)
     deployment.data.qpos[:], deployment.data.ctrl[:] = env.data.qpos, env.data.ctrl  # the env's random start
     actions = np.random.default_rng(0).uniform(-1.5, 1.5, size=(30, 12))  # clipping included
     seen: list[np.ndarray] = []
@@ -70,7 +76,7 @@ def test_deploy_loop_reproduces_the_env_step_for_step(deploy_sim: ModuleType, ti
     np.testing.assert_allclose(deployment.data.qpos[:19], env.data.qpos, atol=1e-5)
 
 
-def test_projected_gravity_comes_from_a_rotated_imu(deploy_sim: ModuleType) -> None:
+def test_gravity_and_body_rates_come_from_a_rotated_imu(deploy_sim: ModuleType) -> None:
     def pitched_imu(spec: mujoco.MjSpec) -> None:
         spec.site("imu").quat = (np.cos(0.3), 0.0, np.sin(0.3), 0.0)  # mounted pitched by 0.6 rad
         deploy_sim.add_hardware_sensors(spec)
@@ -82,6 +88,9 @@ def test_projected_gravity_comes_from_a_rotated_imu(deploy_sim: ModuleType) -> N
     gravity = deploy_sim.HardwareSensors(model).projected_gravity(data)
     np.testing.assert_allclose(gravity, -quat_to_mat(data.qpos[3:7])[2], atol=1e-12)
     assert gravity[1] < -0.5  # the left side up: gravity points to the body's right (-y)
+    data.qvel[3:6] = (0.3, -0.7, 1.1)  # body-frame angular velocity of the base
+    mujoco.mj_forward(model, data)
+    np.testing.assert_allclose(deploy_sim.HardwareSensors(model).base_angular_velocity(data), data.qvel[3:6], atol=1e-12)
 
 
 def test_missing_or_wrong_size_policy_is_rejected(deploy_sim: ModuleType, load_script: Callable[[str], ModuleType],

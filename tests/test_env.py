@@ -92,6 +92,7 @@ def test_pd_holds_the_robot_up_for_5_s() -> None:
         assert not terminated, info["termination"]
         heights.append(env.data.qpos[2])
     assert 0.18 < np.mean(heights[-50:]) < 0.3
+    assert abs(heights[0] - np.mean(heights[-50:])) < 0.01  # it starts at rest, where the PD holds it
     assert info["front_feet_contacts"] == 2 and not info["is_upright"]  # standing on four legs
     # The PD law in the actuators: tau = kp (q* - q) - kd qdot, clipped.
     d, layout = env.data, env.task.layout
@@ -103,7 +104,7 @@ def test_pd_holds_the_robot_up_for_5_s() -> None:
 
 
 def test_projected_gravity_level_and_pitched_up() -> None:
-    env = Go2BipedEnv(**QUIET)
+    env = Go2BipedEnv(settled_start=False, **QUIET)  # the menagerie's level home pose
     env.reset(seed=0)
     obs = env.task.actor_observation(env._read_state())[0]
     np.testing.assert_allclose(obs[24:27], [0, 0, -1], atol=0.01)  # level (small joint noise only)
@@ -295,3 +296,109 @@ def test_quat_to_mat_matches_mujoco() -> None:
     for quat, out in zip(quats, expected):
         mujoco.mju_quat2Mat(out, quat)
     np.testing.assert_allclose(quat_to_mat(quats).reshape(6, 9), expected, atol=1e-12)
+
+
+def _thigh_step_response_s(settings_kwargs: dict) -> float:
+    """Time for a front thigh, legs in the air (free fall), to reach 90 % of a 0.5 rad step of its PD target."""
+    from go2_biped_env.core import TaskSettings
+
+    s = TaskSettings.from_kwargs(**settings_kwargs)
+    model = compile_go2(kp=s.kp, kd=s.kd, sim_dt=s.sim_dt, joint_dynamics=s.joint_dynamics)
+    data = mujoco.MjData(model)
+    layout = SensorLayout.from_model(model)
+    data.qpos[2] = 2.0
+    data.qpos[layout.joint_qpos] = data.ctrl[:] = NOMINAL_JOINT_POS
+    thigh = JOINT_NAMES.index("FL_thigh_joint")
+    data.ctrl[thigh] += 0.5
+    for step in range(1, 200):
+        mujoco.mj_step(model, data)
+        if data.qpos[layout.joint_qpos[thigh]] - NOMINAL_JOINT_POS[thigh] >= 0.45:
+            return step * s.sim_dt
+    return math.inf
+
+
+def test_joints_follow_their_targets_within_a_few_control_steps() -> None:
+    """No passive damping on top of the PD's Kd: a 0.5 rad step takes 65 ms to 90 %, not version 1's 235 ms."""
+    assert _thigh_step_response_s({}) <= 0.08
+    assert _thigh_step_response_s({"task_version": 1}) >= 0.2
+    assert _thigh_step_response_s({"joint_damping": 2.0}) >= 0.2  # the setting is what does it
+
+
+def _feet_off_the_floor_in_a_still_stand(settings: dict) -> float:
+    """Share of (env, foot, step) with a foot off the floor, 16 randomized envs standing still on four legs, over
+    the 2 s after they settle (the first 1.5 s from the start pose may lift a foot for a step)."""
+    from go2_biped_env.vec_env import make_go2_vec_env
+
+    env = make_go2_vec_env(16, seed=0, perturbations={"push_force_max": 0.0}, init_joint_noise=0.0, **settings)
+    env.reset()
+    off = []
+    for step in range(175):
+        env.step(np.zeros((16, 12)))
+        if step >= 75:
+            off.append(env._sensordata[:, env.task.layout.foot_contact] == 0)
+    env.close()
+    return float(np.mean(off))
+
+
+def test_no_foot_leaves_the_floor_in_a_still_stand_under_any_sampled_domain() -> None:
+    assert _feet_off_the_floor_in_a_still_stand({}) == 0.0
+    # restitution as a contact damping ratio below 1 is what chattered: 6 % of foot-steps in version 1, 11 % at 0.3
+    assert _feet_off_the_floor_in_a_still_stand({"task_version": 1}) > 0.05
+    assert _feet_off_the_floor_in_a_still_stand({"randomization": {"restitution": (0.3, 0.3)}}) > 0.05
+
+
+def test_imu_gyro_appends_the_base_angular_velocity() -> None:
+    env = Go2BipedEnv(imu_gyro=True, **QUIET)
+    assert env.observation_space.shape == (49,)
+    env.reset(seed=0)
+    obs, *_ = env.step(np.full(12, 0.3))
+    np.testing.assert_allclose(obs[46:49], 0.25 * env.data.qvel[3:6], rtol=1e-5, atol=1e-6)
+    assert np.abs(obs[46:49]).max() > 0.01
+    assert Go2BipedEnv(imu_gyro=True, gait_clock=False, **QUIET).observation_space.shape == (47,)
+
+
+def test_task_version_1_keeps_the_defaults_it_trained_under() -> None:
+    from go2_biped_env.core import TaskSettings, action_scales
+
+    old, new = TaskSettings.from_kwargs(task_version=1), TaskSettings.from_kwargs()
+    assert new.task_version == 2
+    np.testing.assert_array_equal(action_scales(old), np.tile([0.75, 1.5, 1.5], 4))
+    assert action_scales(new)[[7, 10]].tolist() == [2.2, 2.2]
+    assert (old.joint_damping, old.joint_frictionloss, new.joint_damping, new.joint_frictionloss) == (2.0, 0.2, 0.0, 0.0)
+    assert old.randomization.restitution == (0.0, 0.4) and new.randomization.restitution == (0.0, 0.0)
+    assert old.reward.angular_tracking_kernel == "multiply" and old.reward.scales["base_height"] == 1.0
+    # overrides still apply on top of an old version's defaults, nested ones key by key
+    tuned = TaskSettings.from_kwargs(task_version=1, reward_scales={"gait": 0.2}, randomization={"friction": (1, 1)})
+    assert tuned.reward.scales["gait"] == 0.2 and tuned.reward.scales["base_height"] == 1.0
+    assert tuned.randomization.restitution == (0.0, 0.4) and tuned.randomization.friction == (1, 1)
+    with pytest.raises(ValueError, match="task_version=7"):
+        TaskSettings.from_kwargs(task_version=7)
+
+
+def test_a_start_6_cm_above_the_rest_pose_lands_on_the_thighs_which_costs_but_does_not_terminate() -> None:
+    """Why four-legged episodes start at rest (``settled_start``), and why a thigh contact on four legs no longer
+    ends them."""
+
+    def drop(noise: float, **settings) -> tuple[list, list]:
+        env = Go2BipedEnv(**QUIET, init_joint_noise=noise, **settings)
+        env.reset(seed=1)
+        steps = [env.step(np.zeros(12)) for _ in range(50)]
+        return [step[4]["termination"] for step in steps], [step[4]["reward_terms"].get("collision", 0.0) for step in steps]
+
+    causes, collisions = drop(0.1, settled_start=False)
+    assert set(causes) == {None} and min(collisions) < 0  # on the floor: penalized, not ended
+    causes, collisions = drop(0.0)
+    assert set(causes) == {None} and min(collisions) == 0.0  # from rest, nothing touches
+    causes, _ = drop(0.1, settled_start=False, thigh_contact_terminates="always")
+    assert "thigh_contact" in causes
+
+
+def test_a_thigh_on_the_floor_ends_an_upright_episode() -> None:
+    env = Go2BipedEnv(upright_start_fraction=1.0, **QUIET)
+    env.reset(seed=0)
+    fold = np.zeros(12)
+    fold[[8, 11]] = -1.0  # rear knees folded: it sits down on its rear thighs
+    causes = [env.step(fold)[4]["termination"] for _ in range(20)]
+    assert "thigh_contact" in causes
+    with pytest.raises(ValueError, match="thigh_contact_terminates='sometimes'"):
+        Go2BipedEnv(thigh_contact_terminates="sometimes")

@@ -67,7 +67,9 @@ def test_linear_and_angular_tracking() -> None:
     state = upright_state(lin_vel=np.array([[0.3, 0.1, 0.0]]), yaw_rate=np.array([0.4]))
     x = inputs(state, command=(0.5, 0.0, 0.2, 0.5, 2.5))
     assert rewards.linear_tracking(x)[0] == pytest.approx(math.exp(-(0.04 + 0.01) / 0.25))
-    assert rewards.angular_tracking(x)[0] == pytest.approx(math.exp(-0.04 * 0.25))  # sigma_yaw multiplies, Table I
+    assert rewards.angular_tracking(x)[0] == pytest.approx(math.exp(-0.04 / 0.25))  # walk-these-ways' kernel
+    printed = inputs(state, command=(0.5, 0.0, 0.2, 0.5, 2.5), config=RewardConfig(angular_tracking_kernel="multiply"))
+    assert rewards.angular_tracking(printed)[0] == pytest.approx(math.exp(-0.04 * 0.25))  # Table I as printed
     down = replace(state, is_upright=np.array([False]))
     assert rewards.linear_tracking(inputs(down))[0] == 0.0 and rewards.angular_tracking(inputs(down))[0] == 0.0
 
@@ -156,3 +158,34 @@ def test_default_weights_rank_biped_over_exploits_and_walking_over_standing() ->
     assert total["tripod"] < 0.2 * total["still"]
     assert total["sitter"] < 0.05 * total["still"]
     assert total["still"] < 0.75 * total["walking"]
+
+
+def _step_reward(state: RobotState, command=(0.5, 0.0, 0.0, 0.5, 2.5), config: RewardConfig = RewardConfig()) -> float:
+    return float(rewards.compute_reward(inputs(state, command=command, config=config))[0][0])
+
+
+def test_turning_at_the_command_clearly_beats_standing_still() -> None:
+    """Under Table I's printed kernel, turning at 0.8 rad/s scored 2 % more than standing still; now 15 % or more."""
+    command = (0.0, 0.0, 0.8, 0.5, 2.5)
+    turning, still = upright_state(yaw_rate=np.array([0.8])), upright_state()
+    assert _step_reward(turning, command) > 1.15 * _step_reward(still, command)
+    printed = RewardConfig(angular_tracking_kernel="multiply")
+    assert _step_reward(turning, command, printed) < 1.03 * _step_reward(still, command, printed)
+
+
+def _share_lost(bad: RobotState, command=(0.5, 0.0, 0.0, 0.5, 2.5), config: RewardConfig = RewardConfig()) -> float:
+    return 1.0 - _step_reward(bad, command, config) / _step_reward(upright_state(), command, config)
+
+
+def test_height_error_and_support_lag_each_cost_a_visible_share() -> None:
+    """A 5 cm height error and a 10 degree support lag at 0.5 m/s each cost 5-20 % of the step reward
+    (0.25 % and 0.8 % with Table I's terms at weight 1, invisible through exp(r- / 0.02))."""
+    low = upright_state(base_height=np.array([0.45]))
+    lag = math.radians(10)
+    feet = upright_state().foot_pos_base.copy()
+    feet[0, 2:, 2] = -0.45 * math.tan(lag)  # feet ahead of the base along the chest: the CoM lags
+    lagging = upright_state(foot_pos_base=feet)
+    assert rewards.support_polygon(inputs(lagging))[0] == pytest.approx(-0.25 * lag**2)
+    for bad in (low, lagging):
+        assert 0.05 <= _share_lost(bad) <= 0.2
+        assert _share_lost(bad, config=RewardConfig(scales={"base_height": 1.0, "support_polygon": 1.0})) < 0.01

@@ -142,9 +142,10 @@ def test_run_scenario_episodes_reports_success_and_metrics() -> None:
                                          max_episode_steps=20, command=(vx, 0.0, 0.0))["x_rmse"] ** 2
                for vx in (-0.3, 0.0, 0.3)}
     assert squared[0.3] + squared[-0.3] == pytest.approx(2 * squared[0.0] + 2 * 0.09, rel=1e-9)
-    # Upright, with every joint driven to the low end of its action range, the robot collapses: no success.
-    fallen = run_scenario_episodes("Go2BipedProbe-v0", lambda obs: -np.ones(12, dtype=np.float32), n_episodes=2,
-                                   max_episode_steps=50)
+    # Upright, with the rear knees folded, the robot sits down on its thighs: no success.
+    fold = np.zeros(12, dtype=np.float32)
+    fold[[8, 11]] = -1.0
+    fallen = run_scenario_episodes("Go2BipedProbe-v0", lambda obs: fold, n_episodes=2, max_episode_steps=50)
     assert fallen["success_rate"] == 0.0 and all(e["length"] < 50 for e in fallen["episodes"])
     assert {"mean_max_obstacle_force", "mean_obstacle_contact_fraction", "x_rmse", "y_rmse"} <= set(fallen)
     mixed = run_scenario_episodes("Go2BipedPayload-v0", zero, n_episodes=4, upright_start_fraction=0.5,

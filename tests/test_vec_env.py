@@ -23,7 +23,7 @@ def _flat(obs):
 
 @pytest.mark.parametrize("privileged", [False, True])
 def test_batched_env_equals_independent_envs(privileged: bool) -> None:
-    n, steps, horizon = 4, 240, 60
+    n, steps, horizon = 4, 240, 30
     kwargs = dict(SETTINGS, privileged_obs=privileged, noise=dict(enabled=True))
     batched = make_go2_vec_env(n, seed=7, max_episode_steps=horizon, **kwargs)
     reference = DummyVecEnv([lambda: gym.make("Go2Biped-v0", max_episode_steps=horizon, **kwargs) for _ in range(n)])

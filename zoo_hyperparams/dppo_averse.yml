@@ -6,6 +6,7 @@ Go2Biped-v0:
   n_envs: 64                      # [ours] one batched Go2BipedVecEnv (the paper: 4000 envs on a GPU)
   n_timesteps: !!float 2e7        # [ours] CPU budget; the paper uses 4000 x 24 x 20k = 1.9e9
   env_kwargs:
+    task_version: 2               # [ours] the task's revision (go2_biped_env.core.TASK_REVISIONS); recorded so that the run evaluates as trained
     privileged_obs: true          # [paper] asymmetric actor-critic: the critic also reads the privileged "critic" key
     upright_start_fraction: 0.5   # [ours] curriculum: about half the training envs start every episode on the hind legs (evaluation: none)
   normalize: "{'norm_obs': True, 'norm_reward': False}"  # [ours] raw rewards keep the CV in return units

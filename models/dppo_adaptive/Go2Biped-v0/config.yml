@@ -14,6 +14,7 @@
     - 0.0
   - - env_kwargs
     - privileged_obs: true
+      task_version: 1
       upright_start_fraction: 0.5
   - - gae_lambda
     - 0.95

@@ -1,0 +1,161 @@
+"""Checkpoints that survive being killed: atomic writes, complete pairs, the newest found by step number.
+
+A checkpoint is ``rl_model_<steps>_steps.zip`` with, when the run normalizes observations,
+``rl_model_vecnormalize_<steps>_steps.pkl`` beside it (SB3's ``CheckpointCallback`` names). Each
+file is written to a temporary name in the same folder and renamed into place, statistics first,
+so that a kill at any moment leaves either the previous files or complete new ones; a model zip
+whose statistics are missing, or that does not open, is not a complete checkpoint.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import pickle
+import re
+import signal
+import zipfile
+from dataclasses import dataclass
+from pathlib import Path
+from types import FrameType
+from typing import Callable
+
+from stable_baselines3.common.callbacks import CheckpointCallback
+
+_MODEL = re.compile(r"rl_model_(\d+)_steps\.zip")
+
+
+def atomic_write(write: Callable[[str], None], path: str | Path) -> None:
+    """Calls ``write(temporary_path)``, then renames the file to ``path``: readers see the old file or the new one."""
+    path = Path(path)
+    temporary = path.with_name(f"{path.stem}.partial{path.suffix}")
+    try:
+        write(str(temporary))
+        os.replace(temporary, path)
+    finally:
+        temporary.unlink(missing_ok=True)
+
+
+@dataclass(frozen=True)
+class Checkpoint:
+    """A model zip, its step count and its VecNormalize statistics (None if the run saved none)."""
+
+    steps: int
+    model: Path
+    vecnormalize: Path | None
+
+
+def vecnormalize_path(model_path: Path) -> Path:
+    """``rl_model_vecnormalize_<steps>_steps.pkl`` of ``rl_model_<steps>_steps.zip``."""
+    match = _MODEL.fullmatch(model_path.name)
+    if match is None:
+        raise ValueError(f"{model_path.name!r} is not named rl_model_<steps>_steps.zip")
+    return model_path.with_name(f"rl_model_vecnormalize_{match.group(1)}_steps.pkl")
+
+
+def saved_timesteps(model_path: Path) -> int | None:
+    """The ``num_timesteps`` saved in an SB3 model zip, or None if the file is not a readable model."""
+    try:
+        with zipfile.ZipFile(model_path) as archive:
+            if archive.testzip() is not None:
+                return None
+            return int(json.loads(archive.read("data"))["num_timesteps"])
+    except (OSError, zipfile.BadZipFile, KeyError, ValueError):
+        return None
+
+
+def _loads(pickle_path: Path) -> bool:
+    try:
+        with open(pickle_path, "rb") as file:
+            pickle.load(file)
+        return True
+    except (OSError, EOFError, pickle.UnpicklingError, AttributeError, ValueError):
+        return False
+
+
+def checkpoints(folder: str | Path) -> list[Checkpoint]:
+    """The ``rl_model_<steps>_steps.zip`` checkpoints in ``folder``, by step number (not by name)."""
+    found = []
+    for path in Path(folder).glob("rl_model_*_steps.zip"):
+        match = _MODEL.fullmatch(path.name)
+        if match:
+            stats = vecnormalize_path(path)
+            found.append(Checkpoint(int(match.group(1)), path, stats if stats.exists() else None))
+    return sorted(found, key=lambda c: c.steps)
+
+
+def is_complete(checkpoint: Checkpoint, with_vecnormalize: bool) -> bool:
+    """The zip opens and holds its step count, and (if required) its statistics load."""
+    if saved_timesteps(checkpoint.model) is None:
+        return False
+    if with_vecnormalize:
+        return checkpoint.vecnormalize is not None and _loads(checkpoint.vecnormalize)
+    return True
+
+
+def newest_complete_checkpoint(folder: str | Path, with_vecnormalize: bool) -> Checkpoint | None:
+    """The complete checkpoint with the most steps in ``folder``, None if there is none."""
+    for checkpoint in reversed(checkpoints(folder)):
+        if is_complete(checkpoint, with_vecnormalize):
+            return checkpoint
+    return None
+
+
+class AtomicCheckpointCallback(CheckpointCallback):
+    """SB3's ``CheckpointCallback`` with atomic writes and a bounded disk.
+
+    Every ``save_freq`` calls it writes the VecNormalize statistics (if ``save_vecnormalize``), then the
+    model, each atomically, and then deletes all but the newest ``keep_last`` checkpoints (None keeps all).
+
+    :param keep_last: number of checkpoints to keep, >= 1, or None for all
+    """
+
+    def __init__(self, save_freq: int, save_path: str, name_prefix: str = "rl_model", save_vecnormalize: bool = False,
+                 keep_last: int | None = None, verbose: int = 0) -> None:
+        if keep_last is not None and keep_last < 1:
+            raise ValueError(f"keep_last={keep_last!r} must be >= 1 or None")
+        if name_prefix != "rl_model":
+            raise ValueError(f"name_prefix={name_prefix!r}: checkpoints are found by the name rl_model_<steps>_steps")
+        super().__init__(save_freq, save_path, name_prefix, save_vecnormalize=save_vecnormalize, verbose=verbose)
+        self.keep_last = keep_last
+
+    def _on_step(self) -> bool:
+        if self.n_calls % self.save_freq == 0:
+            self.save()
+        return True
+
+    def save(self) -> Checkpoint:
+        """Writes a checkpoint at the current step count now."""
+        model_path = Path(self._checkpoint_path(extension="zip"))
+        stats_path = None
+        vec_normalize = self.model.get_vec_normalize_env()
+        if self.save_vecnormalize and vec_normalize is not None:
+            stats_path = Path(self._checkpoint_path("vecnormalize_", extension="pkl"))
+            atomic_write(vec_normalize.save, stats_path)
+        atomic_write(self.model.save, model_path)
+        if self.verbose >= 2:
+            print(f"Saving model checkpoint to {model_path}")
+        self._prune()
+        return Checkpoint(self.num_timesteps, model_path, stats_path)
+
+    def _prune(self) -> None:
+        if self.keep_last is None:
+            return
+        for old in checkpoints(self.save_path)[:-self.keep_last]:
+            old.model.unlink(missing_ok=True)
+            if old.vecnormalize is not None:
+                old.vecnormalize.unlink(missing_ok=True)
+
+
+def interrupt_on_sigterm() -> None:
+    """Makes SIGTERM (what SLURM, Kubernetes and Ray send) raise ``KeyboardInterrupt`` in the main thread, once.
+
+    Training loops that save on Ctrl-C (rl_zoo3's) then save on SIGTERM too. Later SIGTERMs are ignored, so
+    that the save finishes; SIGKILL still ends the process, and atomic checkpoints keep that safe.
+    """
+
+    def handler(signum: int, frame: FrameType | None) -> None:
+        signal.signal(signal.SIGTERM, signal.SIG_IGN)
+        raise KeyboardInterrupt(f"signal {signum}")
+
+    signal.signal(signal.SIGTERM, handler)

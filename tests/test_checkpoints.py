@@ -1,0 +1,194 @@
+"""Training that survives being killed: atomic checkpoints, SIGTERM saves, ``--resume`` from the newest one."""
+
+from __future__ import annotations
+
+import os
+import pickle
+import signal
+import subprocess
+import sys
+import textwrap
+import time
+from pathlib import Path
+
+import numpy as np
+import pytest
+import yaml
+from tensorboard.backend.event_processing.event_accumulator import EventAccumulator
+
+from sb3_dppo import DPPO
+from sb3_dppo.common.checkpoints import (AtomicCheckpointCallback, atomic_write, checkpoints,
+                                         newest_complete_checkpoint, saved_timesteps)
+
+ROOT = Path(__file__).resolve().parent.parent
+# 4 envs x 24 steps a rollout, a checkpoint every rollout, small nets.
+TINY = ["--algo", "dppo", "--env", "Go2Biped-v0", "--conf-file", str(ROOT / "zoo_hyperparams/dppo_adaptive.yml"),
+        "--seed", "0", "--eval-freq", "-1", "--save-freq", "96", "--hyperparams", "n_envs:4", "batch_size:48",
+        "policy_kwargs:dict(net_arch=[32])"]
+
+
+def _fake_checkpoint(folder: Path, steps: int, stats: bool = True) -> None:
+    (folder / f"rl_model_{steps}_steps.zip").write_bytes(b"")
+    if stats:
+        (folder / f"rl_model_vecnormalize_{steps}_steps.pkl").write_bytes(b"")
+
+
+def test_checkpoints_are_ordered_by_step_number_not_by_name(tmp_path: Path) -> None:
+    for steps in (98304, 147456, 1000):
+        _fake_checkpoint(tmp_path, steps)
+    assert [c.steps for c in checkpoints(tmp_path)] == [1000, 98304, 147456]
+    assert sorted(p.name for p in tmp_path.glob("*.zip"))[-1] == "rl_model_98304_steps.zip"  # what name order picks
+
+
+def test_an_interrupted_write_leaves_the_old_file_and_no_partial_one(tmp_path: Path) -> None:
+    target = tmp_path / "model.zip"
+    target.write_text("old")
+
+    def half_then_killed(path: str) -> None:
+        Path(path).write_text("half of the ne")
+        raise KeyboardInterrupt
+
+    with pytest.raises(KeyboardInterrupt):
+        atomic_write(half_then_killed, target)
+    assert target.read_text() == "old" and list(tmp_path.iterdir()) == [target]
+    atomic_write(lambda path: Path(path).write_text("new"), target)
+    assert target.read_text() == "new" and list(tmp_path.iterdir()) == [target]
+
+
+def test_callback_writes_complete_pairs_and_keeps_the_newest_k(tmp_path: Path) -> None:
+    from stable_baselines3.common.env_util import make_vec_env
+    from stable_baselines3.common.vec_env import VecNormalize
+
+    env = VecNormalize(make_vec_env("CartPole-v1", n_envs=2, seed=0))
+    model = DPPO("MlpPolicy", env, n_steps=16, batch_size=32, n_epochs=1, policy_kwargs=dict(net_arch=[8]), seed=0)
+    callback = AtomicCheckpointCallback(16, str(tmp_path), save_vecnormalize=True, keep_last=2)
+    model.learn(32 * 5, callback=callback)
+    kept = checkpoints(tmp_path)
+    assert [c.steps for c in kept] == [128, 160] and all(c.vecnormalize is not None for c in kept)
+    assert sorted(p.name for p in tmp_path.iterdir()) == sorted(
+        [c.model.name for c in kept] + [c.vecnormalize.name for c in kept])
+    # the model of a pair whose statistics went missing is not complete
+    kept[-1].vecnormalize.unlink()
+    assert newest_complete_checkpoint(tmp_path, with_vecnormalize=True).steps == 128
+    assert newest_complete_checkpoint(tmp_path, with_vecnormalize=False).steps == 160
+    kept[-1].model.write_bytes(kept[-1].model.read_bytes()[:100])  # truncated
+    assert newest_complete_checkpoint(tmp_path, with_vecnormalize=False).steps == 128
+    with pytest.raises(ValueError, match="keep_last=0"):
+        AtomicCheckpointCallback(16, str(tmp_path), keep_last=0)
+
+
+_SLOW_SAVE = textwrap.dedent("""
+    import sys, time
+    from pathlib import Path
+    from stable_baselines3.common.env_util import make_vec_env
+    from sb3_dppo import DPPO
+    from sb3_dppo.common.checkpoints import AtomicCheckpointCallback
+
+    model = DPPO("MlpPolicy", make_vec_env("CartPole-v1", n_envs=2, seed=0), n_steps=16, batch_size=32, n_epochs=1,
+                 policy_kwargs=dict(net_arch=[8]), seed=0)
+    callback = AtomicCheckpointCallback(16, sys.argv[1])
+    model.learn(64, callback=callback)  # two complete checkpoints, at 32 and 64 steps
+    save = model.save
+
+    def slow_save(path, *args, **kwargs):  # half a zip on disk, then the kill comes
+        save(path, *args, **kwargs)
+        Path(path).write_bytes(Path(path).read_bytes()[:200])
+        print("saving", flush=True)
+        time.sleep(60)
+
+    model.save = slow_save
+    model.learn(64, callback=callback, reset_num_timesteps=False)
+""")
+
+
+def test_sigkill_during_a_save_keeps_the_previous_checkpoint(tmp_path: Path) -> None:
+    script = tmp_path / "slow_save.py"
+    script.write_text(_SLOW_SAVE)
+    folder = tmp_path / "ckpt"
+    process = subprocess.Popen([sys.executable, str(script), str(folder)], stdout=subprocess.PIPE, text=True, cwd=ROOT)
+    assert process.stdout.readline().strip() == "saving"
+    process.kill()
+    process.wait(timeout=30)
+    assert [c.steps for c in checkpoints(folder)] == [32, 64]  # the partial file never got a checkpoint's name
+    newest = newest_complete_checkpoint(folder, with_vecnormalize=False)
+    assert newest.steps == 64 and DPPO.load(newest.model).num_timesteps == 64
+
+
+def _train(*args: str) -> subprocess.Popen:
+    return subprocess.Popen([sys.executable, str(ROOT / "scripts" / "train.py"), *args], cwd=ROOT,
+                            stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
+
+
+def _wait_for_checkpoints(run_dir: Path, count: int, process: subprocess.Popen, timeout: float = 120.0) -> None:
+    deadline = time.monotonic() + timeout
+    while len(checkpoints(run_dir)) < count:
+        assert process.poll() is None, process.stdout.read()[-3000:]
+        assert time.monotonic() < deadline, f"no {count} checkpoints in {run_dir} after {timeout} s"
+        time.sleep(0.05)
+
+
+def _finish(process: subprocess.Popen) -> str:
+    output = process.communicate(timeout=300)[0]
+    assert process.returncode == 0, output[-3000:]
+    return output
+
+
+def test_sigterm_saves_and_resume_continues_the_run(tmp_path: Path) -> None:
+    logs = tmp_path / "logs"
+    process = _train(*TINY, "-n", "960", "-f", str(logs), "--tensorboard-log", str(logs / "tb"))
+    run_dir = logs / "dppo" / "Go2Biped-v0_1"
+    _wait_for_checkpoints(run_dir, 2, process)
+    start = time.monotonic()
+    process.send_signal(signal.SIGTERM)
+    _finish(process)
+    assert time.monotonic() - start < 30
+    stopped = DPPO.load(run_dir / "Go2Biped-v0.zip")
+    assert 192 <= stopped.num_timesteps < 960 and stopped.alpha < 0.0  # alpha left alpha_0 = 0
+    assert (run_dir / "Go2Biped-v0" / "vecnormalize.pkl").is_file()
+
+    output = _finish(_train("--resume", str(run_dir), "--keep-checkpoints", "3"))
+    assert f"-n {960 - stopped.num_timesteps}" in (run_dir / "Go2Biped-v0" / "command.txt").read_text()
+    assert str(run_dir / "Go2Biped-v0.zip") in output  # it continued from the final save, the newest
+    finished = DPPO.load(run_dir / "Go2Biped-v0.zip")
+    assert finished.num_timesteps == 960
+    assert len(checkpoints(run_dir)) == 3  # the disk stays bounded
+    assert yaml.unsafe_load((run_dir / "Go2Biped-v0" / "args.yml").read_text())["n_timesteps"] == 960
+    assert sorted(p.name for p in run_dir.glob("*.monitor.csv")) == ["0.monitor.csv", "1.monitor.csv"]
+    assert [p.name for p in (logs / "tb" / "Go2Biped-v0").iterdir()] == ["DPPO_1"]  # one TensorBoard run
+    events = EventAccumulator(str(logs / "tb" / "Go2Biped-v0" / "DPPO_1"))
+    events.Reload()
+    steps = [event.step for event in events.Scalars("train/alpha")]
+    assert steps == sorted(steps) and steps[-1] >= 864 and any(step <= stopped.num_timesteps for step in steps)
+    # after the resume, alpha follows eq. (8) with t counted from the start and the first run's T = 960
+    cvs = {event.step: event.value for event in events.Scalars("train/cv")}
+    resumed = [(e.step, e.value) for e in events.Scalars("train/alpha") if e.step > stopped.num_timesteps]
+    assert resumed
+    for step, alpha in resumed:
+        assert alpha == pytest.approx(0.2 * np.exp(-(step / 960) / cvs[step]) - 0.2, abs=1e-5)
+    assert _finish(_train("--resume", str(run_dir))).strip().endswith("nothing to resume")
+
+
+def test_sigkill_at_random_moments_loses_at_most_one_checkpoint_interval(tmp_path: Path) -> None:
+    logs = tmp_path / "logs"
+    run_dir = logs / "dppo" / "Go2Biped-v0_1"
+    rng = np.random.default_rng(0)
+    process = _train(*TINY, "-n", "4800", "-f", str(logs), "--tensorboard-log", str(logs / "tb"),
+                     "--keep-checkpoints", "0")
+    newest = 0
+    for kill in range(3):
+        _wait_for_checkpoints(run_dir, len(checkpoints(run_dir)) + 1, process)
+        time.sleep(rng.uniform(0.0, 1.0))  # mid-rollout, mid-update or mid-save
+        complete_before = newest_complete_checkpoint(run_dir, with_vecnormalize=True).steps
+        process.send_signal(signal.SIGKILL)
+        process.wait(timeout=30)
+        found = newest_complete_checkpoint(run_dir, with_vecnormalize=True)
+        assert found.steps >= complete_before >= newest  # nothing complete is lost, and the run went on
+        assert saved_timesteps(found.model) == found.steps
+        with open(found.vecnormalize, "rb") as f:
+            assert pickle.load(f).obs_rms["policy"].count > 1
+        newest = found.steps
+        process = _train("--resume", str(run_dir), "--keep-checkpoints", "0")
+    process.send_signal(signal.SIGKILL)
+    process.wait(timeout=30)
+    assert newest >= 3 * 96
+    assert os.path.isfile(run_dir / "Go2Biped-v0" / "args.yml")
