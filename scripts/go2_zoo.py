@@ -8,6 +8,7 @@ rl_zoo3 has no plugin hook for algorithms or VecEnv classes, so :func:`install` 
 
 from __future__ import annotations
 
+import functools
 import os
 import pickle
 import re
@@ -15,7 +16,7 @@ import sys
 from collections import defaultdict
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any
+from typing import Any, Callable
 
 import numpy as np
 import optuna
@@ -265,14 +266,31 @@ def sample_dppo_params(trial: optuna.Trial, n_actions: int, n_envs: int, additio
     }
 
 
+def with_recorded_task_version(create_test_env: Callable[..., VecEnv]) -> Callable[..., VecEnv]:
+    """rl_zoo3's ``create_test_env`` for ``enjoy`` and ``record_video``, building a Go2Biped env of a run recorded
+    without ``task_version`` (before it existed) as version 1, the task it trained on."""
+
+    @functools.wraps(create_test_env)
+    def create(env_id: str, *args: Any, env_kwargs: dict[str, Any] | None = None, **kwargs: Any) -> VecEnv:
+        if env_id.startswith("Go2Biped"):
+            env_kwargs = {"task_version": 1, **(env_kwargs or {})}
+        return create_test_env(env_id, *args, env_kwargs=env_kwargs, **kwargs)
+
+    create.recorded_task_version = True  # type: ignore[attr-defined]
+    return create
+
+
 def install(keep_checkpoints: int | None = None, resume_dir: Path | None = None) -> None:
     """Registers DPPO and the Go2 experiment manager into rl_zoo3 (idempotent); see :class:`Go2ExperimentManager`
-    for ``keep_checkpoints`` and ``resume_dir``."""
+    for ``keep_checkpoints`` and ``resume_dir``, and :func:`with_recorded_task_version` for the zoo's test envs."""
     rl_zoo3.utils.ALGOS["dppo"] = DPPO
     rl_zoo3.hyperparams_opt.HYPERPARAMS_SAMPLER["dppo"] = sample_dppo_params
     Go2ExperimentManager.keep_checkpoints = keep_checkpoints
     Go2ExperimentManager.resume_dir = resume_dir
     rl_zoo3.train.ExperimentManager = Go2ExperimentManager
+    for module in (rl_zoo3, rl_zoo3.utils):  # enjoy imports it from the package, record_video from utils
+        if not getattr(module.create_test_env, "recorded_task_version", False):
+            module.create_test_env = with_recorded_task_version(module.create_test_env)
 
 
 def newest_saved_model(run_dir: Path, env_id: str, with_vecnormalize: bool) -> Checkpoint | None:

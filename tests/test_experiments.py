@@ -201,3 +201,28 @@ def test_zoo_registration_and_optuna_sampler(load_script) -> None:
     assert params["batch_size"] <= params["n_steps"] * 2  # fits the rollout of 2 envs
     model = DPPO("MlpPolicy", "Pendulum-v1", policy_kwargs=dict(net_arch=[8]), **params)
     assert model.n_quantiles == params["n_quantiles"] and model.alpha == params["alpha"]
+
+
+def test_runs_recorded_before_task_versions_evaluate_as_version_1(load_script, trained: Path, tmp_path: Path) -> None:
+    go2_zoo = load_script("go2_zoo")
+    seen = []
+
+    def fake_create_test_env(env_id, n_envs=1, env_kwargs=None):
+        seen.append((env_id, env_kwargs))
+
+    create = go2_zoo.with_recorded_task_version(fake_create_test_env)
+    create("Go2Biped-v0", env_kwargs={"privileged_obs": True})
+    create("Go2BipedCart-v0", env_kwargs={"task_version": 2})
+    create("CartPole-v1")
+    assert seen == [("Go2Biped-v0", {"task_version": 1, "privileged_obs": True}),
+                    ("Go2BipedCart-v0", {"task_version": 2}), ("CartPole-v1", None)]
+    # load_trained: a run records its version (the YAMLs set it); one without it is version 1
+    run_dir = trained / "dppo" / "Go2Biped-v0_1"
+    assert go2_zoo.load_trained(run_dir).env_kwargs["task_version"] == 2
+    config = yaml.unsafe_load((run_dir / "Go2Biped-v0" / "config.yml").read_text())
+    config["env_kwargs"] = {k: v for k, v in config["env_kwargs"].items() if k != "task_version"}
+    old = tmp_path / "old_run"
+    (old / "Go2Biped-v0").mkdir(parents=True)
+    (old / "Go2Biped-v0" / "config.yml").write_text(yaml.dump(config))
+    (old / "Go2Biped-v0.zip").write_bytes((run_dir / "Go2Biped-v0.zip").read_bytes())
+    assert go2_zoo.load_trained(old).env_kwargs["task_version"] == 1
