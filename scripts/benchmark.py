@@ -1,18 +1,24 @@
 """Speed of Go2Biped-v0 on this machine, as ratios measured in one run, written to BENCHMARKS.md.
 
-    python scripts/benchmark.py                # N = 64 envs, about 2 minutes
-    python scripts/benchmark.py --n-envs 128 --learn-steps 30720
+    python scripts/benchmark.py                       # N = 64 envs, about 4 minutes
+    python scripts/benchmark.py --n-envs 1024 --learn-steps 98304
+    python scripts/benchmark.py --seconds 1 --learn-steps 1536 --anchor-steps 512 --output /tmp/b.md  # smoke
 
 Measures (env steps per second):
   (a) physics only: ``mj_step`` x n_substeps on one MjData, no Python env around it;
   (b) one Go2Biped-v0 env (``gymnasium.make``), zero actions;
-  (c) SB3 DummyVecEnv of N Go2Biped-v0 envs;
+  (c) SB3 DummyVecEnv of min(N, 64) Go2Biped-v0 envs;
   (d) the batched Go2BipedVecEnv of N envs, and (d') the same on task version 1 (restitution
       randomized, joint damping and friction loss);
   (e) SB3 PPO ``learn()`` and (f) DPPO ``learn()`` end to end on (d), with equal settings
-      (same nets, n_steps, batch size and epochs).
-Targets of the fast-rollouts issue: P1 (b) costs <= 1.25x (a) per step; P2 (d) >= 15k steps/s
-and >= 2x (c); P3 (f) >= 6k steps/s and (f)/(e) wall time <= 1.10.
+      (the paper's nets, n_steps 24, 4 minibatches, 5 epochs);
+  (g) the user's anchor: SB3 ``PPO("MlpPolicy")`` with its defaults on a DummyVecEnv of 16
+      ``gymnasium.make("Go2Biped-v0")`` envs, one rollout and update.
+It also splits (f) into where the time goes, per 1000 env steps: physics (``mujoco.rollout``), the
+task's Python (actions, state, rewards, terminations, infos, observations, resets), policy inference
+and the rest of collection (SB3's buffer, callbacks, normalization), and training (``train()``).
+Targets of the speed issue: P2 (d) at 1024 envs >= 4x (d) at 64 envs; P3 (f) >= 1.0x (a);
+(f)/(e) wall time <= 1.10; (f) >= 15x (g).
 """
 
 from __future__ import annotations
@@ -21,8 +27,9 @@ import argparse
 import os
 import platform
 import time
+from collections import defaultdict
 from pathlib import Path
-from typing import Callable
+from typing import Any, Callable
 
 import gymnasium as gym
 import mujoco
@@ -30,11 +37,14 @@ import numpy as np
 import stable_baselines3
 import torch
 from stable_baselines3 import PPO
+from stable_baselines3.common.base_class import BaseAlgorithm
 from stable_baselines3.common.vec_env import DummyVecEnv
 
 import go2_biped_env  # noqa: F401
-from go2_biped_env.vec_env import make_go2_vec_env
+from go2_biped_env.vec_env import Go2BipedVecEnv, make_go2_vec_env
 from sb3_dppo import DPPO
+
+PAPER_NETS = dict(net_arch=dict(pi=[512, 256, 128], vf=[512, 256, 128]), activation_fn=torch.nn.ELU)
 
 
 def rate(step: Callable[[], None], steps_per_call: int, seconds: float) -> float:
@@ -75,18 +85,59 @@ def vec_env_rate(env, n_envs: int, seconds: float) -> float:
     return result
 
 
-def learn_rate(algo: type, n_envs: int, total_steps: int) -> tuple[float, float]:
-    """(env steps per second, wall seconds) of ``learn()`` at the shared settings."""
+class PhaseTimer:
+    """Wall time spent in wrapped methods, by phase; the methods are wrapped on their instances only."""
+
+    def __init__(self) -> None:
+        self.seconds: dict[str, float] = defaultdict(float)
+
+    def wrap(self, owner: Any, method: str, phase: str) -> None:
+        inner = getattr(owner, method)
+
+        def timed(*args: Any, **kwargs: Any) -> Any:
+            start = time.perf_counter()
+            try:
+                return inner(*args, **kwargs)
+            finally:
+                self.seconds[phase] += time.perf_counter() - start
+
+        setattr(owner, method, timed)
+
+
+def learn_rate(algo: type[BaseAlgorithm], n_envs: int, total_steps: int, profile: bool = False
+               ) -> tuple[float, float, dict[str, float]]:
+    """(env steps per second, wall seconds, seconds per phase) of ``learn()`` at the shared settings."""
     env = make_go2_vec_env(n_envs, seed=0)
     model = algo("MlpPolicy", env, n_steps=24, batch_size=n_envs * 24 // 4, n_epochs=5, seed=0, device="cpu",
-                 policy_kwargs=dict(net_arch=dict(pi=[512, 256, 128], vf=[512, 256, 128]),
-                                    activation_fn=torch.nn.ELU))
+                 policy_kwargs=PAPER_NETS)
     model.learn(n_envs * 24)  # warm-up rollout and update
+    timer = PhaseTimer()
+    if profile:
+        _instrument(timer, model, env)
     start = time.perf_counter()
     model.learn(total_steps, reset_num_timesteps=False)
     wall = time.perf_counter() - start
     env.close()
-    return total_steps / wall, wall
+    return total_steps / wall, wall, dict(timer.seconds)
+
+
+def _instrument(timer: PhaseTimer, model: BaseAlgorithm, env: Go2BipedVecEnv) -> None:
+    timer.wrap(env._pool, "rollout", "physics")
+    for method in ("apply_action", "evaluate", "observe"):
+        timer.wrap(env.task, method, "task")
+    timer.wrap(env, "_reset_env", "task")
+    timer.wrap(model, "collect_rollouts", "collection")
+    timer.wrap(model, "train", "training")
+
+
+def anchor_rate(steps: int) -> float:
+    """SB3 PPO with every default on DummyVecEnv x 16 Go2Biped-v0: steps/s over ``steps`` (one rollout)."""
+    env = DummyVecEnv([lambda: gym.make("Go2Biped-v0") for _ in range(16)])
+    n_steps = max(2, steps // 16)
+    model = PPO("MlpPolicy", env, n_steps=n_steps, batch_size=min(64, n_steps * 16), seed=0, device="cpu")
+    start = time.perf_counter()
+    model.learn(n_steps * 16)
+    return n_steps * 16 / (time.perf_counter() - start)
 
 
 def machine() -> str:
@@ -100,41 +151,66 @@ def machine() -> str:
             f"({torch.get_num_threads()} threads), SB3 {stable_baselines3.__version__}")
 
 
+def profile_table(phases: dict[str, float], total_steps: int, wall: float) -> list[str]:
+    per_k = 1000.0 / total_steps
+    inference = phases["collection"] - phases["physics"] - phases["task"]
+    rows = [("physics (mujoco.rollout)", phases["physics"]), ("task (Python, vectorized)", phases["task"]),
+            ("policy inference and SB3 collection", inference), ("training (train())", phases["training"]),
+            ("other", wall - phases["collection"] - phases["training"])]
+    lines = ["| phase of (f) | ms per 1000 env steps | share |", "|---|---:|---:|"]
+    lines += [f"| {name} | {1e3 * seconds * per_k:.1f} | {seconds / wall:.0%} |" for name, seconds in rows]
+    return lines
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
-    parser.add_argument("--n-envs", type=int, default=64)
+    parser.add_argument("--n-envs", type=int, default=64, help="batched envs, up to 1024 or more")
     parser.add_argument("--seconds", type=float, default=8.0, help="duration of each env measurement")
     parser.add_argument("--learn-steps", type=int, default=15360, help="env steps of each learn() measurement")
+    parser.add_argument("--anchor-steps", type=int, default=32768,
+                        help="env steps of the anchor's measurement (SB3's default rollout: 16 x 2048)")
     parser.add_argument("--output", type=Path, default=Path("BENCHMARKS.md"))
     args = parser.parse_args()
+    if args.n_envs < 1 or args.learn_steps < args.n_envs * 24:
+        parser.error(f"--n-envs {args.n_envs} must be >= 1 and --learn-steps >= 24 x n-envs")
     n = args.n_envs
+    n_dummy = min(n, 64)
     a = physics_only(args.seconds)
     b = single_env(args.seconds)
-    c = vec_env_rate(DummyVecEnv([lambda: gym.make("Go2Biped-v0") for _ in range(n)]), n, args.seconds)
-    d = vec_env_rate(make_go2_vec_env(n), n, args.seconds)
+    c = vec_env_rate(DummyVecEnv([lambda: gym.make("Go2Biped-v0") for _ in range(n_dummy)]), n_dummy, args.seconds)
+    d64 = vec_env_rate(make_go2_vec_env(64), 64, args.seconds)
+    d = vec_env_rate(make_go2_vec_env(n), n, args.seconds) if n != 64 else d64
     d_v1 = vec_env_rate(make_go2_vec_env(n, task_version=1), n, args.seconds)
-    e, e_wall = learn_rate(PPO, n, args.learn_steps)
-    f, f_wall = learn_rate(DPPO, n, args.learn_steps)
+    e, e_wall, _ = learn_rate(PPO, n, args.learn_steps)
+    f, f_wall, phases = learn_rate(DPPO, n, args.learn_steps, profile=True)
+    g = anchor_rate(args.anchor_steps)
     rows = [
         ("(a) physics only (mj_step x 4)", a, ""),
-        ("(b) one Go2Biped-v0 env", b, f"P1: (a)/(b) cost ratio {a / b:.2f} (target <= 1.25)"),
-        (f"(c) DummyVecEnv, {n} envs", c, ""),
-        (f"(d) Go2BipedVecEnv, {n} envs", d, f"P2: {d:.0f} steps/s (target >= 15000), (d)/(c) {d / c:.2f} (target >= 2)"),
-        ("(d') as (d), task version 1", d_v1, f"(d)/(d') {d / d_v1:.2f}; see the note below"),
+        ("(b) one Go2Biped-v0 env", b, f"(a)/(b) cost ratio {a / b:.2f}"),
+        (f"(c) DummyVecEnv, {n_dummy} envs", c, ""),
+        ("(d) Go2BipedVecEnv, 64 envs", d64, f"(d)/(c) {d64 / c:.2f}"),
+        *([(f"(d) Go2BipedVecEnv, {n} envs", d, f"P2: {d / d64:.2f}x (d) at 64 envs (target >= 4 at 1024)")]
+          if n != 64 else []),
+        (f"(d') as (d) at {n} envs, task version 1", d_v1, f"(d)/(d') {d / d_v1:.2f}; see the note below"),
         ("(e) PPO learn()", e, ""),
-        ("(f) DPPO learn()", f, f"P3: {f:.0f} steps/s (target >= 6000), (f)/(e) wall {f_wall / e_wall:.2f} (target <= 1.10)"),
+        ("(f) DPPO learn()", f, f"P3: {f / a:.2f}x (a) (target >= 1.0, 0.5 with the paper's nets); "
+                                f"(f)/(e) wall {f_wall / e_wall:.2f} (target <= 1.10)"),
+        ("(g) anchor: SB3 PPO defaults, DummyVecEnv x 16", g, f"(f)/(g) {f / g:.1f} (target >= 15)"),
     ]
     table = ["| measurement | env steps/s | ratio / target |", "|---|---:|---|"]
     table += [f"| {name} | {value:,.0f} | {note} |" for name, value, note in rows]
     report = "\n".join([
         "# Benchmarks", "",
         f"Measured by `python scripts/benchmark.py --n-envs {n} --seconds {args.seconds} "
-        f"--learn-steps {args.learn_steps}` on {time.strftime('%Y-%m-%d')}.", "",
+        f"--learn-steps {args.learn_steps} --anchor-steps {args.anchor_steps}` on {time.strftime('%Y-%m-%d')}.", "",
         f"Machine: {machine()}.", "",
         "Timings on shared machines are noisy: compare the ratios, which come from one run.", "",
         *table, "",
         "learn() settings for (e) and (f): MlpPolicy, nets [512, 256, 128] (ELU) for actor and critic, n_steps 24, "
-        f"batch size {n * 24 // 4}, 5 epochs; DPPO with 64 quantiles.", "",
+        f"batch size {n * 24 // 4}, 5 epochs; DPPO with 64 quantiles. (g) is SB3's PPO as a new user would start "
+        "it: [64, 64] tanh nets, n_steps 2048, batch size 64, 10 epochs.", "",
+        f"Where the time of (f) goes, {args.learn_steps} env steps:", "",
+        *profile_table(phases, args.learn_steps, f_wall), "",
         "Task version 1 randomized restitution, mapped to a contact damping ratio below 1: the underdamped contacts "
         "bounce and the constraint solver works harder. Its joints also had friction loss, one more constraint row "
         "each. Version 2 has neither, which is most of the gap between (d') and (d).", "",

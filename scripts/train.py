@@ -11,7 +11,8 @@ every other argument is rl_zoo3's own (``--help`` lists them), except two of our
 
 - ``--resume RUN_FOLDER`` continues a zoo run in its own folder from its newest complete checkpoint
   (or final save), to the total steps it was started with: the step count, alpha, the curriculum
-  and the TensorBoard run go on. Every other argument comes from the run's ``args.yml``.
+  and the TensorBoard run go on. The other arguments come from the run's ``args.yml``; any given
+  after it override them (``--num-threads``, ``--save-freq``), except the steps, model and folder.
 - ``--keep-checkpoints K`` keeps only the newest K ``--save-freq`` checkpoints (default 5; 0 keeps all).
 
 Go2Biped-v0 trains on the batched VecEnv, ``--progress`` shows SB3's progress bar, and Ctrl-C or
@@ -50,12 +51,14 @@ def main(argv: list[str]) -> None:
     if options.keep_checkpoints < 0:
         raise SystemExit(f"--keep-checkpoints {options.keep_checkpoints} must be >= 0 (0 keeps all)")
     if options.resume is not None:
-        if argv:
-            raise SystemExit(f"--resume takes every argument from the run's args.yml; got also {argv}")
-        argv = go2_zoo.resume_arguments(options.resume)
-        if argv is None:
+        fixed = sorted({"-n", "--n-timesteps", "-i", "--trained-agent", "-f", "--log-folder"} & set(argv))
+        if fixed:
+            raise SystemExit(f"--resume sets {fixed} itself, from the run's folder")
+        resumed = go2_zoo.resume_arguments(options.resume)
+        if resumed is None:
             print(f"{options.resume} has already reached its total steps; nothing to resume")
             return
+        argv = resumed + argv  # later arguments override the recorded ones (e.g. --num-threads on a new machine)
         print(f"Resuming {options.resume}: rl_zoo3 train {' '.join(argv)}")
     go2_zoo.install(keep_checkpoints=options.keep_checkpoints or None, resume_dir=options.resume)
     interrupt_on_sigterm()
