@@ -62,6 +62,39 @@ class CommandConfig:
 
 
 @dataclass(frozen=True)
+class PhysicsConfig:
+    """MuJoCo's solver and contact options (``mjOption``), written into the model when it compiles.
+
+    The defaults are the ``"accurate"`` preset, the model's settings until now: an elliptic friction
+    cone with ``impratio`` 100 (little slip), Newton at MuJoCo's default 100 iterations, Euler
+    integration. :data:`PHYSICS_PRESETS` names the others; ``tests/test_physics.py`` bounds how far
+    each strays from this one on what training relies on.
+    """
+
+    cone: str = "elliptic"  # "elliptic" | "pyramidal"
+    impratio: float = 100.0  # frictional-to-normal constraint impedance ratio (elliptic cones)
+    solver: str = "newton"  # "newton" | "cg" | "pgs"
+    iterations: int = 100
+    ls_iterations: int = 50
+    integrator: str = "euler"  # "euler" | "implicitfast" | "implicit" | "rk4"
+
+    def __post_init__(self) -> None:
+        for name, choices in (("cone", CONES), ("solver", SOLVERS), ("integrator", INTEGRATORS)):
+            if getattr(self, name) not in choices:
+                raise ValueError(f"PhysicsConfig.{name}={getattr(self, name)!r} must be one of {sorted(choices)}")
+        if not self.impratio >= 1.0:
+            raise ValueError(f"PhysicsConfig.impratio={self.impratio!r} must be >= 1")
+        for name in ("iterations", "ls_iterations"):
+            if not (isinstance(getattr(self, name), int) and getattr(self, name) >= 1):
+                raise ValueError(f"PhysicsConfig.{name}={getattr(self, name)!r} must be an integer >= 1")
+
+
+CONES = {"elliptic": 1, "pyramidal": 0}  # mjtCone
+SOLVERS = {"pgs": 0, "cg": 1, "newton": 2}  # mjtSolver
+INTEGRATORS = {"euler": 0, "rk4": 1, "implicit": 2, "implicitfast": 3}  # mjtIntegrator
+
+
+@dataclass(frozen=True)
 class RandomizationConfig:
     """Domain randomization, sampled per episode and written into the env's own MjModel.
 
@@ -207,3 +240,22 @@ DEFAULT_REWARD_SCALES: dict[str, float] = {
     "collision": -5.0,  # wtw, thighs and calves
     "foot_slip": -0.04,  # wtw feet_slip
 }
+
+
+#: Named physics settings; TaskSettings.physics takes a name, a PhysicsConfig or a dict of overrides of "accurate".
+PHYSICS_PRESETS: dict[str, PhysicsConfig] = {
+    "accurate": PhysicsConfig(),
+    # the CPU training stack of anchors.md (pyramidal cone, few iterations, implicitfast), with Newton rather than
+    # PGS, which MuJoCo Warp lacks
+    "fast": PhysicsConfig(cone="pyramidal", impratio=1.0, iterations=10, ls_iterations=5, integrator="implicitfast"),
+}
+
+
+def physics_config(value: str | PhysicsConfig | Mapping[str, Any] | None) -> PhysicsConfig:
+    """A PhysicsConfig from a preset name, an instance, a dict of overrides of ``"accurate"``, or None."""
+    if isinstance(value, str):
+        if value not in PHYSICS_PRESETS:
+            raise ValueError(f"physics={value!r} must be one of the presets {sorted(PHYSICS_PRESETS)}, "
+                             "a PhysicsConfig or a dict of its fields")
+        return PHYSICS_PRESETS[value]
+    return merge(PhysicsConfig, value)

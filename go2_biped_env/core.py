@@ -22,8 +22,8 @@ from gymnasium.utils import seeding
 from go2_biped_env import commands as cmd
 from go2_biped_env import perturbations as pert
 from go2_biped_env import randomization as dr
-from go2_biped_env.config import (CommandConfig, NoiseConfig, PerturbationConfig, RandomizationConfig, RewardConfig,
-                                  merge)
+from go2_biped_env.config import (CommandConfig, NoiseConfig, PerturbationConfig, PhysicsConfig, RandomizationConfig,
+                                  RewardConfig, merge, physics_config)
 from go2_biped_env.kinematics import RobotState, nose_up_quat, robot_state
 from go2_biped_env.rewards import RewardInputs, compute_reward
 from go2_biped_env.robot import (JOINT_NAMES, NOMINAL_BASE_HEIGHT, NOMINAL_JOINT_POS, JointDynamics, SceneBuilder,
@@ -87,6 +87,7 @@ class TaskSettings:
     n_substeps: int = 4
     kp: float = 25.0
     kd: float = 0.6
+    physics: PhysicsConfig = PhysicsConfig()
     joint_damping: float | None = 0.0
     joint_armature: float | None = 0.01
     joint_frictionloss: float | None = 0.0
@@ -129,6 +130,7 @@ class TaskSettings:
         kwargs = {**{k: v for k, v in revision.items() if k not in nested}, **kwargs}
         for name, kind in _NESTED_SETTINGS:
             kwargs[name] = merge(kind, _over(revision.get(name, {}), kwargs.get(name)))
+        kwargs["physics"] = physics_config(kwargs.get("physics"))
         if reward_scales is not None:
             reward = kwargs["reward"]
             kwargs["reward"] = RewardConfig(**{**reward.__dict__, "scales": {**reward.scales, **reward_scales}})
@@ -238,7 +240,7 @@ class Go2BipedTask:
             raise ValueError(f"n_envs={n_envs!r} must be >= 1")
         self.n_envs, self.settings = n_envs, settings
         template = compile_go2(settings.robot_model, kp=settings.kp, kd=settings.kd, sim_dt=settings.sim_dt,
-                               scene=scene, joint_dynamics=settings.joint_dynamics)
+                               scene=scene, joint_dynamics=settings.joint_dynamics, physics=settings.physics)
         self.models = [copy.copy(template) for _ in range(n_envs)] if n_envs > 1 else [template]
         self.datas = [mujoco.MjData(m) for m in self.models]
         self.layout = SensorLayout.from_model(template)
@@ -253,7 +255,8 @@ class Go2BipedTask:
         self.forearm_force = np.asarray(settings.perturbations.forearm_force, dtype=np.float64)
         self.upright_height = self._upright_start_height(template)
         self.four_legged_start = (settled_four_legged_stand(settings.robot_model, settings.kp, settings.kd,
-                                                            settings.sim_dt, settings.joint_dynamics)
+                                                            settings.sim_dt, settings.joint_dynamics,
+                                                            settings.physics)
                                   if settings.settled_start else None)
         n = n_envs
         self.command = np.zeros((n, 5))

@@ -73,6 +73,8 @@ class Go2BipedEnv(gym.Env):
             ``mujoco-menagerie`` package, offline), or a path to a Go2 MJCF with the same joint names.
         sim_dt, n_substeps: physics step [s] and physics steps per control step.
         kp, kd: PD gains [N m/rad, N m s/rad].
+        physics: MuJoCo's solver and contact options: a preset name (``"accurate"``, the default, or
+            ``"fast"``), a :class:`~go2_biped_env.config.PhysicsConfig` or a dict of its fields.
         joint_damping, joint_armature, joint_frictionloss: passive joint dynamics (0, 0.01, 0); None
             keeps the robot model's own.
         action_scale, hip_scale_reduction, rear_thigh_action_scale: see Action.

@@ -20,6 +20,8 @@ from typing import Callable
 import mujoco
 import numpy as np
 
+from go2_biped_env.config import CONES, INTEGRATORS, SOLVERS, PhysicsConfig
+
 LEGS = ("FL", "FR", "RL", "RR")
 JOINT_KINDS = ("hip", "thigh", "calf")
 #: Joint (and actuator) order everywhere in this package: FL, FR, RL, RR x (hip, thigh, calf).
@@ -111,8 +113,6 @@ def build_go2_spec() -> mujoco.MjSpec:
     spec.modelname = "go2_primitive"
     spec.compiler.autolimits = True
     spec.compiler.degree = False
-    spec.option.cone = mujoco.mjtCone.mjCONE_ELLIPTIC
-    spec.option.impratio = 100
     world = spec.worldbody
     base = _add_link(world, "base", _BASE)
     base.add_freejoint(name="root")
@@ -201,14 +201,15 @@ class JointDynamics:
 
 
 def instrument(spec: mujoco.MjSpec, kp: float, kd: float, sim_dt: float,
-               joint_dynamics: JointDynamics = JointDynamics()) -> mujoco.MjSpec:
+               joint_dynamics: JointDynamics = JointDynamics(), physics: PhysicsConfig = PhysicsConfig()
+               ) -> mujoco.MjSpec:
     """Adds floor, light, PD actuators, foot sites, sensors and a tracking camera to a Go2 spec.
 
     The PD law ``tau = kp (q* - q) - kd qdot`` is a MuJoCo general actuator (gain ``kp``, bias
     ``-kp q - kd qdot``) with ``ctrl = q*``, clipped to the torque limits by ``forcerange``: exact,
     evaluated in C at every physics step. Existing actuators, keyframes and sensors are replaced so
     that the actuator order is :data:`JOINT_NAMES` for every model. ``joint_dynamics`` replaces the
-    joints' passive damping, armature and friction loss.
+    joints' passive damping, armature and friction loss, and ``physics`` the solver and contact options.
     """
     joint_names = {j.name for j in spec.joints}
     missing = [name for name in JOINT_NAMES if name not in joint_names]
@@ -218,6 +219,12 @@ def instrument(spec: mujoco.MjSpec, kp: float, kd: float, sim_dt: float,
     for element in list(spec.actuators) + list(spec.keys) + list(spec.sensors):
         spec.delete(element)
     spec.option.timestep = sim_dt
+    spec.option.cone = CONES[physics.cone]
+    spec.option.impratio = physics.impratio
+    spec.option.solver = SOLVERS[physics.solver]
+    spec.option.iterations = physics.iterations
+    spec.option.ls_iterations = physics.ls_iterations
+    spec.option.integrator = INTEGRATORS[physics.integrator]
     # Diverged physics must show in the state (the env ends the episode), not be reset silently.
     spec.option.disableflags |= mujoco.mjtDisableBit.mjDSBL_AUTORESET
     tex = spec.add_texture(name="grid", type=mujoco.mjtTexture.mjTEXTURE_2D, builtin=mujoco.mjtBuiltin.mjBUILTIN_CHECKER,
@@ -325,13 +332,15 @@ SceneBuilder = Callable[[mujoco.MjSpec], None]
 
 def compile_go2(robot_model: str | os.PathLike = "primitive", kp: float = 25.0, kd: float = 0.6,
                 sim_dt: float = 0.005, scene: SceneBuilder | None = None,
-                joint_dynamics: JointDynamics = JointDynamics()) -> mujoco.MjModel:
+                joint_dynamics: JointDynamics = JointDynamics(), physics: PhysicsConfig = PhysicsConfig()
+                ) -> mujoco.MjModel:
     """Loads, instruments and compiles a Go2 model; ``scene`` adds its elements to the spec first.
 
     Scene bodies are added to the world body after the robot, so their joints come after the
     base's free joint in ``qpos`` and ``qvel``; scene sensors come after the robot's in ``sensordata``.
     """
-    spec = instrument(load_robot_spec(robot_model), kp=kp, kd=kd, sim_dt=sim_dt, joint_dynamics=joint_dynamics)
+    spec = instrument(load_robot_spec(robot_model), kp=kp, kd=kd, sim_dt=sim_dt, joint_dynamics=joint_dynamics,
+                      physics=physics)
     if scene is not None:
         scene(spec)
     return spec.compile()

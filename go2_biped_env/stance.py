@@ -19,6 +19,7 @@ import mujoco
 import numpy as np
 from scipy.optimize import least_squares
 
+from go2_biped_env.config import PhysicsConfig
 from go2_biped_env.kinematics import nose_up_quat
 from go2_biped_env.robot import (FOOT_RADIUS, JOINT_NAMES, LEGS, NOMINAL_BASE_HEIGHT, NOMINAL_JOINT_POS,
                                  TORQUE_LIMITS, JointDynamics, SensorLayout, compile_go2)
@@ -96,7 +97,8 @@ def balanced_stance(model: mujoco.MjModel, base_height: float, kp: float) -> Bal
 
 @functools.lru_cache(maxsize=16)
 def settled_four_legged_stand(robot_model: str | os.PathLike, kp: float, kd: float, sim_dt: float,
-                              joint_dynamics: JointDynamics) -> tuple[float, np.ndarray, np.ndarray]:
+                              joint_dynamics: JointDynamics, physics: PhysicsConfig
+                              ) -> tuple[float, np.ndarray, np.ndarray]:
     """Base height, base orientation (a pitch, w x y z) and joint angles at which the nominal four-legged pose
     comes to rest under gravity with zero action, on the robot alone.
 
@@ -104,7 +106,8 @@ def settled_four_legged_stand(robot_model: str | os.PathLike, kp: float, kd: flo
     menagerie's home height (0.27 m) is about 6 cm above it: without passive damping, a start there overshoots
     and lands the rear thighs on the floor.
     """
-    model = copy.copy(compile_go2(robot_model, kp=kp, kd=kd, sim_dt=sim_dt, joint_dynamics=joint_dynamics))
+    model = copy.copy(compile_go2(robot_model, kp=kp, kd=kd, sim_dt=sim_dt, joint_dynamics=joint_dynamics,
+                                  physics=physics))
     layout = SensorLayout.from_model(model)
     model.dof_damping[layout.joint_qvel] = 2.0
     data = mujoco.MjData(model)

@@ -5,11 +5,12 @@
     python scripts/benchmark.py --seconds 1 --learn-steps 1536 --anchor-steps 512 --output /tmp/b.md  # smoke
 
 Measures (env steps per second):
-  (a) physics only: ``mj_step`` x n_substeps on one MjData, no Python env around it;
+  (a) physics only: ``mj_step`` x n_substeps on one MjData, no Python env around it, and (a') the
+      same with the ``"fast"`` physics preset;
   (b) one Go2Biped-v0 env (``gymnasium.make``), zero actions;
   (c) SB3 DummyVecEnv of min(N, 64) Go2Biped-v0 envs;
-  (d) the batched Go2BipedVecEnv of N envs, and (d') the same on task version 1 (restitution
-      randomized, joint damping and friction loss);
+  (d) the batched Go2BipedVecEnv of N envs, (d') the same on task version 1 (restitution
+      randomized, joint damping and friction loss), and (d'') with the ``"fast"`` physics preset;
   (e) SB3 PPO ``learn()`` and (f) DPPO ``learn()`` end to end on (d), with equal settings
       (the paper's nets, n_steps 24, 4 minibatches, 5 epochs);
   (g) the user's anchor: SB3 ``PPO("MlpPolicy")`` with its defaults on a DummyVecEnv of 16
@@ -57,8 +58,8 @@ def rate(step: Callable[[], None], steps_per_call: int, seconds: float) -> float
     return calls * steps_per_call / elapsed
 
 
-def physics_only(seconds: float) -> float:
-    env = gym.make("Go2Biped-v0").unwrapped
+def physics_only(seconds: float, physics: str = "accurate") -> float:
+    env = gym.make("Go2Biped-v0", physics=physics).unwrapped
     env.reset(seed=0)
     model, data, n_substeps = env.model, env.data, env.settings.n_substeps
     return rate(lambda: mujoco.mj_step(model, data, nstep=n_substeps), 1, seconds)
@@ -176,22 +177,26 @@ def main() -> None:
     n = args.n_envs
     n_dummy = min(n, 64)
     a = physics_only(args.seconds)
+    a_fast = physics_only(args.seconds, "fast")
     b = single_env(args.seconds)
     c = vec_env_rate(DummyVecEnv([lambda: gym.make("Go2Biped-v0") for _ in range(n_dummy)]), n_dummy, args.seconds)
     d64 = vec_env_rate(make_go2_vec_env(64), 64, args.seconds)
     d = vec_env_rate(make_go2_vec_env(n), n, args.seconds) if n != 64 else d64
     d_v1 = vec_env_rate(make_go2_vec_env(n, task_version=1), n, args.seconds)
+    d_fast = vec_env_rate(make_go2_vec_env(n, physics="fast"), n, args.seconds)
     e, e_wall, _ = learn_rate(PPO, n, args.learn_steps)
     f, f_wall, phases = learn_rate(DPPO, n, args.learn_steps, profile=True)
     g = anchor_rate(args.anchor_steps)
     rows = [
         ("(a) physics only (mj_step x 4)", a, ""),
+        ("(a') as (a), physics \"fast\"", a_fast, f"(a')/(a) {a_fast / a:.2f}"),
         ("(b) one Go2Biped-v0 env", b, f"(a)/(b) cost ratio {a / b:.2f}"),
         (f"(c) DummyVecEnv, {n_dummy} envs", c, ""),
         ("(d) Go2BipedVecEnv, 64 envs", d64, f"(d)/(c) {d64 / c:.2f}"),
         *([(f"(d) Go2BipedVecEnv, {n} envs", d, f"P2: {d / d64:.2f}x (d) at 64 envs (target >= 4 at 1024)")]
           if n != 64 else []),
         (f"(d') as (d) at {n} envs, task version 1", d_v1, f"(d)/(d') {d / d_v1:.2f}; see the note below"),
+        (f"(d'') as (d) at {n} envs, physics \"fast\"", d_fast, f"(d'')/(d) {d_fast / d:.2f}"),
         ("(e) PPO learn()", e, ""),
         ("(f) DPPO learn()", f, f"P3: {f / a:.2f}x (a) (target >= 1.0, 0.5 with the paper's nets); "
                                 f"(f)/(e) wall {f_wall / e_wall:.2f} (target <= 1.10)"),

@@ -149,7 +149,8 @@ class Deployment:
         # Kp 25, Kd 0.6, 5 ms x 4, action scales and joint dynamics of that version
         self.settings = TaskSettings.from_kwargs(robot_model=robot_model, task_version=task_version)
         self.model = compile_go2(robot_model, kp=self.settings.kp, kd=self.settings.kd, sim_dt=self.settings.sim_dt,
-                                 scene=add_hardware_sensors, joint_dynamics=self.settings.joint_dynamics)
+                                 scene=add_hardware_sensors, joint_dynamics=self.settings.joint_dynamics,
+                                 physics=self.settings.physics)
         self.data = mujoco.MjData(self.model)
         self.sensors = HardwareSensors(self.model)
         self.layout = SensorLayout.from_model(self.model)  # ground truth, for the report only

@@ -1,4 +1,5 @@
-"""How a trained policy stands: survival, time upright, forearms on the floor, and the speed it reaches.
+"""How a trained policy stands: survival, time upright, forearms on the floor, pitch, height, saturated rear
+thighs, and the speed it reaches.
 
     python scripts/stance_report.py --model models/dppo_adaptive --vx 0.5
 
@@ -23,6 +24,9 @@ from go2_biped_env.core import TaskSettings  # noqa: E402
 from go2_biped_env.vec_env import make_go2_vec_env  # noqa: E402
 
 SETTLE_S = 2.0
+REAR_THIGHS = [7, 10]  # RL and RR thigh in the action
+GRAVITY_X = 24  # projected gravity along body x in the actor observation
+CRITIC_BASE_HEIGHT = 18  # in the privileged observation
 
 
 def main(argv: list[str] | None = None) -> None:
@@ -49,8 +53,17 @@ def main(argv: list[str] | None = None) -> None:
     upright = np.zeros((n_steps, args.n_envs), dtype=bool)
     forearms = np.zeros((n_steps, args.n_envs))
     speed = np.zeros((n_steps, args.n_envs))
+    pitch = np.zeros((n_steps, args.n_envs))
+    height_error = np.full((n_steps, args.n_envs), np.nan)
+    saturated = np.zeros((n_steps, args.n_envs), dtype=bool)
     for t in range(n_steps):
-        obs, _, dones, infos = env.step(trained.act(obs))
+        action = trained.act(obs)
+        saturated[t] = np.all(action[:, REAR_THIGHS] >= 0.99, axis=1)
+        obs, _, dones, infos = env.step(action)
+        policy = obs["policy"] if isinstance(obs, dict) else obs
+        pitch[t] = np.degrees(np.arcsin(np.clip(-policy[:, GRAVITY_X], -1.0, 1.0)))  # gravity . body x = -sin(p)
+        if isinstance(obs, dict):
+            height_error[t] = obs["critic"][:, CRITIC_BASE_HEIGHT] - np.array([info["command"][3] for info in infos])
         alive &= ~dones
         live[t] = alive
         upright[t] = [info["is_upright"] for info in infos]
@@ -58,6 +71,7 @@ def main(argv: list[str] | None = None) -> None:
         speed[t] = [info["command"][0] + info["tracking_error"][0] for info in infos]
     env.close()
     live, upright, forearms, speed = live[settle:], upright[settle:], forearms[settle:], speed[settle:]
+    pitch, height_error, saturated = pitch[settle:], height_error[settle:], saturated[settle:]
     print(f"survived {alive.mean():.2f} of {args.n_envs} episodes of {args.seconds:g} s at vx = {args.vx:g} m/s")
     if not live.any():
         print(f"every episode crashed within the first {SETTLE_S:g} s")
@@ -65,6 +79,12 @@ def main(argv: list[str] | None = None) -> None:
     front_feet = f"{forearms[live & upright].mean():.2f}" if (live & upright).any() else "- (never upright)"
     print(f"after the first {SETTLE_S:g} s: upright in {upright[live].mean():.2f} of the live steps, "
           f"front feet on the floor {front_feet} per upright step, mean vx {speed[live].mean():.3f} m/s")
+    stance = live & upright
+    if stance.any():
+        height = (f", base height - z^c {np.nanmean(height_error[stance]):+.3f} m"
+                  if not np.isnan(height_error[stance]).all() else "")
+        print(f"upright steps: mean pitch {pitch[stance].mean():.0f} deg{height}, both rear-thigh actions at +1 "
+              f"in {saturated[stance].mean():.2f}")
 
 
 if __name__ == "__main__":
