@@ -14,6 +14,7 @@ from sb3_dppo.common.risk_measures import (
 )
 from sb3_dppo.dppo import DPPO
 from sb3_dppo.dppo.policies import AsymmetricActorCriticPolicy
+from sb3_dppo.ppo import PPO
 
 __version__ = "0.1.0"
 
@@ -25,6 +26,7 @@ __all__ = [
     "CVaRRiskMeasure",
     "DistortionRiskMeasure",
     "NeutralRiskMeasure",
+    "PPO",
     "PowerRiskMeasure",
     "RiskAdaptiveCallback",
     "WangRiskMeasure",

@@ -1,7 +1,8 @@
 """Glue between rl_zoo3, sb3_dppo and Go2Biped-v0: algorithm registration, envs, logging.
 
 rl_zoo3 has no plugin hook for algorithms or VecEnv classes, so :func:`install` adds DPPO to
-``rl_zoo3.utils.ALGOS`` (and its Optuna sampler to ``HYPERPARAMS_SAMPLER``) and swaps in
+``rl_zoo3.utils.ALGOS`` (and its Optuna sampler to ``HYPERPARAMS_SAMPLER``), makes ``ppo`` sb3_dppo's
+PPO (SB3's, with the ``desired_kl`` option), and swaps in
 :class:`Go2ExperimentManager`, which builds Go2Biped envs as one batched
 :class:`~go2_biped_env.vec_env.Go2BipedVecEnv` (``--vec-env`` offers only dummy and subproc).
 """
@@ -38,6 +39,7 @@ from go2_biped_env.commands import check_velocity_scale
 from go2_biped_env.core import TERMINATION_CAUSES
 from go2_biped_env.vec_env import make_go2_vec_env
 from sb3_dppo import DPPO
+from sb3_dppo import PPO as KLAdaptivePPO
 
 #: Env ids that train through the batched VecEnv.
 BATCHED_ENV_IDS = ("Go2Biped-v0",)
@@ -284,6 +286,7 @@ def install(keep_checkpoints: int | None = None, resume_dir: Path | None = None)
     """Registers DPPO and the Go2 experiment manager into rl_zoo3 (idempotent); see :class:`Go2ExperimentManager`
     for ``keep_checkpoints`` and ``resume_dir``, and :func:`with_recorded_task_version` for the zoo's test envs."""
     rl_zoo3.utils.ALGOS["dppo"] = DPPO
+    rl_zoo3.utils.ALGOS["ppo"] = KLAdaptivePPO  # SB3's PPO, plus the desired_kl option that DPPO has
     rl_zoo3.hyperparams_opt.HYPERPARAMS_SAMPLER["dppo"] = sample_dppo_params
     Go2ExperimentManager.keep_checkpoints = keep_checkpoints
     Go2ExperimentManager.resume_dir = resume_dir

@@ -11,6 +11,7 @@ from stable_baselines3.common.type_aliases import GymEnv, MaybeCallback, Schedul
 from stable_baselines3.common.utils import FloatSchedule, explained_variance, obs_as_tensor
 from stable_baselines3.common.vec_env import VecEnv
 
+from sb3_dppo.common.adaptive_lr import KLAdaptiveLearningRate
 from sb3_dppo.common.buffers import QuantileDictRolloutBuffer, QuantileRolloutBuffer
 from sb3_dppo.common.risk_measures import DistortionRiskMeasure, distorted_expectation, get_risk_measure
 from sb3_dppo.common.utils import quantile_regression_loss
@@ -21,7 +22,7 @@ SelfDPPO = TypeVar("SelfDPPO", bound="DPPO")
 QUANTILE_LOSSES = ("quantile", "huber")
 
 
-class DPPO(OnPolicyAlgorithm):
+class DPPO(KLAdaptiveLearningRate, OnPolicyAlgorithm):
     """
     Risk-aware Distributional Proximal Policy Optimization (DPPO).
 
@@ -39,7 +40,7 @@ class DPPO(OnPolicyAlgorithm):
     :param policy: The policy model to use (MlpPolicy, MultiInputPolicy, ...)
     :param env: The environment to learn from (if registered in Gym, can be str)
     :param learning_rate: The learning rate, it can be a function
-        of the current progress remaining (from 1 to 0)
+        of the current progress remaining (from 1 to 0); with ``desired_kl``, the initial rate (a number)
     :param n_steps: The number of steps to run for each environment per update
         (i.e. rollout buffer size is n_steps * n_envs where n_envs is number of environment copies running in parallel)
         NOTE: n_steps * n_envs must be greater than 1 (because of the advantage normalization)
@@ -71,6 +72,9 @@ class DPPO(OnPolicyAlgorithm):
         because the clipping is not enough to prevent large update
         see issue #213 (cf https://github.com/hill-a/stable-baselines/issues/213)
         By default, there is no limit on the kl div.
+    :param desired_kl: With a value, the learning rate adapts before every minibatch step to keep the analytic
+        KL between the rollout policy and the current one near it (rsl_rl and walk-these-ways, who use 0.01),
+        see ``sb3_dppo.common.adaptive_lr``. None (default) follows ``learning_rate``.
     :param n_quantiles: Number ``N`` of quantiles predicted by the critic (64 in the paper)
     :param risk_measure: Distortion risk measure defining ``V_alpha``: a name (``"wang"``, ``"neutral"``,
         ``"cvar"``, ``"cpw"``, ``"power"``) or a ``DistortionRiskMeasure`` instance
@@ -123,6 +127,7 @@ class DPPO(OnPolicyAlgorithm):
         rollout_buffer_class: type[QuantileRolloutBuffer] | None = None,
         rollout_buffer_kwargs: dict[str, Any] | None = None,
         target_kl: float | None = None,
+        desired_kl: float | None = None,
         n_quantiles: int = 64,
         risk_measure: str | DistortionRiskMeasure = "wang",
         alpha: float = 0.0,
@@ -183,6 +188,7 @@ class DPPO(OnPolicyAlgorithm):
         self.clip_range_vf = clip_range_vf
         self.normalize_advantage = normalize_advantage
         self.target_kl = target_kl
+        self._check_desired_kl(desired_kl, learning_rate)
         self.n_quantiles = n_quantiles
         self.risk_measure = get_risk_measure(risk_measure)
         self.risk_measure.weights(n_quantiles, alpha)  # a bad (measure, alpha) pair fails here, not mid-training
@@ -207,6 +213,7 @@ class DPPO(OnPolicyAlgorithm):
             "target_mode": self.target_mode,
         }
         super()._setup_model()
+        self._setup_rollout_policy()
 
         # Initialize schedules for policy/critic clipping
         self.clip_range = FloatSchedule(self.clip_range)
@@ -357,6 +364,8 @@ class DPPO(OnPolicyAlgorithm):
             approx_kl_divs = []
             # Do a complete pass on the rollout buffer
             for rollout_data in self.rollout_buffer.get(self.batch_size):
+                if self.desired_kl is not None:
+                    self._adapt_learning_rate(rollout_data.observations)
                 actions = rollout_data.actions
                 if isinstance(self.action_space, spaces.Discrete):
                     # Convert discrete action from float to long

@@ -1,0 +1,93 @@
+"""The KL-adaptive learning rate of rsl_rl and walk-these-ways, for SB3's on-policy algorithms.
+
+Before every minibatch's gradient step, the mean KL divergence between the policy that collected the
+rollout and the current policy is computed analytically on the minibatch. Above ``2 * desired_kl``
+the learning rate is divided by ``factor``; below ``desired_kl / 2`` it is multiplied by it; it
+stays in ``[min_lr, max_lr]``. rsl_rl uses desired_kl 0.01, factor 1.5, [1e-5, 1e-2], starting at
+1e-3. SB3's ``target_kl`` early stop is independent of it and stays available.
+"""
+
+from __future__ import annotations
+
+import copy
+from typing import Any
+
+import torch as th
+from stable_baselines3.common.distributions import Distribution
+from stable_baselines3.common.utils import update_learning_rate
+from torch.distributions import kl_divergence
+
+
+def adapted_learning_rate(learning_rate: float, kl: float, desired_kl: float, factor: float = 1.5,
+                          min_lr: float = 1e-5, max_lr: float = 1e-2) -> float:
+    """The learning rate after a minibatch whose KL from the rollout policy was ``kl`` (rsl_rl's rule)."""
+    if kl > 2.0 * desired_kl:
+        return max(min_lr, learning_rate / factor)
+    if kl < desired_kl / 2.0:
+        return min(max_lr, learning_rate * factor)
+    return learning_rate
+
+
+def mean_kl(old: Distribution, new: Distribution) -> float:
+    """Mean over the batch of KL(old || new), summed over action dimensions; analytic for SB3's distributions."""
+    old_d, new_d = old.distribution, new.distribution
+    if isinstance(old_d, list):  # MultiCategorical: one Categorical per action dimension
+        per_sample = sum(kl_divergence(o, n) for o, n in zip(old_d, new_d))
+    else:
+        per_sample = kl_divergence(old_d, new_d)
+        if per_sample.dim() > 1:  # Normal and Bernoulli: one value per action dimension
+            per_sample = per_sample.sum(dim=-1)
+    return float(per_sample.mean())
+
+
+class KLAdaptiveLearningRate:
+    """Mixin for an SB3 on-policy algorithm: with ``desired_kl`` set, the learning rate adapts (rsl_rl's rule).
+
+    The algorithm calls :meth:`_adapt_learning_rate` with each minibatch's observations before its gradient
+    step. The rate starts at ``learning_rate`` (a float), is logged as ``train/learning_rate``, and is saved
+    with the model as ``current_learning_rate``, so a loaded model resumes with it.
+    """
+
+    desired_kl: float | None
+    current_learning_rate: float | None
+    _rollout_policy: Any
+
+    def _check_desired_kl(self, desired_kl: float | None, learning_rate: Any) -> None:
+        if desired_kl is not None:
+            if not desired_kl > 0:
+                raise ValueError(f"desired_kl={desired_kl!r} must be > 0 (or None for a scheduled learning rate)")
+            if not isinstance(learning_rate, (int, float)):
+                raise ValueError(f"with desired_kl, learning_rate={learning_rate!r} must be a number: the initial rate")
+        self.desired_kl = desired_kl
+        self.current_learning_rate = float(learning_rate) if desired_kl is not None else None
+
+    def _setup_rollout_policy(self) -> None:
+        """A frozen copy of the policy, refreshed at each update, that holds the rollout's distribution."""
+        self._rollout_policy = None
+        if self.desired_kl is not None:
+            self._rollout_policy = copy.deepcopy(self.policy)  # type: ignore[attr-defined]
+            self._rollout_policy.set_training_mode(False)
+
+    def _excluded_save_params(self) -> list[str]:
+        return [*super()._excluded_save_params(), "_rollout_policy"]  # type: ignore[misc]
+
+    def _update_learning_rate(self, optimizers: list[th.optim.Optimizer] | th.optim.Optimizer) -> None:
+        """At the start of ``train()``: the schedule's rate, or with ``desired_kl`` the adapted one, and a fresh
+        copy of the rollout policy."""
+        if self.desired_kl is None:
+            return super()._update_learning_rate(optimizers)  # type: ignore[misc]
+        self._rollout_policy.load_state_dict(self.policy.state_dict())  # type: ignore[attr-defined]
+        self._set_learning_rate(self.current_learning_rate)
+
+    def _set_learning_rate(self, learning_rate: float) -> None:
+        self.current_learning_rate = learning_rate
+        update_learning_rate(self.policy.optimizer, learning_rate)  # type: ignore[attr-defined]
+        self.logger.record("train/learning_rate", learning_rate)  # type: ignore[attr-defined]
+
+    def _adapt_learning_rate(self, observations: Any) -> float:
+        """Adapts the rate to the KL between the rollout policy and the current one on ``observations``."""
+        with th.no_grad():
+            kl = mean_kl(self._rollout_policy.get_distribution(observations),
+                         self.policy.get_distribution(observations))  # type: ignore[attr-defined]
+        self._set_learning_rate(adapted_learning_rate(self.current_learning_rate, kl, self.desired_kl))
+        return kl

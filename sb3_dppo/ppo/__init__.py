@@ -1,0 +1,3 @@
+from sb3_dppo.ppo.ppo import PPO
+
+__all__ = ["PPO"]

@@ -1,0 +1,51 @@
+"""SB3's PPO with DPPO's KL-adaptive learning rate, so that the baseline trains with the same recipe."""
+
+from __future__ import annotations
+
+from typing import Any
+
+import stable_baselines3
+from stable_baselines3.common.type_aliases import GymEnv, Schedule
+
+from sb3_dppo.common.adaptive_lr import KLAdaptiveLearningRate
+
+
+class PPO(KLAdaptiveLearningRate, stable_baselines3.PPO):
+    """
+    Stable-Baselines3's PPO (every argument is SB3's), plus ``desired_kl``.
+
+    :param desired_kl: With a value, the learning rate adapts before every minibatch step to keep the analytic
+        KL between the rollout policy and the current one near it, exactly as ``DPPO(desired_kl=...)`` does
+        (see ``sb3_dppo.common.adaptive_lr``); ``learning_rate`` is then the initial rate. None (default) is
+        SB3's PPO unchanged.
+    """
+
+    def __init__(self, policy: str | type, env: GymEnv | str, learning_rate: float | Schedule = 3e-4, *args: Any,
+                 desired_kl: float | None = None, _init_setup_model: bool = True, **kwargs: Any) -> None:
+        super().__init__(policy, env, learning_rate, *args, _init_setup_model=False, **kwargs)
+        self._check_desired_kl(desired_kl, learning_rate)
+        if _init_setup_model:
+            self._setup_model()
+
+    def _setup_model(self) -> None:
+        super()._setup_model()
+        self._setup_rollout_policy()
+
+    def train(self) -> None:
+        """SB3's update; with ``desired_kl``, each minibatch first adapts the learning rate.
+
+        SB3's loop evaluates every minibatch once, before its gradient step, so the adaptation runs there.
+        """
+        if self.desired_kl is None:
+            return super().train()
+        evaluate_actions = self.policy.evaluate_actions
+
+        def adapt_then_evaluate(observations: Any, actions: Any) -> Any:
+            self._adapt_learning_rate(observations)
+            return evaluate_actions(observations, actions)
+
+        self.policy.evaluate_actions = adapt_then_evaluate  # type: ignore[method-assign]
+        try:
+            super().train()
+        finally:
+            del self.policy.evaluate_actions

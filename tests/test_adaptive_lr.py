@@ -1,0 +1,95 @@
+"""The KL-adaptive learning rate (rsl_rl's rule), shared by DPPO and the PPO baseline."""
+
+from __future__ import annotations
+
+import math
+from pathlib import Path
+
+import numpy as np
+import pytest
+import torch as th
+from stable_baselines3.common.logger import configure
+from stable_baselines3.common.distributions import (CategoricalDistribution, DiagGaussianDistribution,
+                                                    MultiCategoricalDistribution)
+
+from sb3_dppo import DPPO, PPO
+from sb3_dppo.common.adaptive_lr import adapted_learning_rate, mean_kl
+
+
+@pytest.mark.parametrize("kl, expected", [(0.03, 1e-3 / 1.5), (0.021, 1e-3 / 1.5), (0.02, 1e-3), (0.01, 1e-3),
+                                          (0.005, 1e-3), (0.004, 1.5e-3), (0.0, 1.5e-3)])
+def test_rule_on_a_synthetic_kl(kl: float, expected: float) -> None:
+    assert adapted_learning_rate(1e-3, kl, desired_kl=0.01) == pytest.approx(expected)
+
+
+def test_rule_stays_in_its_bounds() -> None:
+    assert adapted_learning_rate(1.2e-5, 1.0, 0.01) == 1e-5
+    assert adapted_learning_rate(9e-3, 0.0, 0.01) == 1e-2
+
+
+def test_kl_is_analytic() -> None:
+    gaussian = DiagGaussianDistribution(2)
+    old = gaussian.proba_distribution(th.zeros(3, 2), th.zeros(2))
+    new = DiagGaussianDistribution(2).proba_distribution(th.tensor([[0.5, 0.0]] * 3), th.log(th.tensor([2.0, 1.0])))
+    # KL(N(0, 1) || N(0.5, 2^2)) = log 2 + (1 + 0.25) / 8 - 1/2, in the first dimension; 0 in the second
+    assert mean_kl(old, new) == pytest.approx(math.log(2) + 1.25 / 8 - 0.5, rel=1e-6)
+    p, q = th.tensor([[0.5, 0.5]]), th.tensor([[0.9, 0.1]])
+    expected = 0.5 * math.log(0.5 / 0.9) + 0.5 * math.log(0.5 / 0.1)
+    assert mean_kl(CategoricalDistribution(2).proba_distribution(th.log(p)),
+                   CategoricalDistribution(2).proba_distribution(th.log(q))) == pytest.approx(expected, rel=1e-6)
+    multi = MultiCategoricalDistribution([2, 2])
+    assert mean_kl(multi.proba_distribution(th.log(th.cat([p, p], 1))),
+                   MultiCategoricalDistribution([2, 2]).proba_distribution(th.log(th.cat([q, q], 1)))
+                   ) == pytest.approx(2 * expected, rel=1e-6)
+
+
+@pytest.mark.parametrize("algo", [DPPO, PPO])
+def test_rate_adapts_is_logged_saved_and_resumes(algo: type, tmp_path: Path) -> None:
+    kwargs = dict(n_steps=64, batch_size=32, n_epochs=4, seed=0, device="cpu", policy_kwargs=dict(net_arch=[16]))
+    # a large initial rate: the KL overshoots and the rate falls; a tiny one: it rises
+    falling = algo("MlpPolicy", "Pendulum-v1", learning_rate=1e-2, desired_kl=1e-4, **kwargs).learn(128)
+    rising = algo("MlpPolicy", "Pendulum-v1", learning_rate=1e-5, desired_kl=1.0, **kwargs).learn(128)
+    assert falling.current_learning_rate < 1e-2 and rising.current_learning_rate > 1e-5
+    assert falling.policy.optimizer.param_groups[0]["lr"] == falling.current_learning_rate
+    assert falling.logger.name_to_value.get("train/learning_rate", falling.current_learning_rate) == \
+        falling.current_learning_rate
+    falling.save(tmp_path / "model.zip")
+    loaded = algo.load(tmp_path / "model.zip", env=falling.get_env(), device="cpu")
+    assert loaded.current_learning_rate == falling.current_learning_rate and loaded.desired_kl == 1e-4
+    loaded.set_logger(configure(None, [""]))
+    loaded._update_learning_rate(loaded.policy.optimizer)  # what the next train() does first
+    assert loaded.policy.optimizer.param_groups[0]["lr"] == falling.current_learning_rate
+    rates = []
+    adapt = loaded._adapt_learning_rate
+    loaded._adapt_learning_rate = lambda obs: (adapt(obs), rates.append(loaded.current_learning_rate))[0]
+    loaded.learn(64, reset_num_timesteps=False)  # and it goes on adapting from there:
+    assert rates[0] == pytest.approx(1.5 * falling.current_learning_rate)  # the first minibatch has KL 0
+
+
+def test_without_desired_kl_the_schedule_rules() -> None:
+    model = PPO("MlpPolicy", "Pendulum-v1", learning_rate=lambda progress: 1e-3 * progress, n_steps=64,
+                batch_size=32, n_epochs=1, device="cpu", policy_kwargs=dict(net_arch=[8]))
+    model.learn(64)
+    assert model.current_learning_rate is None and model.policy.optimizer.param_groups[0]["lr"] < 1e-3
+
+
+@pytest.mark.parametrize("kwargs, bad", [(dict(desired_kl=0.0), "desired_kl=0.0"),
+                                         (dict(desired_kl=0.01, learning_rate=lambda p: 1e-3), "learning_rate=")])
+def test_bad_arguments_are_named(kwargs: dict, bad: str) -> None:
+    for algo in (DPPO, PPO):
+        with pytest.raises(ValueError, match=bad):
+            algo("MlpPolicy", "Pendulum-v1", **kwargs)
+
+
+def test_dppo_rate_follows_the_kl_of_its_own_updates() -> None:
+    """Each minibatch's adaptation uses the KL from the rollout policy: with 10 epochs at a high rate the rate
+    keeps falling within one update."""
+    model = DPPO("MlpPolicy", "Pendulum-v1", learning_rate=5e-3, desired_kl=1e-3, n_steps=128, batch_size=32,
+                 n_epochs=10, seed=1, device="cpu", policy_kwargs=dict(net_arch=[16]))
+    seen = []
+    adapt = model._adapt_learning_rate
+    model._adapt_learning_rate = lambda obs: seen.append(adapt(obs)) or seen[-1]
+    model.learn(128)
+    assert len(seen) == 10 * 4 and seen[0] == pytest.approx(0.0, abs=1e-9)  # the first minibatch: same policy
+    assert max(seen) > 2e-3 and model.current_learning_rate < 5e-3
+    assert np.all(np.isfinite(seen))
