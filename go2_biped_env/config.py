@@ -207,6 +207,8 @@ class RewardConfig:
         if unknown:
             raise ValueError(f"unknown reward term(s) {unknown}; known: {sorted(DEFAULT_REWARD_SCALES)}")
         object.__setattr__(self, "scales", {**DEFAULT_REWARD_SCALES, **self.scales})
+        if self.scales["termination"] > 0:
+            raise ValueError(f"reward scale termination={self.scales['termination']!r} must be <= 0: a crash costs")
         for name in ("tracking_sigma", "tracking_sigma_yaw", "negative_sigma"):
             if getattr(self, name) <= 0:
                 raise ValueError(f"RewardConfig.{name}={getattr(self, name)!r} must be > 0")
@@ -239,6 +241,8 @@ DEFAULT_REWARD_SCALES: dict[str, float] = {
     "joint_limits": -10.0,  # wtw dof_pos_limits
     "collision": -5.0,  # wtw, thighs and calves
     "foot_slip": -0.04,  # wtw feet_slip
+    # added after the combination, where wtw adds its termination term: a crash (not a time-out) adds this x dt
+    "termination": 0.0,  # ours: 0 (the reward as it was) until issue 13's ablation sets it
 }
 
 

@@ -25,7 +25,7 @@ from go2_biped_env import randomization as dr
 from go2_biped_env.config import (CommandConfig, NoiseConfig, PerturbationConfig, PhysicsConfig, RandomizationConfig,
                                   RewardConfig, merge, physics_config)
 from go2_biped_env.kinematics import RobotState, nose_up_quat, robot_state
-from go2_biped_env.rewards import RewardInputs, compute_reward
+from go2_biped_env.rewards import RewardInputs, add_termination, compute_reward
 from go2_biped_env.robot import (JOINT_NAMES, NOMINAL_BASE_HEIGHT, NOMINAL_JOINT_POS, JointDynamics, SceneBuilder,
                                  SensorLayout, compile_go2)
 from go2_biped_env.stance import UPRIGHT_FRONT_LEG, UPRIGHT_REAR_LEG, settled_four_legged_stand
@@ -406,6 +406,7 @@ class Go2BipedTask:
             "physics_diverged": diverged,
         }
         terminated = np.logical_or.reduce(list(causes.values()))
+        reward = add_termination(reward, terms, terminated, s.reward, self.control_dt)
         reward = np.where(diverged, 0.0, reward)
         infos = []
         for i in range(self.n_envs):

@@ -5,7 +5,9 @@ The weighted sum is combined as the paper does (section IV-A):
 
     total = r+ * exp(r- / sigma-),   sigma- = 0.02,
 
-where r+ (r-) sums the weighted terms whose value is >= 0 (< 0) in that env at that step. This is
+where r+ (r-) sums the weighted terms whose value is >= 0 (< 0) in that env at that step. The
+termination term alone is added after that combination, as walk-these-ways does, so that a crash
+costs something although r+ * exp(r- / sigma-) is never negative (:func:`add_termination`). This is
 walk-these-ways' rule (it splits by the sign of each term's batch sum), taken per env so that a
 batched env and N single envs give the same rewards. With ``scale_by_dt`` every weight is
 multiplied by the control dt first, as walk-these-ways does; the paper's "exp(c r-), c = 0.02"
@@ -181,12 +183,25 @@ REWARD_TERMS: dict[str, Callable[[RewardInputs], np.ndarray]] = {
 
 
 def compute_reward(x: RewardInputs) -> tuple[np.ndarray, dict[str, np.ndarray]]:
-    """Total reward (N,) and each weighted term (N,), skipping zero-weight terms."""
+    """Total reward (N,) and each weighted term (N,), skipping zero-weight terms; the termination term comes after,
+    from :func:`add_termination`."""
     config = x.config
     factor = x.dt if config.scale_by_dt else 1.0
     terms = {name: weight * factor * REWARD_TERMS[name](x)
-             for name, weight in config.scales.items() if weight != 0.0}
+             for name, weight in config.scales.items() if weight != 0.0 and name != "termination"}
     values = np.stack(list(terms.values())) if terms else np.zeros((1, len(x.command)))
     positive = np.where(values >= 0, values, 0.0).sum(axis=0)
     negative = np.where(values < 0, values, 0.0).sum(axis=0)
     return positive * np.exp(negative / config.negative_sigma), terms
+
+
+def add_termination(reward: np.ndarray, terms: dict[str, np.ndarray], crashed: np.ndarray, config: RewardConfig,
+                    dt: float) -> np.ndarray:
+    """``reward + w * crashed`` (times dt with ``scale_by_dt``), after the r+ * exp(r- / sigma-) combination, with
+    ``w`` the ``"termination"`` weight (<= 0; 0 by default, which leaves the reward as it was). Adds the term to
+    ``terms`` when its weight is not 0."""
+    weight = config.scales["termination"] * (dt if config.scale_by_dt else 1.0)
+    if weight == 0.0:
+        return reward
+    terms["termination"] = weight * crashed.astype(np.float64)
+    return reward + terms["termination"]

@@ -41,7 +41,7 @@ def inputs(state: RobotState | None = None, command=(0.5, 0.0, 0.0, 0.5, 2.5), *
 
 
 def test_every_term_has_a_default_weight() -> None:
-    assert set(rewards.REWARD_TERMS) == set(DEFAULT_REWARD_SCALES)
+    assert set(rewards.REWARD_TERMS) | {"termination"} == set(DEFAULT_REWARD_SCALES)
 
 
 def test_base_height() -> None:
@@ -189,3 +189,28 @@ def test_height_error_and_support_lag_each_cost_a_visible_share() -> None:
     for bad in (low, lagging):
         assert 0.05 <= _share_lost(bad) <= 0.2
         assert _share_lost(bad, config=RewardConfig(scales={"base_height": 1.0, "support_polygon": 1.0})) < 0.01
+
+
+def test_termination_term_is_added_after_the_combination() -> None:
+    """A crash costs w * dt on top of r+ * exp(r- / sigma-), which alone is never negative; 0 leaves it as it was."""
+    from go2_biped_env import Go2BipedEnv
+
+    fold = np.zeros(12)
+    fold[[8, 11]] = -1.0  # an upright start that sits down: a thigh contact ends it
+
+    def rollout(**settings) -> tuple[list[float], list[dict]]:
+        env = Go2BipedEnv(upright_start_fraction=1.0, randomization={"enabled": False},
+                          perturbations={"push_force_max": 0.0}, **settings)
+        env.reset(seed=0)
+        steps = [env.step(fold) for _ in range(20)]
+        return [step[1] for step in steps], [step[4] for step in steps]
+
+    plain, _ = rollout()
+    costly, infos = rollout(reward_scales={"termination": -10.0})
+    crash = next(i for i, info in enumerate(infos) if info["termination"] is not None)
+    np.testing.assert_allclose(costly[:crash], plain[:crash])
+    assert "termination" not in infos[0]["reward_terms"] or infos[0]["reward_terms"]["termination"] == 0.0
+    assert costly[crash] == pytest.approx(plain[crash] - 10.0 * 0.02) and costly[crash] < 0
+    assert infos[crash]["reward_terms"]["termination"] == pytest.approx(-0.2)
+    with pytest.raises(ValueError, match="termination=1.0"):
+        RewardConfig(scales={"termination": 1.0})
