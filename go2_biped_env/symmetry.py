@@ -1,0 +1,74 @@
+"""Left-right symmetry of Go2Biped-v0: the mirror image of actions, actor observations and physics states.
+
+The mirror is the reflection of the world in a vertical plane, y -> -y. It swaps the left and right
+legs (FL <-> FR, RL <-> RR) and flips the sign of the hip (abduction) angles; thighs and calves keep
+theirs. Vectors lose their y component's sign, and angular velocities (pseudovectors) the signs of x
+and z. The gait clock moves by half a period, since it tells RL from RR. The privileged critic
+observation is left out: its push and gravity-offset vectors are in the world frame, whose mirror
+depends on where the robot faces.
+
+Data augmentation (rsl_rl's symmetry option) trains on each sample and its mirror image; see
+``tests/test_symmetry.py`` for the identities these maps satisfy.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from go2_biped_env.core import PAPER_OBS_DIM, TaskSettings
+from go2_biped_env.robot import LEGS
+
+#: Joint order is LEGS x (hip, thigh, calf); the mirror takes each leg's joints from its mirror leg.
+_MIRROR_LEG = {"FL": "FR", "FR": "FL", "RL": "RR", "RR": "RL"}
+JOINT_PERMUTATION = np.array([3 * LEGS.index(_MIRROR_LEG[leg]) + k for leg in LEGS for k in range(3)])
+JOINT_SIGNS = np.tile([-1.0, 1.0, 1.0], 4)
+_VECTOR_SIGNS = np.array([1.0, -1.0, 1.0])  # a vector: y flips
+_PSEUDOVECTOR_SIGNS = np.array([-1.0, 1.0, -1.0])  # an angular velocity: x and z flip
+_COMMAND_SIGNS = np.array([1.0, -1.0, -1.0, 1.0, 1.0])  # vx, vy, wyaw, z^c, f^c
+
+
+def mirror_joints(values: np.ndarray) -> np.ndarray:
+    """Per-joint values (..., 12) of the mirror image: legs swapped, hips negated. Also the actions'."""
+    return values[..., JOINT_PERMUTATION] * JOINT_SIGNS
+
+
+mirror_action = mirror_joints
+
+
+def mirror_actor_observation(obs: np.ndarray, settings: TaskSettings) -> np.ndarray:
+    """Actor observations (..., D) of the mirror image, for the layout of ``settings`` (gait clock, gyro)."""
+    obs = np.asarray(obs)
+    if obs.shape[-1] != settings.actor_obs_dim:
+        raise ValueError(f"observation of size {obs.shape[-1]}, but these settings give {settings.actor_obs_dim}")
+    out = np.empty_like(obs)
+    out[..., 0:12] = mirror_joints(obs[..., 0:12])  # joint positions minus the (symmetric) nominal pose
+    out[..., 12:24] = mirror_joints(obs[..., 12:24])  # joint velocities
+    out[..., 24:27] = obs[..., 24:27] * _VECTOR_SIGNS  # projected gravity
+    out[..., 27:32] = obs[..., 27:32] * _COMMAND_SIGNS
+    out[..., 32:44] = mirror_joints(obs[..., 32:44])  # last action
+    index = PAPER_OBS_DIM
+    if settings.gait_clock:  # half a period on: sin and cos change sign
+        out[..., index:index + 2] = -obs[..., index:index + 2]
+        index += 2
+    if settings.imu_gyro:
+        out[..., index:index + 3] = obs[..., index:index + 3] * _PSEUDOVECTOR_SIGNS
+    return out
+
+
+def mirror_command(command: np.ndarray) -> np.ndarray:
+    """A command (..., 5) of the mirror image: vy and wyaw change sign."""
+    return np.asarray(command) * _COMMAND_SIGNS
+
+
+def mirror_state(qpos: np.ndarray, qvel: np.ndarray, joint_qpos: np.ndarray, joint_qvel: np.ndarray
+                 ) -> tuple[np.ndarray, np.ndarray]:
+    """The mirror image (qpos, qvel) of a Go2 physics state, free joint first (world-frame linear velocity,
+    body-frame angular velocity, as MuJoCo's free joint has them)."""
+    qpos, qvel = np.array(qpos, dtype=np.float64), np.array(qvel, dtype=np.float64)
+    qpos[0:3] *= _VECTOR_SIGNS
+    qpos[3:7] *= (1.0, -1.0, 1.0, -1.0)  # R -> M R M with M = diag(1, -1, 1)
+    qpos[joint_qpos] = mirror_joints(qpos[joint_qpos])
+    qvel[0:3] *= _VECTOR_SIGNS
+    qvel[3:6] *= _PSEUDOVECTOR_SIGNS
+    qvel[joint_qvel] = mirror_joints(qvel[joint_qvel])
+    return qpos, qvel
