@@ -355,7 +355,11 @@ class Go2BipedTask:
 
         Forces are (N, 3) on the base; the forearm force is the same constant for every env.
         """
-        action = np.asarray(action, dtype=np.float64).reshape(self.n_envs, 12)
+        action = np.asarray(action, dtype=np.float64)
+        if action.size != 12 * self.n_envs:
+            expected = "(12,)" if self.n_envs == 1 else f"({self.n_envs}, 12)"
+            raise ValueError(f"action of shape {action.shape}: Go2Biped takes {expected}, one target per joint")
+        action = action.reshape(self.n_envs, 12)
         if not np.all(np.isfinite(action)):
             bad = np.argwhere(~np.isfinite(action))[0]
             raise ValueError(f"action[{bad[0]}, {bad[1]}]={action[tuple(bad)]!r} is not finite")

@@ -224,9 +224,14 @@ def main(argv: list[str] | None = None) -> None:
     n_conditions = len(IN_DISTRIBUTION_VX) + len(OUT_OF_DISTRIBUTION_VX) + 1
     total = sum(len(paths) for paths in methods.values()) * n_conditions * args.n_steps
     per_method: dict[str, list[list[tuple[str, TrackingResult]]]] = {}
-    with tqdm(total=total, desc="evaluating", unit="step") as bar:
+    # On a terminal, a live bar; in a log (stderr not a terminal), no bar and one line per evaluated model.
+    with tqdm(total=total, desc="evaluating", unit="step", disable=None) as bar:
         for method, paths in methods.items():
-            per_method[method] = [evaluate_run(p, args.n_envs, args.n_steps, args.seed, bar) for p in paths]
+            per_method[method] = []
+            for path in paths:
+                per_method[method].append(evaluate_run(path, args.n_envs, args.n_steps, args.seed, bar))
+                if bar.disable:
+                    print(f"evaluated {method} = {path}", file=sys.stderr, flush=True)
     args.out.mkdir(parents=True, exist_ok=True)
     rows = [{"method": method, "model": path, "force": force, **result.as_dict()}
             for method, runs in per_method.items() for path, run in zip(methods[method], runs) for force, result in run]

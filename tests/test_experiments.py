@@ -23,7 +23,7 @@ def run(script: str, *args: str, cwd: Path) -> str:
     result = subprocess.run([sys.executable, str(SCRIPTS / script), *args], cwd=cwd, capture_output=True, text=True,
                             timeout=600)
     assert result.returncode == 0, result.stdout[-3000:] + result.stderr[-3000:]
-    return result.stdout
+    return result.stdout + result.stderr
 
 
 def load(path: Path) -> dict:
@@ -120,6 +120,7 @@ def test_evaluate_writes_paper_tables(trained: Path, tmp_path: Path) -> None:
               "--out", str(tmp_path), cwd=ROOT)
     tables = (tmp_path / "tables.md").read_text()
     assert "| Method | Success Rate ↑ | x_RMSE ↓ | y_RMSE ↓ |" in tables and "| PPO |" in tables
+    assert "evaluated PPO = " in out and "\r" not in out  # a log gets lines, not a redrawn progress bar
     assert "1 m/s Success" in tables and "Success Rate Drop" in tables
     assert "| PPO (paper) | 0.962 ± 0.001 | 0.149 ± 0.000 | 0.077 ± 0.000 |" in tables
     assert "| PPO (paper) | 0.029 ± 0.003 | 89.77% | 0.300 ± 0.001 | 0.118 ± 0.004 |" in tables

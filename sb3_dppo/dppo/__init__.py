@@ -1,4 +1,4 @@
 from sb3_dppo.dppo.dppo import DPPO
-from sb3_dppo.dppo.policies import MlpPolicy, MultiInputPolicy
+from sb3_dppo.dppo.policies import CnnPolicy, MlpPolicy, MultiInputPolicy
 
-__all__ = ["DPPO", "MlpPolicy", "MultiInputPolicy"]
+__all__ = ["DPPO", "CnnPolicy", "MlpPolicy", "MultiInputPolicy"]

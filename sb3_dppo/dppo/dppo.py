@@ -15,7 +15,7 @@ from sb3_dppo.common.adaptive_lr import KLAdaptiveLearningRate
 from sb3_dppo.common.buffers import QuantileDictRolloutBuffer, QuantileRolloutBuffer
 from sb3_dppo.common.risk_measures import DistortionRiskMeasure, distorted_expectation, get_risk_measure
 from sb3_dppo.common.utils import quantile_regression_loss
-from sb3_dppo.dppo.policies import MlpPolicy, MultiInputPolicy, QuantileActorCriticPolicy
+from sb3_dppo.dppo.policies import CnnPolicy, MlpPolicy, MultiInputPolicy, QuantileActorCriticPolicy
 
 SelfDPPO = TypeVar("SelfDPPO", bound="DPPO")
 
@@ -101,6 +101,7 @@ class DPPO(KLAdaptiveLearningRate, OnPolicyAlgorithm):
 
     policy_aliases: ClassVar[dict[str, type[BasePolicy]]] = {
         "MlpPolicy": MlpPolicy,
+        "CnnPolicy": CnnPolicy,
         "MultiInputPolicy": MultiInputPolicy,
     }
     policy: QuantileActorCriticPolicy
@@ -177,6 +178,14 @@ class DPPO(KLAdaptiveLearningRate, OnPolicyAlgorithm):
                     f"The rollout size n_steps * n_envs = {rollout_size} is not a multiple of batch_size={batch_size}: "
                     f"the last mini-batch of every epoch has {rollout_size % batch_size} samples only."
                 )
+        if not (isinstance(n_quantiles, (int, np.integer)) and n_quantiles >= 1):
+            raise ValueError(f"n_quantiles={n_quantiles!r} must be an integer >= 1")
+        if not huber_kappa > 0:
+            raise ValueError(f"huber_kappa={huber_kappa!r} must be > 0")
+        if not (isinstance(n_epochs, int) and n_epochs >= 1):
+            raise ValueError(f"n_epochs={n_epochs!r} must be an integer >= 1")
+        if target_kl is not None and not target_kl > 0:
+            raise ValueError(f"target_kl={target_kl!r} must be > 0, or None for no early stop")
         if quantile_loss not in QUANTILE_LOSSES:
             raise ValueError(f"Unknown quantile_loss {quantile_loss!r}, expected one of {QUANTILE_LOSSES}")
         if "n_quantiles" in self.policy_kwargs and self.policy_kwargs["n_quantiles"] != n_quantiles:

@@ -6,7 +6,8 @@ from typing import Any
 import torch as th
 from gymnasium import spaces
 from stable_baselines3.common.policies import ActorCriticPolicy
-from stable_baselines3.common.torch_layers import BaseFeaturesExtractor, CombinedExtractor, FlattenExtractor, MlpExtractor
+from stable_baselines3.common.torch_layers import (BaseFeaturesExtractor, CombinedExtractor, FlattenExtractor,
+                                                   MlpExtractor, NatureCNN)
 from stable_baselines3.common.type_aliases import PyTorchObs, Schedule
 from torch import nn
 
@@ -178,6 +179,18 @@ class AsymmetricMlpExtractor(MlpExtractor):
         self.value_net = MlpExtractor(vf_feature_dim, net_arch, activation_fn, device).value_net
 
 
+#: ``actor_obs_key`` default: ``"policy"`` for a ``Dict`` with exactly the keys ``"policy"`` and ``"critic"``,
+#: else None (SB3's multi-input policy).
+AUTO = "auto"
+
+
+def resolve_actor_obs_key(observation_space: spaces.Dict, actor_obs_key: str | None) -> str | None:
+    """The key the actor reads: ``actor_obs_key``, or for :data:`AUTO` the asymmetric layout's ``"policy"``."""
+    if actor_obs_key == AUTO:
+        return "policy" if set(observation_space.spaces) == {"policy", "critic"} else None
+    return actor_obs_key
+
+
 class AsymmetricActorMixin:
     """
     The asymmetric actor-critic of Zhang et al. (2025) for ``Dict`` observations: the actor reads only
@@ -185,7 +198,9 @@ class AsymmetricActorMixin:
     observations available in simulation only). Mixed into an ``ActorCriticPolicy`` subclass.
 
     :param actor_obs_key: The key read by the actor, or ``None`` for an actor reading all keys
-        (then the policy is the usual multi-input one)
+        (then the policy is the usual multi-input one). The default, ``"auto"``, picks ``"policy"``
+        when the observation has exactly the keys ``"policy"`` and ``"critic"`` (Go2Biped-v0 with
+        ``privileged_obs``), and None for any other ``Dict``, as SB3's ``MultiInputPolicy``
     :param features_extractor_class: Features extractor applied to the (sub-)dictionaries of observations
     :param share_features_extractor: Whether actor and critic share the features extractor;
         must be ``False`` with an ``actor_obs_key``
@@ -196,11 +211,16 @@ class AsymmetricActorMixin:
         observation_space: spaces.Dict,
         action_space: spaces.Space,
         lr_schedule: Schedule,
-        actor_obs_key: str | None = "policy",
+        actor_obs_key: str | None = AUTO,
         features_extractor_class: type[BaseFeaturesExtractor] = CombinedExtractor,
-        share_features_extractor: bool = False,
+        share_features_extractor: bool | None = None,
         **kwargs: Any,
     ):
+        if not isinstance(observation_space, spaces.Dict):
+            raise ValueError(f"a multi-input policy needs a Dict observation space, got {observation_space}")
+        actor_obs_key = resolve_actor_obs_key(observation_space, actor_obs_key)
+        if share_features_extractor is None:  # SB3's default for a symmetric actor, and what an asymmetric one needs
+            share_features_extractor = actor_obs_key is None
         if actor_obs_key is not None:
             if actor_obs_key not in observation_space.spaces:
                 raise ValueError(
@@ -252,5 +272,15 @@ class AsymmetricActorCriticPolicy(AsymmetricActorMixin, ActorCriticPolicy):
     critic: ``PPO(AsymmetricActorCriticPolicy, env)`` on a ``Dict`` observation with a ``"policy"`` key."""
 
 
+class QuantileActorCriticCnnPolicy(QuantileActorCriticPolicy):
+    """Quantile actor-critic policy for image observations: SB3's NatureCNN features extractor by default."""
+
+    def __init__(self, observation_space: spaces.Space, action_space: spaces.Space, lr_schedule: Schedule,
+                 features_extractor_class: type[BaseFeaturesExtractor] = NatureCNN, **kwargs: Any):
+        super().__init__(observation_space, action_space, lr_schedule,
+                         features_extractor_class=features_extractor_class, **kwargs)
+
+
 MlpPolicy = QuantileActorCriticPolicy
+CnnPolicy = QuantileActorCriticCnnPolicy
 MultiInputPolicy = MultiInputQuantileActorCriticPolicy
