@@ -77,3 +77,32 @@ def test_wrong_action_shape_is_named() -> None:
     env.reset(seed=0)
     with pytest.raises(ValueError, match=r"action of shape \(11,\): Go2Biped takes \(12,\)"):
         env.step(np.zeros(11))
+
+
+@pytest.mark.parametrize("env_class", ["IdentityEnv", "IdentityEnvBox", "IdentityEnvMultiDiscrete",
+                                       "IdentityEnvMultiBinary"])
+def test_every_action_space_learns_saves_loads_and_predicts_alike(env_class: str, tmp_path: Path) -> None:
+    from stable_baselines3.common import envs
+
+    env = getattr(envs, env_class)(**({"dim": 3} if env_class != "IdentityEnvBox" else {}))
+    model = DPPO("MlpPolicy", env, policy_kwargs=dict(net_arch=[16]), **TINY)
+    obs, _ = env.reset(seed=0)
+    _roundtrip(model, obs, tmp_path)
+    params = model.get_parameters()
+    fresh = DPPO("MlpPolicy", env, policy_kwargs=dict(net_arch=[16]), **{**TINY, "seed": 5})
+    fresh.set_parameters(params)
+    np.testing.assert_allclose(fresh.predict(obs, deterministic=True)[0], model.predict(obs, deterministic=True)[0])
+
+
+def test_vec_env_wrappers_and_subprocesses() -> None:
+    from stable_baselines3.common.env_util import make_vec_env
+    from stable_baselines3.common.vec_env import SubprocVecEnv, VecFrameStack, VecNormalize
+
+    stacked = VecNormalize(VecFrameStack(make_vec_env("CartPole-v1", n_envs=2, seed=0), n_stack=3))
+    model = DPPO("MlpPolicy", stacked, policy_kwargs=dict(net_arch=[16]), **TINY).learn(64)
+    assert model.observation_space.shape == (12,)
+    subprocesses = make_vec_env("CartPole-v1", n_envs=2, seed=0, vec_env_cls=SubprocVecEnv)
+    try:
+        DPPO("MlpPolicy", subprocesses, policy_kwargs=dict(net_arch=[16]), **TINY).learn(64)
+    finally:
+        subprocesses.close()
