@@ -51,8 +51,10 @@ TASK_REVISIONS: dict[int, dict[str, Any]] = {
     # Sessions 1-3, the shipped models/dppo_adaptive: issue 20 changed all of these.
     1: {
         "rear_thigh_action_scale": 1.5,
-        "joint_damping": 2.0,
-        "joint_frictionloss": 0.2,
+        # each model's own joint dynamics (2.0, 0.01, 0.2 for ours and the official one)
+        "joint_damping": None,
+        "joint_armature": None,
+        "joint_frictionloss": None,
         "imu_gyro": False,
         "settled_start": False,
         "thigh_contact_terminates": "always",

@@ -100,7 +100,8 @@ def settled_four_legged_stand(robot_model: str | os.PathLike, kp: float, kd: flo
                               joint_dynamics: JointDynamics, physics: PhysicsConfig
                               ) -> tuple[float, np.ndarray, np.ndarray]:
     """Base height, base orientation (a pitch, w x y z) and joint angles at which the nominal four-legged pose
-    comes to rest under gravity with zero action, on the robot alone.
+    comes to rest under gravity with zero action, on the robot alone with its nominal masses and gains (a
+    randomized robot starts a few millimetres from its own rest).
 
     Found by simulating 2 s with heavy joint damping, which changes the way there but not the rest pose. The
     menagerie's home height (0.27 m) is about 6 cm above it: without passive damping, a start there overshoots

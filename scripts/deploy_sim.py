@@ -19,7 +19,7 @@ The loop is what runs on the robot, with MuJoCo in place of the hardware:
 The action scales and joint dynamics are those of the task version the policy was trained on
 (``--task-version``, the latest by default; models/dppo_adaptive is version 1).
 
-The robot starts from the nominal four-legged stand. The report gives the policy latency (median,
+The robot starts from the four-legged stand of its task version, at rest. The report gives the policy latency (median,
 p99), the velocity tracking RMSE in the heading frame (from the simulator's ground truth, which
 the policy never sees) and the first step at which the robot fell, if it did. ``--robot menagerie``
 uses the official model (set MENAGERIE_ROOT). Without ``--realtime`` the loop runs as fast as it can.
@@ -42,6 +42,7 @@ from go2_biped_env.core import (PAPER_OBS_DIM, TASK_REVISIONS, TASK_VERSION, Tas
 from go2_biped_env.kinematics import quat_to_mat, robot_state
 from go2_biped_env.robot import (JOINT_NAMES, NOMINAL_BASE_HEIGHT, NOMINAL_JOINT_POS, SensorLayout,
                                  compile_go2)
+from go2_biped_env.stance import settled_four_legged_stand
 
 _ENCODER_POS, _ENCODER_VEL, _IMU_QUAT, _IMU_GYRO = "{joint}_encoder_pos", "{joint}_encoder_vel", "imu_quat", "imu_gyro"
 #: Actor input sizes: (gait clock, gyro) of each.
@@ -161,10 +162,18 @@ class Deployment:
         self.reset()
 
     def reset(self) -> None:
-        """The nominal four-legged stand, at rest, facing world x."""
+        """The four-legged start of the policy's task version, at rest, facing world x: where the PD holds the nominal
+        pose under gravity (version 2), or the nominal pose at the menagerie's home height (version 1)."""
         mujoco.mj_resetData(self.model, self.data)
-        self.data.qpos[2], self.data.qpos[3] = NOMINAL_BASE_HEIGHT, 1.0
-        self.data.qpos[self.layout.joint_qpos] = NOMINAL_JOINT_POS
+        s = self.settings
+        if s.settled_start:
+            height, pitch, joints = settled_four_legged_stand(s.robot_model, s.kp, s.kd, s.sim_dt, s.joint_dynamics,
+                                                              s.physics)
+            self.data.qpos[2], self.data.qpos[3:7] = height, pitch
+            self.data.qpos[self.layout.joint_qpos] = joints
+        else:
+            self.data.qpos[2], self.data.qpos[3] = NOMINAL_BASE_HEIGHT, 1.0
+            self.data.qpos[self.layout.joint_qpos] = NOMINAL_JOINT_POS
         self.data.ctrl[:] = NOMINAL_JOINT_POS
         mujoco.mj_forward(self.model, self.data)
         self.last_action = np.zeros(12)

@@ -10,6 +10,7 @@ PPO (SB3's, with the ``desired_kl`` option), and swaps in
 from __future__ import annotations
 
 import functools
+import json
 import os
 import pickle
 import re
@@ -29,14 +30,15 @@ from rl_zoo3.exp_manager import ExperimentManager
 from stable_baselines3 import PPO
 from stable_baselines3.common.base_class import BaseAlgorithm
 from stable_baselines3.common.callbacks import BaseCallback, CheckpointCallback
+from stable_baselines3.common.logger import configure
 from stable_baselines3.common.save_util import load_from_zip_file
 from stable_baselines3.common.vec_env import VecEnv, VecMonitor, VecNormalize
 
-from sb3_dppo.common.checkpoints import (AtomicCheckpointCallback, Checkpoint, atomic_write, is_complete,
-                                         newest_complete_checkpoint, saved_timesteps)
+from sb3_dppo.common.checkpoints import (AtomicCheckpointCallback, Checkpoint, atomic_write, ignore_sigterm,
+                                         is_complete, newest_complete_checkpoint, save_checkpoint, saved_timesteps)
 
 from go2_biped_env.commands import check_velocity_scale
-from go2_biped_env.core import TERMINATION_CAUSES
+from go2_biped_env.core import TASK_VERSION, TERMINATION_CAUSES
 from go2_biped_env.vec_env import make_go2_vec_env
 from sb3_dppo import DPPO
 from sb3_dppo import PPO as KLAdaptivePPO
@@ -175,6 +177,17 @@ class Go2ExperimentManager(ExperimentManager):
             self.save_path = str(self.resume_dir)
             self.params_path = f"{self.save_path}/{self.env_name}"
 
+    def read_hyperparameters(self) -> tuple[dict[str, Any], dict[str, Any]]:
+        """rl_zoo3's, with ``task_version`` in a Go2Biped run's env settings, so that its config.yml and args.yml
+        record the task it trains on even when a YAML or ``--env-kwargs`` leaves it out."""
+        hyperparams, saved_hyperparams = super().read_hyperparameters()
+        if self.env_name.gym_id.startswith("Go2Biped"):
+            env_kwargs = {"task_version": TASK_VERSION, **(hyperparams.get("env_kwargs") or {})}
+            hyperparams["env_kwargs"] = saved_hyperparams["env_kwargs"] = env_kwargs
+            if self.args.env_kwargs is not None:
+                self.args.env_kwargs = {"task_version": TASK_VERSION, **self.args.env_kwargs}
+        return hyperparams, saved_hyperparams
+
     def _save_config(self, saved_hyperparams: dict[str, Any]) -> None:
         if self.resume_dir is None:
             return super()._save_config(saved_hyperparams)
@@ -182,22 +195,35 @@ class Go2ExperimentManager(ExperimentManager):
             f.write(f"\n{' '.join(getattr(sys, 'orig_argv', sys.argv))}\n# rl_zoo3 train {' '.join(sys.argv[1:])}")
 
     def save_trained_model(self, model: BaseAlgorithm) -> None:
-        """rl_zoo3's final save, each file written atomically."""
+        """rl_zoo3's final save, each file written atomically, and a step-tagged checkpoint pair beside it, which is
+        what ``--resume`` continues from (the final zip and statistics are complete one by one, not as a pair)."""
         print(f"Saving to {self.save_path}")
+        save_checkpoint(model, self.save_path, with_vecnormalize=bool(self.normalize))
         atomic_write(model.save, f"{self.save_path}/{self.env_name}.zip")
+        if hasattr(model, "save_replay_buffer") and self.save_replay_buffer:
+            model.save_replay_buffer(os.path.join(self.save_path, "replay_buffer.pkl"))
         if self.normalize:
             vec_normalize = model.get_vec_normalize_env()
             assert vec_normalize is not None
             atomic_write(vec_normalize.save, os.path.join(self.params_path, "vecnormalize.pkl"))
 
     def _load_pretrained_agent(self, hyperparams: dict[str, Any], env: VecEnv) -> BaseAlgorithm:
-        return super()._load_pretrained_agent({k: v for k, v in hyperparams.items() if k != "alpha"}, env)
+        model = super()._load_pretrained_agent({k: v for k, v in hyperparams.items() if k != "alpha"}, env)
+        record = read_run_record(Path(self.params_path)) if self.resume_dir is not None else {}
+        if record.get("tensorboard"):  # go on in this run's own TensorBoard folder, not the newest of its algorithm
+            formats = ["stdout", "tensorboard"] if self.verbose >= 1 else ["tensorboard"]
+            model.set_logger(configure(record["tensorboard"], formats))
+        return model
 
     def learn(self, model: BaseAlgorithm) -> None:
-        super().learn(_Resuming(model) if self.continue_training else model)  # type: ignore[arg-type]
+        try:
+            super().learn(_Resuming(model) if self.continue_training else model)  # type: ignore[arg-type]
+        finally:
+            ignore_sigterm()  # the final save runs next, and must finish
 
     def create_callbacks(self) -> None:
-        """rl_zoo3's callbacks; ``--save-freq`` checkpoints are atomic and save the VecNormalize statistics too."""
+        """rl_zoo3's callbacks; ``--save-freq`` checkpoints are atomic and save the VecNormalize statistics too; the
+        run's total steps and TensorBoard folder are recorded (``run.json``) for ``--resume``."""
         super().create_callbacks()
         self.callbacks = [
             AtomicCheckpointCallback(callback.save_freq, callback.save_path, save_vecnormalize=True,
@@ -205,6 +231,7 @@ class Go2ExperimentManager(ExperimentManager):
             if isinstance(callback, CheckpointCallback) else callback
             for callback in self.callbacks
         ]
+        self.callbacks.append(RunRecord(Path(self.params_path)))
 
     def _maybe_normalize(self, env: VecEnv, eval_env: bool) -> VecEnv:
         """rl_zoo3's, except that continuing from a checkpoint loads that checkpoint's statistics.
@@ -296,12 +323,37 @@ def install(keep_checkpoints: int | None = None, resume_dir: Path | None = None)
             module.create_test_env = with_recorded_task_version(module.create_test_env)
 
 
+class RunRecord(BaseCallback):
+    """Writes ``<env_id>/run.json`` at the training start: the run's total steps T (``learn()``'s, which counts a
+    warm start's steps too) and its TensorBoard folder, which ``--resume`` continues."""
+
+    def __init__(self, params_path: Path) -> None:
+        super().__init__()
+        self.path = params_path / "run.json"
+
+    def _on_training_start(self) -> None:
+        record = {"total_timesteps": int(self.model._total_timesteps), "tensorboard": self.logger.get_dir()}
+        self.path.parent.mkdir(parents=True, exist_ok=True)
+        atomic_write(lambda path: Path(path).write_text(json.dumps(record, indent=1)), self.path)
+
+    def _on_step(self) -> bool:
+        return True
+
+
+def read_run_record(params_path: Path) -> dict[str, Any]:
+    """The run's ``run.json`` (see :class:`RunRecord`), or {} for a run recorded before it existed."""
+    path = params_path / "run.json"
+    return json.loads(path.read_text()) if path.is_file() else {}
+
+
 def newest_saved_model(run_dir: Path, env_id: str, with_vecnormalize: bool) -> Checkpoint | None:
-    """The complete save with the most steps in a zoo run folder: a checkpoint, or the final model (Ctrl-C, SIGTERM)."""
+    """The complete save with the most steps in a zoo run folder: a checkpoint (the final save writes one too), or
+    for a run without any, the final model."""
     newest = newest_complete_checkpoint(run_dir, with_vecnormalize)
-    final = Checkpoint(saved_timesteps(run_dir / f"{env_id}.zip") or -1, run_dir / f"{env_id}.zip",
+    final_steps = saved_timesteps(run_dir / f"{env_id}.zip")
+    final = Checkpoint(final_steps if final_steps is not None else -1, run_dir / f"{env_id}.zip",
                        run_dir / env_id / "vecnormalize.pkl")
-    if final.steps >= 0 and is_complete(final, with_vecnormalize) and (newest is None or final.steps >= newest.steps):
+    if final.steps >= 0 and is_complete(final, with_vecnormalize) and (newest is None or final.steps > newest.steps):
         return final
     return newest
 
@@ -310,15 +362,19 @@ def newest_saved_model(run_dir: Path, env_id: str, with_vecnormalize: bool) -> C
 _RESUMED_ARGS = (("--algo", "algo"), ("--env", "env"), ("--conf-file", "conf_file"), ("-f", "log_folder"),
                  ("--seed", "seed"), ("--tensorboard-log", "tensorboard_log"), ("--save-freq", "save_freq"),
                  ("--eval-freq", "eval_freq"), ("--eval-episodes", "eval_episodes"), ("--n-eval-envs", "n_eval_envs"),
-                 ("--verbose", "verbose"), ("--log-interval", "log_interval"), ("--device", "device"))
+                 ("--verbose", "verbose"), ("--log-interval", "log_interval"), ("--device", "device"),
+                 ("--num-threads", "num_threads"), ("--vec-env", "vec_env"))
+#: Recorded dicts, passed on as rl_zoo3's ``key:value`` items.
+_RESUMED_DICTS = (("--env-kwargs", "env_kwargs"), ("--eval-env-kwargs", "eval_env_kwargs"), ("-params", "hyperparams"))
 
 
 def resume_arguments(run_dir: Path, env_id: str = "Go2Biped-v0") -> list[str] | None:
     """rl_zoo3 train arguments that continue the run in ``run_dir`` from its newest complete save to its total steps.
 
-    The total is the first run's ``-n`` (its ``args.yml``, which resumes leave as it was), so the alpha schedule and
-    the command curriculum keep their T. Returns None when the run has already reached it; raises
-    ``FileNotFoundError`` when the folder is not a zoo run or holds no complete save.
+    The total is the T that the run's ``run.json`` recorded at its start, so the alpha schedule and the command
+    curriculum keep it; a run from before ``run.json`` uses its ``-n`` (or the YAML's ``n_timesteps`` without one).
+    Returns None when the run has already reached it; raises ``FileNotFoundError`` when the folder is not a zoo
+    run or holds no complete save, and ``ValueError`` when its total cannot be known.
     """
     args_path = run_dir / env_id / "args.yml"
     if not args_path.is_file():
@@ -326,16 +382,23 @@ def resume_arguments(run_dir: Path, env_id: str = "Go2Biped-v0") -> list[str] | 
     with open(args_path) as f:
         args = dict(yaml.unsafe_load(f))
     with open(run_dir / env_id / "config.yml") as f:
-        normalized = bool(dict(yaml.unsafe_load(f)).get("normalize"))
+        config = dict(yaml.unsafe_load(f))
+    normalized = bool(config.get("normalize"))
     saved = newest_saved_model(run_dir, env_id, with_vecnormalize=normalized)
     if saved is None:
         raise FileNotFoundError(f"--resume {run_dir}: no complete checkpoint (model zip and its statistics)")
-    total = int(args["n_timesteps"])
+    total = read_run_record(run_dir / env_id).get("total_timesteps")
+    if total is None:
+        if args.get("trained_agent"):
+            raise ValueError(f"--resume {run_dir}: the run continued {args['trained_agent']} before run.json existed, "
+                             "so its total steps are unknown; continue it with -i CHECKPOINT -n STEPS")
+        total = int(args["n_timesteps"]) if int(args["n_timesteps"]) > 0 else int(config["n_timesteps"])
     if saved.steps >= total:
         return None
     argv = [str(item) for flag, key in _RESUMED_ARGS if args.get(key) not in (None, "")
             for item in (flag, args[key])]
-    for flag, key in (("--env-kwargs", "env_kwargs"), ("-params", "hyperparams")):
+    argv += ["--progress"] if args.get("progress") else []
+    for flag, key in _RESUMED_DICTS:
         if args.get(key):
             argv += [flag, *(f"{name}:{value!r}" for name, value in args[key].items())]
     return argv + ["-n", str(total - saved.steps), "-i", str(saved.model)]

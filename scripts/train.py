@@ -12,7 +12,8 @@ every other argument is rl_zoo3's own (``--help`` lists them), except two of our
 - ``--resume RUN_FOLDER`` continues a zoo run in its own folder from its newest complete checkpoint
   (or final save), to the total steps it was started with: the step count, alpha, the curriculum
   and the TensorBoard run go on. The other arguments come from the run's ``args.yml``; any given
-  after it override them (``--num-threads``, ``--save-freq``), except the steps, model and folder.
+  after it override them (``--num-threads``, ``--save-freq``), except the steps, model, folder and
+  the recorded dicts (env kwargs, hyperparameters).
 - ``--keep-checkpoints K`` keeps only the newest K ``--save-freq`` checkpoints (default 5; 0 keeps all).
 
 Go2Biped-v0 trains on the batched VecEnv, ``--progress`` shows SB3's progress bar, and Ctrl-C or
@@ -51,8 +52,9 @@ def main(argv: list[str]) -> None:
     if options.keep_checkpoints < 0:
         raise SystemExit(f"--keep-checkpoints {options.keep_checkpoints} must be >= 0 (0 keeps all)")
     if options.resume is not None:
-        fixed = sorted({"-n", "--n-timesteps", "-i", "--trained-agent", "-f", "--log-folder"} & set(argv))
-        if fixed:
+        fixed = sorted({"-n", "--n-timesteps", "-i", "--trained-agent", "-f", "--log-folder", "--env-kwargs",
+                        "--eval-env-kwargs", "-params", "--hyperparams"} & set(argv))
+        if fixed:  # (rl_zoo3 would replace a recorded dict whole, not merge into it)
             raise SystemExit(f"--resume sets {fixed} itself, from the run's folder")
         resumed = go2_zoo.resume_arguments(options.resume)
         if resumed is None:

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import json
 import os
 import pickle
 import signal
@@ -9,6 +10,7 @@ import subprocess
 import sys
 import textwrap
 import time
+import zipfile
 from pathlib import Path
 
 import numpy as np
@@ -135,7 +137,9 @@ def _finish(process: subprocess.Popen) -> str:
 
 def test_sigterm_saves_and_resume_continues_the_run(tmp_path: Path) -> None:
     logs = tmp_path / "logs"
-    process = _train(*TINY, "-n", "960", "-f", str(logs), "--tensorboard-log", str(logs / "tb"))
+    # --env-kwargs without task_version: the run records the version it trains on all the same
+    process = _train(*TINY, "-n", "960", "-f", str(logs), "--tensorboard-log", str(logs / "tb"),
+                     "--env-kwargs", "privileged_obs:True", "upright_start_fraction:0.5")
     run_dir = logs / "dppo" / "Go2Biped-v0_1"
     _wait_for_checkpoints(run_dir, 2, process)
     start = time.monotonic()
@@ -145,16 +149,24 @@ def test_sigterm_saves_and_resume_continues_the_run(tmp_path: Path) -> None:
     stopped = DPPO.load(run_dir / "Go2Biped-v0.zip")
     assert 192 <= stopped.num_timesteps < 960 and stopped.alpha < 0.0  # alpha left alpha_0 = 0
     assert (run_dir / "Go2Biped-v0" / "vecnormalize.pkl").is_file()
+    assert newest_complete_checkpoint(run_dir, with_vecnormalize=True).steps == stopped.num_timesteps  # a tagged pair
+    for record in ("config.yml", "args.yml"):
+        assert yaml.unsafe_load((run_dir / "Go2Biped-v0" / record).read_text())["env_kwargs"]["task_version"] == 2
+    # another run of the same algorithm starts meanwhile, in the same TensorBoard folder (DPPO_2)
+    _finish(_train(*TINY, "-n", "96", "-f", str(logs), "--tensorboard-log", str(logs / "tb")))
 
     output = _finish(_train("--resume", str(run_dir), "--keep-checkpoints", "3"))
     assert f"-n {960 - stopped.num_timesteps}" in (run_dir / "Go2Biped-v0" / "command.txt").read_text()
-    assert str(run_dir / "Go2Biped-v0.zip") in output  # it continued from the final save, the newest
+    assert f"rl_model_{stopped.num_timesteps}_steps.zip" in output  # it continued from the newest complete pair
     finished = DPPO.load(run_dir / "Go2Biped-v0.zip")
     assert finished.num_timesteps == 960
     assert len(checkpoints(run_dir)) == 3  # the disk stays bounded
     assert yaml.unsafe_load((run_dir / "Go2Biped-v0" / "args.yml").read_text())["n_timesteps"] == 960
     assert sorted(p.name for p in run_dir.glob("*.monitor.csv")) == ["0.monitor.csv", "1.monitor.csv"]
-    assert [p.name for p in (logs / "tb" / "Go2Biped-v0").iterdir()] == ["DPPO_1"]  # one TensorBoard run
+    assert sorted(p.name for p in (logs / "tb" / "Go2Biped-v0").iterdir()) == ["DPPO_1", "DPPO_2"]
+    other = EventAccumulator(str(logs / "tb" / "Go2Biped-v0" / "DPPO_2"))
+    other.Reload()
+    assert max(event.step for event in other.Scalars("train/alpha")) <= 96  # the resume went on in its own run
     events = EventAccumulator(str(logs / "tb" / "Go2Biped-v0" / "DPPO_1"))
     events.Reload()
     steps = [event.step for event in events.Scalars("train/alpha")]
@@ -192,3 +204,32 @@ def test_sigkill_at_random_moments_loses_at_most_one_checkpoint_interval(tmp_pat
     process.wait(timeout=30)
     assert newest >= 3 * 96
     assert os.path.isfile(run_dir / "Go2Biped-v0" / "args.yml")
+
+
+def _fake_run(folder: Path, n_timesteps: int, trained_agent: str = "", record: dict | None = None) -> Path:
+    params = folder / "Go2Biped-v0"
+    params.mkdir(parents=True)
+    (params / "args.yml").write_text(yaml.dump({"algo": "dppo", "env": "Go2Biped-v0", "n_timesteps": n_timesteps,
+                                                "trained_agent": trained_agent, "seed": 1}))
+    (params / "config.yml").write_text(yaml.dump({"n_timesteps": 960.0, "normalize": True}))
+    if record is not None:
+        (params / "run.json").write_text(json.dumps(record))
+    with zipfile.ZipFile(folder / "rl_model_100_steps.zip", "w") as archive:
+        archive.writestr("data", json.dumps({"num_timesteps": 100}))
+    (folder / "rl_model_vecnormalize_100_steps.pkl").write_bytes(pickle.dumps({"stats": 1}))
+    return folder
+
+
+def test_resume_finds_the_total_steps_of_any_run(load_script, tmp_path: Path) -> None:
+    go2_zoo = load_script("go2_zoo")
+
+    def steps_left(run: Path) -> str:
+        argv = go2_zoo.resume_arguments(run)
+        return argv[argv.index("-n") + 1]
+
+    assert steps_left(_fake_run(tmp_path / "recorded", -1, record={"total_timesteps": 500})) == "400"
+    assert steps_left(_fake_run(tmp_path / "yaml_total", -1)) == "860"  # no -n: the YAML's 960
+    assert steps_left(_fake_run(tmp_path / "cli_total", 300)) == "200"
+    with pytest.raises(ValueError, match="total steps are unknown"):
+        go2_zoo.resume_arguments(_fake_run(tmp_path / "warm_start", 300, trained_agent="old.zip"))
+    assert go2_zoo.resume_arguments(_fake_run(tmp_path / "done", -1, record={"total_timesteps": 100})) is None

@@ -364,7 +364,9 @@ def test_task_version_1_keeps_the_defaults_it_trained_under() -> None:
     assert new.task_version == 2
     np.testing.assert_array_equal(action_scales(old), np.tile([0.75, 1.5, 1.5], 4))
     assert action_scales(new)[[7, 10]].tolist() == [2.2, 2.2]
-    assert (old.joint_damping, old.joint_frictionloss, new.joint_damping, new.joint_frictionloss) == (2.0, 0.2, 0.0, 0.0)
+    assert (old.joint_damping, old.joint_frictionloss, new.joint_damping, new.joint_frictionloss) == (None, None, 0.0, 0.0)
+    old_model = Go2BipedEnv(task_version=1).model  # None: the model's own, which are the official model's
+    assert (old_model.dof_damping[6], old_model.dof_armature[6], old_model.dof_frictionloss[6]) == (2.0, 0.01, 0.2)
     assert old.randomization.restitution == (0.0, 0.4) and new.randomization.restitution == (0.0, 0.0)
     assert old.reward.angular_tracking_kernel == "multiply" and old.reward.scales["base_height"] == 1.0
     # overrides still apply on top of an old version's defaults, nested ones key by key

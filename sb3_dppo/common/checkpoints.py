@@ -20,6 +20,7 @@ from pathlib import Path
 from types import FrameType
 from typing import Callable
 
+from stable_baselines3.common.base_class import BaseAlgorithm
 from stable_baselines3.common.callbacks import CheckpointCallback
 
 _MODEL = re.compile(r"rl_model_(\d+)_steps\.zip")
@@ -119,43 +120,77 @@ class AtomicCheckpointCallback(CheckpointCallback):
         super().__init__(save_freq, save_path, name_prefix, save_vecnormalize=save_vecnormalize, verbose=verbose)
         self.keep_last = keep_last
 
+    def _init_callback(self) -> None:
+        super()._init_callback()
+        remove_partial_files(self.save_path)  # left by a kill during a write
+
     def _on_step(self) -> bool:
         if self.n_calls % self.save_freq == 0:
             self.save()
         return True
 
     def save(self) -> Checkpoint:
-        """Writes a checkpoint at the current step count now."""
-        model_path = Path(self._checkpoint_path(extension="zip"))
-        stats_path = None
-        vec_normalize = self.model.get_vec_normalize_env()
-        if self.save_vecnormalize and vec_normalize is not None:
-            stats_path = Path(self._checkpoint_path("vecnormalize_", extension="pkl"))
-            atomic_write(vec_normalize.save, stats_path)
-        atomic_write(self.model.save, model_path)
+        """Writes a checkpoint at the current step count now, and prunes the old ones."""
+        checkpoint = save_checkpoint(self.model, self.save_path, self.save_vecnormalize)
         if self.verbose >= 2:
-            print(f"Saving model checkpoint to {model_path}")
-        self._prune()
-        return Checkpoint(self.num_timesteps, model_path, stats_path)
+            print(f"Saving model checkpoint to {checkpoint.model}")
+        if self.keep_last is not None:
+            prune_checkpoints(self.save_path, self.keep_last)
+        return checkpoint
 
-    def _prune(self) -> None:
-        if self.keep_last is None:
-            return
-        for old in checkpoints(self.save_path)[:-self.keep_last]:
-            old.model.unlink(missing_ok=True)
-            if old.vecnormalize is not None:
-                old.vecnormalize.unlink(missing_ok=True)
+
+def save_checkpoint(model: BaseAlgorithm, folder: str | Path, with_vecnormalize: bool) -> Checkpoint:
+    """Writes ``rl_model_<steps>_steps.zip`` (and its statistics, if asked and the model has them) atomically,
+    statistics first, so that the model's file exists only beside complete statistics."""
+    folder = Path(folder)
+    folder.mkdir(parents=True, exist_ok=True)
+    steps = model.num_timesteps
+    model_path = folder / f"rl_model_{steps}_steps.zip"
+    stats_path = None
+    vec_normalize = model.get_vec_normalize_env()
+    if with_vecnormalize and vec_normalize is not None:
+        stats_path = vecnormalize_path(model_path)
+        atomic_write(vec_normalize.save, stats_path)
+    atomic_write(model.save, model_path)
+    return Checkpoint(steps, model_path, stats_path)
+
+
+def prune_checkpoints(folder: str | Path, keep_last: int) -> None:
+    """Deletes all but the newest ``keep_last`` checkpoints, and statistics whose model is older than those."""
+    kept = checkpoints(folder)[-keep_last:]
+    oldest_kept = kept[0].steps if kept else 0
+    for old in checkpoints(folder)[:-keep_last]:
+        old.model.unlink(missing_ok=True)
+        if old.vecnormalize is not None:
+            old.vecnormalize.unlink(missing_ok=True)
+    for stats in Path(folder).glob("rl_model_vecnormalize_*_steps.pkl"):  # a kill between the two writes
+        match = re.fullmatch(r"rl_model_vecnormalize_(\d+)_steps\.pkl", stats.name)
+        if match and int(match.group(1)) < oldest_kept and not stats.with_name(
+                f"rl_model_{match.group(1)}_steps.zip").exists():
+            stats.unlink(missing_ok=True)
+
+
+def remove_partial_files(folder: str | Path) -> None:
+    """Deletes the temporary files of writes that a kill interrupted."""
+    for partial in Path(folder).glob("*.partial.*"):
+        partial.unlink(missing_ok=True)
 
 
 def interrupt_on_sigterm() -> None:
     """Makes SIGTERM (what SLURM, Kubernetes and Ray send) raise ``KeyboardInterrupt`` in the main thread, once.
 
     Training loops that save on Ctrl-C (rl_zoo3's) then save on SIGTERM too. Later SIGTERMs are ignored, so
-    that the save finishes; SIGKILL still ends the process, and atomic checkpoints keep that safe.
+    that the save finishes (call :func:`ignore_sigterm` once training is over, for the same reason); SIGKILL
+    still ends the process, and atomic checkpoints keep that safe.
     """
 
     def handler(signum: int, frame: FrameType | None) -> None:
-        signal.signal(signal.SIGTERM, signal.SIG_IGN)
+        ignore_sigterm()
         raise KeyboardInterrupt(f"signal {signum}")
 
     signal.signal(signal.SIGTERM, handler)
+
+
+def ignore_sigterm() -> None:
+    """SIGTERM no longer interrupts: for the final save, after training."""
+    signal.signal(signal.SIGTERM, signal.SIG_IGN)
