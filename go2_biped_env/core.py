@@ -273,6 +273,8 @@ class Go2BipedTask:
         self.push_force = np.zeros((n, 3))
         self.push_count = np.zeros(n, dtype=np.int64)
         self.domain = [dr.DomainParams() for _ in range(n)]
+        #: (N, 12) each env's ``domain[i].vector()``, kept in step with it for the privileged observation.
+        self.domain_vectors = np.stack([params.vector() for params in self.domain])
         self.rngs = [np.random.default_rng() for _ in range(n)]
         #: Per env, whether its episodes start upright. Drawn (``upright_start_fraction``) at the env's first reset
         #: after its generator is set, then kept: a crash must not re-roll a four-legged start into an upright one,
@@ -319,6 +321,7 @@ class Go2BipedTask:
         """Starts a new episode in env ``index``: domain, command, pose (four legs unless the env starts upright)."""
         s, rng, model, data = self.settings, self.rngs[index], self.models[index], self.datas[index]
         self.domain[index] = dr.sample_domain(rng, s.randomization, nominal_friction=self.nominal.geom_friction[0, 0])
+        self.domain_vectors[index] = self.domain[index].vector()
         if s.randomization.enabled:
             dr.apply_domain(model, self.nominal, self.domain[index], self.layout.base_body)
         self.command[index] = (s.command if s.command is not None
@@ -450,6 +453,7 @@ class Go2BipedTask:
                                                     "gravity_offset": dr.sample_gravity_offset(self.rngs[i],
                                                                                                s.randomization)})
                 dr.apply_gravity(self.models[i], self.domain[i].gravity_offset)
+                self.domain_vectors[i] = self.domain[i].vector()
 
     # observations -------------------------------------------------------------------------------
 
@@ -479,7 +483,7 @@ class Go2BipedTask:
         """Privileged observation (29 float32 per env) of the envs ``envs``: domain parameters (12), base velocity in the heading frame (3), base angular
         velocity in the body frame (3), base height (1), push force on the base (3), forearm force (3),
         foot contacts (4)."""
-        domain = np.stack([p.vector() for p in np.asarray(self.domain, dtype=object)[envs]])
+        domain = self.domain_vectors[envs]
         forearm = np.broadcast_to(self.forearm_force, (len(domain), 3))
         return np.concatenate([
             domain, LIN_VEL_SCALE * state.lin_vel, ANG_VEL_SCALE * state.ang_vel, state.base_height[:, None],
