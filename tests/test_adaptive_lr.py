@@ -73,8 +73,17 @@ def test_without_desired_kl_the_schedule_rules() -> None:
     assert model.current_learning_rate is None and model.policy.optimizer.param_groups[0]["lr"] < 1e-3
 
 
+def test_a_schedule_gives_the_initial_rate() -> None:
+    """rl_zoo3 hands every learning rate over as a schedule."""
+    from stable_baselines3.common.utils import ConstantSchedule
+
+    for algo in (DPPO, PPO):
+        model = algo("MlpPolicy", "Pendulum-v1", learning_rate=ConstantSchedule(2e-3), desired_kl=0.01)
+        assert model.current_learning_rate == 2e-3
+
+
 @pytest.mark.parametrize("kwargs, bad", [(dict(desired_kl=0.0), "desired_kl=0.0"),
-                                         (dict(desired_kl=0.01, learning_rate=lambda p: 1e-3), "learning_rate=")])
+                                         (dict(desired_kl=0.01, learning_rate=lambda p: -1.0), "learning_rate=")])
 def test_bad_arguments_are_named(kwargs: dict, bad: str) -> None:
     for algo in (DPPO, PPO):
         with pytest.raises(ValueError, match=bad):

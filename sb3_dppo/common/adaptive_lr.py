@@ -44,7 +44,7 @@ class KLAdaptiveLearningRate:
     """Mixin for an SB3 on-policy algorithm: with ``desired_kl`` set, the learning rate adapts (rsl_rl's rule).
 
     The algorithm calls :meth:`_adapt_learning_rate` with each minibatch's observations before its gradient
-    step. The rate starts at ``learning_rate`` (a float), is logged as ``train/learning_rate``, and is saved
+    step. The rate starts at ``learning_rate`` (a number, or a schedule's value at progress 1), is logged as ``train/learning_rate``, and is saved
     with the model as ``current_learning_rate``, so a loaded model resumes with it.
     """
 
@@ -53,13 +53,16 @@ class KLAdaptiveLearningRate:
     _rollout_policy: Any
 
     def _check_desired_kl(self, desired_kl: float | None, learning_rate: Any) -> None:
+        self.desired_kl = desired_kl
+        self.current_learning_rate = None
         if desired_kl is not None:
             if not desired_kl > 0:
                 raise ValueError(f"desired_kl={desired_kl!r} must be > 0 (or None for a scheduled learning rate)")
-            if not isinstance(learning_rate, (int, float)):
-                raise ValueError(f"with desired_kl, learning_rate={learning_rate!r} must be a number: the initial rate")
-        self.desired_kl = desired_kl
-        self.current_learning_rate = float(learning_rate) if desired_kl is not None else None
+            # the initial rate: a number, or a schedule's value at the start (rl_zoo3 passes constant schedules)
+            initial = learning_rate(1.0) if callable(learning_rate) else learning_rate
+            if not (isinstance(initial, (int, float)) and initial > 0):
+                raise ValueError(f"with desired_kl, learning_rate={learning_rate!r} must give a positive initial rate")
+            self.current_learning_rate = float(initial)
 
     def _setup_rollout_policy(self) -> None:
         """A frozen copy of the policy, refreshed at each update, that holds the rollout's distribution."""
