@@ -13,7 +13,6 @@ import functools
 import json
 import os
 import pickle
-import re
 import sys
 from collections import defaultdict
 from dataclasses import dataclass
@@ -34,8 +33,9 @@ from stable_baselines3.common.logger import configure
 from stable_baselines3.common.save_util import load_from_zip_file
 from stable_baselines3.common.vec_env import VecEnv, VecMonitor, VecNormalize
 
-from sb3_dppo.common.checkpoints import (AtomicCheckpointCallback, Checkpoint, atomic_write, ignore_sigterm,
-                                         is_complete, newest_complete_checkpoint, save_checkpoint, saved_timesteps)
+from sb3_dppo.common.checkpoints import (CHECKPOINT_NAME, AtomicCheckpointCallback, Checkpoint, atomic_write,
+                                         ignore_sigterm, is_complete, newest_complete_checkpoint, save_checkpoint,
+                                         saved_timesteps, vecnormalize_path)
 
 from go2_biped_env.commands import check_velocity_scale
 from go2_biped_env.core import TASK_VERSION, TERMINATION_CAUSES
@@ -423,9 +423,10 @@ class TrainedPolicy:
 
 def checkpoint_vecnormalize_path(zip_path: Path) -> Path | None:
     """``rl_model_vecnormalize_<steps>_steps.pkl`` of a checkpoint ``rl_model_<steps>_steps.zip``, if saved."""
-    match = re.fullmatch(r"rl_model_(\d+)_steps", zip_path.stem)
-    stats = zip_path.with_name(f"rl_model_vecnormalize_{match.group(1)}_steps.pkl") if match else None
-    return stats if stats is not None and stats.is_file() else None
+    if not CHECKPOINT_NAME.fullmatch(zip_path.name):
+        return None
+    stats = vecnormalize_path(zip_path)
+    return stats if stats.is_file() else None
 
 
 def load_trained(path: str | Path, env_id: str = "Go2Biped-v0") -> TrainedPolicy:

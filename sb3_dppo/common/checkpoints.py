@@ -23,7 +23,8 @@ from typing import Callable
 from stable_baselines3.common.base_class import BaseAlgorithm
 from stable_baselines3.common.callbacks import CheckpointCallback
 
-_MODEL = re.compile(r"rl_model_(\d+)_steps\.zip")
+#: The name of a checkpoint's model file, SB3's CheckpointCallback's.
+CHECKPOINT_NAME = re.compile(r"rl_model_(\d+)_steps\.zip")
 
 
 def atomic_write(write: Callable[[str], None], path: str | Path) -> None:
@@ -48,7 +49,7 @@ class Checkpoint:
 
 def vecnormalize_path(model_path: Path) -> Path:
     """``rl_model_vecnormalize_<steps>_steps.pkl`` of ``rl_model_<steps>_steps.zip``."""
-    match = _MODEL.fullmatch(model_path.name)
+    match = CHECKPOINT_NAME.fullmatch(model_path.name)
     if match is None:
         raise ValueError(f"{model_path.name!r} is not named rl_model_<steps>_steps.zip")
     return model_path.with_name(f"rl_model_vecnormalize_{match.group(1)}_steps.pkl")
@@ -78,7 +79,7 @@ def checkpoints(folder: str | Path) -> list[Checkpoint]:
     """The ``rl_model_<steps>_steps.zip`` checkpoints in ``folder``, by step number (not by name)."""
     found = []
     for path in Path(folder).glob("rl_model_*_steps.zip"):
-        match = _MODEL.fullmatch(path.name)
+        match = CHECKPOINT_NAME.fullmatch(path.name)
         if match:
             stats = vecnormalize_path(path)
             found.append(Checkpoint(int(match.group(1)), path, stats if stats.exists() else None))
