@@ -159,7 +159,7 @@ def test_sigterm_saves_and_resume_continues_the_run(tmp_path: Path) -> None:
     assert f"-n {960 - stopped.num_timesteps}" in (run_dir / "Go2Biped-v0" / "command.txt").read_text()
     assert f"rl_model_{stopped.num_timesteps}_steps.zip" in output  # it continued from the newest complete pair
     finished = DPPO.load(run_dir / "Go2Biped-v0.zip")
-    assert finished.num_timesteps == 960
+    assert 960 <= finished.num_timesteps < 960 + 96  # T, rounded up to a whole rollout of 4 x 24 (a SIGTERM may stop mid-rollout)
     assert len(checkpoints(run_dir)) == 3  # the disk stays bounded
     assert yaml.unsafe_load((run_dir / "Go2Biped-v0" / "args.yml").read_text())["n_timesteps"] == 960
     assert sorted(p.name for p in run_dir.glob("*.monitor.csv")) == ["0.monitor.csv", "1.monitor.csv"]
