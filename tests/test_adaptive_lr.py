@@ -102,3 +102,27 @@ def test_dppo_rate_follows_the_kl_of_its_own_updates() -> None:
     assert len(seen) == 10 * 4 and seen[0] == pytest.approx(0.0, abs=1e-9)  # the first minibatch: same policy
     assert max(seen) > 2e-3 and model.current_learning_rate < 5e-3
     assert np.all(np.isfinite(seen))
+
+
+@pytest.mark.parametrize("algo", [DPPO, PPO])
+def test_critic_keeps_its_own_rate(algo: type, tmp_path: Path) -> None:
+    """With critic_learning_rate the KL rule moves the actor's group alone; the split survives save/load."""
+    model = algo("MlpPolicy", "Pendulum-v1", learning_rate=1e-2, desired_kl=1e-4, critic_learning_rate=3e-4,
+                 n_steps=64, batch_size=32, n_epochs=4, seed=0, device="cpu", policy_kwargs=dict(net_arch=[16]))
+    actor_group, critic_group = model.policy.optimizer.param_groups
+    critic_names = {name for name, p in model.policy.named_parameters()
+                    if any(p is q for q in critic_group["params"])}
+    assert critic_names == {"value_net.weight", "value_net.bias", "mlp_extractor.value_net.0.weight",
+                            "mlp_extractor.value_net.0.bias"}
+    assert len(actor_group["params"]) + len(critic_group["params"]) == len(list(model.policy.parameters()))
+    model.learn(128)
+    assert model.current_learning_rate < 1e-2 and actor_group["lr"] == model.current_learning_rate
+    assert critic_group["lr"] == 3e-4
+    model.save(tmp_path / "model.zip")
+    loaded = algo.load(tmp_path / "model.zip", device="cpu")
+    assert [g["lr"] for g in loaded.policy.optimizer.param_groups] == [model.current_learning_rate, 3e-4]
+
+
+def test_critic_rate_needs_desired_kl() -> None:
+    with pytest.raises(ValueError, match="critic_learning_rate=0.001 needs desired_kl"):
+        DPPO("MlpPolicy", "Pendulum-v1", critic_learning_rate=1e-3)

@@ -5,6 +5,12 @@ rollout and the current policy is computed analytically on the minibatch. Above 
 the learning rate is divided by ``factor``; below ``desired_kl / 2`` it is multiplied by it; it
 stays in ``[min_lr, max_lr]``. rsl_rl uses desired_kl 0.01, factor 1.5, [1e-5, 1e-2], starting at
 1e-3. SB3's ``target_kl`` early stop is independent of it and stays available.
+
+rsl_rl's policies output actions in units of about one standard deviation (std 1.0, scaled by 0.25 rad in
+the env). A policy whose std is smaller in network units (ours: 0.165, scaled by 1.5-2.2 rad) makes a larger
+KL for the same Adam step, by the square of the ratio, so the shared rate is pushed down to where the critic
+barely learns. ``critic_learning_rate`` gives the critic's parameters a fixed rate of their own, and the KL
+rule then sets the actor's alone.
 """
 
 from __future__ import annotations
@@ -40,6 +46,23 @@ def mean_kl(old: Distribution, new: Distribution) -> float:
     return float(per_sample.mean())
 
 
+CRITIC_MODULES = ("value_net.", "mlp_extractor.value_net.", "vf_features_extractor.")
+
+
+def actor_and_critic_parameters(policy: th.nn.Module) -> tuple[list[th.nn.Parameter], list[th.nn.Parameter]]:
+    """The parameters of an SB3 actor-critic policy, split into those the critic alone uses and the rest.
+
+    A shared features extractor appears once, as ``features_extractor``, so it goes with the actor.
+    """
+    actor, critic = [], []
+    for name, parameter in policy.named_parameters():
+        (critic if name.startswith(CRITIC_MODULES) else actor).append(parameter)
+    if not critic:
+        raise ValueError(f"{type(policy).__name__} has no parameters under {CRITIC_MODULES}: "
+                         "critic_learning_rate needs SB3's actor-critic layout")
+    return actor, critic
+
+
 class KLAdaptiveLearningRate:
     """Mixin for an SB3 on-policy algorithm: with ``desired_kl`` set, the learning rate adapts (rsl_rl's rule).
 
@@ -50,11 +73,20 @@ class KLAdaptiveLearningRate:
 
     desired_kl: float | None
     current_learning_rate: float | None
+    critic_learning_rate: float | None
     _rollout_policy: Any
 
-    def _check_desired_kl(self, desired_kl: float | None, learning_rate: Any) -> None:
+    def _check_desired_kl(self, desired_kl: float | None, learning_rate: Any,
+                          critic_learning_rate: float | None = None) -> None:
         self.desired_kl = desired_kl
         self.current_learning_rate = None
+        self.critic_learning_rate = critic_learning_rate
+        if critic_learning_rate is not None:
+            if desired_kl is None:
+                raise ValueError(f"critic_learning_rate={critic_learning_rate!r} needs desired_kl: without it "
+                                 "learning_rate (a number or a schedule) sets one rate for all parameters")
+            if not (isinstance(critic_learning_rate, (int, float)) and critic_learning_rate > 0):
+                raise ValueError(f"critic_learning_rate={critic_learning_rate!r} must be a positive number")
         if desired_kl is not None:
             if not desired_kl > 0:
                 raise ValueError(f"desired_kl={desired_kl!r} must be > 0 (or None for a scheduled learning rate)")
@@ -65,11 +97,18 @@ class KLAdaptiveLearningRate:
             self.current_learning_rate = float(initial)
 
     def _setup_rollout_policy(self) -> None:
-        """A frozen copy of the policy, refreshed at each update, that holds the rollout's distribution."""
+        """A frozen copy of the policy, refreshed at each update, that holds the rollout's distribution; with
+        ``critic_learning_rate``, the optimizer gets two parameter groups, the actor's first."""
         self._rollout_policy = None
         if self.desired_kl is not None:
             self._rollout_policy = copy.deepcopy(self.policy)  # type: ignore[attr-defined]
             self._rollout_policy.set_training_mode(False)
+        if self.critic_learning_rate is not None:
+            policy = self.policy  # type: ignore[attr-defined]
+            actor, critic = actor_and_critic_parameters(policy)
+            policy.optimizer = policy.optimizer_class(
+                [{"params": actor}, {"params": critic, "lr": self.critic_learning_rate}],
+                lr=self.current_learning_rate, **policy.optimizer_kwargs)
 
     def _excluded_save_params(self) -> list[str]:
         return [*super()._excluded_save_params(), "_rollout_policy"]  # type: ignore[misc]
@@ -84,7 +123,12 @@ class KLAdaptiveLearningRate:
 
     def _set_learning_rate(self, learning_rate: float) -> None:
         self.current_learning_rate = learning_rate
-        update_learning_rate(self.policy.optimizer, learning_rate)  # type: ignore[attr-defined]
+        optimizer = self.policy.optimizer  # type: ignore[attr-defined]
+        if self.critic_learning_rate is None:
+            update_learning_rate(optimizer, learning_rate)
+        else:
+            optimizer.param_groups[0]["lr"] = learning_rate  # the actor's; the critic's group keeps its rate
+            self.logger.record("train/critic_learning_rate", self.critic_learning_rate)  # type: ignore[attr-defined]
         self.logger.record("train/learning_rate", learning_rate)  # type: ignore[attr-defined]
 
     def _adapt_learning_rate(self, observations: Any) -> float:

@@ -75,6 +75,9 @@ class DPPO(KLAdaptiveLearningRate, OnPolicyAlgorithm):
     :param desired_kl: With a value, the learning rate adapts before every minibatch step to keep the analytic
         KL between the rollout policy and the current one near it (rsl_rl and walk-these-ways, who use 0.01),
         see ``sb3_dppo.common.adaptive_lr``. None (default) follows ``learning_rate``.
+    :param critic_learning_rate: With ``desired_kl``, a fixed learning rate for the critic's own parameters
+        (quantile head, critic MLP, critic features), so that the KL rule sets the actor's rate alone.
+        None (default): one adapted rate for all, as rsl_rl.
     :param n_quantiles: Number ``N`` of quantiles predicted by the critic (64 in the paper)
     :param risk_measure: Distortion risk measure defining ``V_alpha``: a name (``"wang"``, ``"neutral"``,
         ``"cvar"``, ``"cpw"``, ``"power"``) or a ``DistortionRiskMeasure`` instance
@@ -129,6 +132,7 @@ class DPPO(KLAdaptiveLearningRate, OnPolicyAlgorithm):
         rollout_buffer_kwargs: dict[str, Any] | None = None,
         target_kl: float | None = None,
         desired_kl: float | None = None,
+        critic_learning_rate: float | None = None,
         n_quantiles: int = 64,
         risk_measure: str | DistortionRiskMeasure = "wang",
         alpha: float = 0.0,
@@ -197,7 +201,7 @@ class DPPO(KLAdaptiveLearningRate, OnPolicyAlgorithm):
         self.clip_range_vf = clip_range_vf
         self.normalize_advantage = normalize_advantage
         self.target_kl = target_kl
-        self._check_desired_kl(desired_kl, learning_rate)
+        self._check_desired_kl(desired_kl, learning_rate, critic_learning_rate)
         self.n_quantiles = n_quantiles
         self.risk_measure = get_risk_measure(risk_measure)
         self.risk_measure.weights(n_quantiles, alpha)  # a bad (measure, alpha) pair fails here, not mid-training

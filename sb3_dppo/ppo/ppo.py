@@ -12,18 +12,20 @@ from sb3_dppo.common.adaptive_lr import KLAdaptiveLearningRate
 
 class PPO(KLAdaptiveLearningRate, stable_baselines3.PPO):
     """
-    Stable-Baselines3's PPO (every argument is SB3's), plus ``desired_kl``.
+    Stable-Baselines3's PPO (every argument is SB3's), plus ``desired_kl`` and ``critic_learning_rate``.
 
     :param desired_kl: With a value, the learning rate adapts before every minibatch step to keep the analytic
         KL between the rollout policy and the current one near it, exactly as ``DPPO(desired_kl=...)`` does
         (see ``sb3_dppo.common.adaptive_lr``); ``learning_rate`` is then the initial rate. None (default) is
         SB3's PPO unchanged.
+    :param critic_learning_rate: With ``desired_kl``, a fixed rate for the critic's own parameters, as in DPPO.
     """
 
     def __init__(self, policy: str | type, env: GymEnv | str, learning_rate: float | Schedule = 3e-4, *args: Any,
-                 desired_kl: float | None = None, _init_setup_model: bool = True, **kwargs: Any) -> None:
+                 desired_kl: float | None = None, critic_learning_rate: float | None = None,
+                 _init_setup_model: bool = True, **kwargs: Any) -> None:
         super().__init__(policy, env, learning_rate, *args, _init_setup_model=False, **kwargs)
-        self._check_desired_kl(desired_kl, learning_rate)
+        self._check_desired_kl(desired_kl, learning_rate, critic_learning_rate)
         if _init_setup_model:
             self._setup_model()
 
