@@ -34,7 +34,7 @@ from go2_biped_env.stance import UPRIGHT_FRONT_LEG, UPRIGHT_REAR_LEG, settled_fo
 JOINT_VEL_SCALE = 0.05
 COMMAND_SCALE = np.array([2.0, 2.0, 0.25, 2.0, 0.3])
 LIN_VEL_SCALE, ANG_VEL_SCALE, PUSH_FORCE_SCALE, FOREARM_FORCE_SCALE = 2.0, 0.25, 0.01, 0.1
-TERMINATION_CAUSES = ("physics_diverged", "base_contact", "thigh_contact", "flipped", "low_base")
+TERMINATION_CAUSES = ("physics_diverged", "base_contact", "thigh_contact", "flipped", "low_base", "not_standing")
 #: When a thigh on the floor ends the episode: always (version 1), only when upright (sitting down from the hind-leg
 #: stance), or never (walk-these-ways: the collision penalty only).
 THIGH_CONTACT_RULES = ("always", "upright", "never")
@@ -112,6 +112,8 @@ class TaskSettings:
     upright_start_fraction: float = 0.0
     settled_start: bool = True
     thigh_contact_terminates: str = "upright"
+    stand_deadline_s: float | None = None
+    stand_min_height_fraction: float = 0.8
     init_joint_noise: float = 0.1
 
     @classmethod
@@ -161,6 +163,10 @@ class TaskSettings:
         if self.thigh_contact_terminates not in THIGH_CONTACT_RULES:
             raise ValueError(f"thigh_contact_terminates={self.thigh_contact_terminates!r} must be one of "
                              f"{THIGH_CONTACT_RULES}")
+        if self.stand_deadline_s is not None and not self.stand_deadline_s >= 0:
+            raise ValueError(f"stand_deadline_s={self.stand_deadline_s!r} must be >= 0 (or None: no deadline)")
+        if not 0 <= self.stand_min_height_fraction <= 1:
+            raise ValueError(f"stand_min_height_fraction={self.stand_min_height_fraction!r} must be in [0, 1]")
         if self.min_base_height < 0 or self.init_joint_noise < 0:
             raise ValueError(f"min_base_height={self.min_base_height!r} and init_joint_noise="
                              f"{self.init_joint_noise!r} must be >= 0")
@@ -412,6 +418,7 @@ class Go2BipedTask:
             "thigh_contact": state.thigh_contact.any(axis=1) & self._thigh_contact_ends(state),
             "flipped": state.rotation[:, 2, 2] < s.flip_threshold,
             "low_base": state.base_height < s.min_base_height,
+            "not_standing": self._misses_stand_deadline(state),
             "physics_diverged": diverged,
         }
         terminated = np.logical_or.reduce(list(causes.values()))
@@ -433,6 +440,15 @@ class Go2BipedTask:
             })
         self._resample(terminated)
         return state, reward, terminated, infos
+
+    def _misses_stand_deadline(self, state: RobotState) -> np.ndarray:
+        """The grace termination of a public Go2 hind-leg stand (rsl_rl): from ``stand_deadline_s`` into the
+        episode on, not upright or a base below ``stand_min_height_fraction`` x the commanded height ends it."""
+        s = self.settings
+        if s.stand_deadline_s is None:
+            return np.zeros(self.n_envs, dtype=bool)
+        standing = state.is_upright & (state.base_height >= s.stand_min_height_fraction * self.command[:, 3])
+        return (self.episode_step * self.control_dt >= s.stand_deadline_s) & ~standing
 
     def _thigh_contact_ends(self, state: RobotState) -> np.ndarray | bool:
         rule = self.settings.thigh_contact_terminates

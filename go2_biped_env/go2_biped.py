@@ -61,8 +61,9 @@ class Go2BipedEnv(gym.Env):
     while upright (sitting down from the hind-leg stance). On four legs a thigh or calf on the floor
     only costs the collision penalty, as in walk-these-ways: at Kp 25 the robot at rest has its
     thighs 1-2 cm above the floor (the official model's touch it), and when any thigh contact ended
-    the episode (version 1), exploration noise ended four-legged episodes within 0.7 s.
-    ``info["termination"]`` names the cause; the 1000-step time limit is a truncation.
+    the episode (version 1), exploration noise ended four-legged episodes within 0.7 s. With
+    ``stand_deadline_s``, an episode also ends once that time has passed while the robot is not standing
+    (``"not_standing"``). ``info["termination"]`` names the cause; the 1000-step time limit is a truncation.
 
     Every keyword is a setting; dataclass settings take instances or dicts of overrides:
 
@@ -97,6 +98,9 @@ class Go2BipedEnv(gym.Env):
             and lands the rear thighs on the floor without passive damping.
         thigh_contact_terminates: when a thigh on the floor ends the episode: ``"upright"`` (the
             default), ``"always"`` (version 1) or ``"never"``.
+        stand_deadline_s, stand_min_height_fraction: a grace termination (a public Go2 hind-leg stand's,
+            there after 100 steps = 2 s, with 0.8): from ``stand_deadline_s`` [s] into an episode on, it ends
+            when the robot is not upright or its base is below the fraction of z^c. None (default): off.
         init_joint_noise: uniform joint-position noise at reset [rad].
         render_mode: ``"rgb_array"`` (offscreen, ``MUJOCO_GL=egl``) or ``"human"``.
         width, height: frame size of ``rgb_array``.

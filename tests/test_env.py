@@ -404,3 +404,20 @@ def test_a_thigh_on_the_floor_ends_an_upright_episode() -> None:
     assert "thigh_contact" in causes
     with pytest.raises(ValueError, match="thigh_contact_terminates='sometimes'"):
         Go2BipedEnv(thigh_contact_terminates="sometimes")
+
+
+def test_the_stand_deadline_ends_episodes_not_standing_by_then() -> None:
+    four_legs = Go2BipedEnv(stand_deadline_s=0.5, **QUIET)
+    four_legs.reset(seed=0)
+    causes = [four_legs.step(np.zeros(12))[4]["termination"] for _ in range(25)]
+    assert causes == [None] * 24 + ["not_standing"]  # 0.5 s = 25 control steps of 20 ms, on four legs
+    upright = Go2BipedEnv(stand_deadline_s=0.0, upright_start_fraction=1.0, **QUIET)
+    upright.reset(seed=0)
+    _, _, terminated, _, info = upright.step(np.zeros(12))
+    assert info["is_upright"] and not terminated  # standing at the deadline: goes on
+    strict = Go2BipedEnv(stand_deadline_s=0.0, stand_min_height_fraction=1.0, upright_start_fraction=1.0,
+                         command=(0.0, 0.0, 0.0, 0.9, 2.0), **QUIET)
+    strict.reset(seed=0)
+    assert strict.step(np.zeros(12))[4]["termination"] == "not_standing"  # upright, but below 0.9 m
+    with pytest.raises(ValueError, match="stand_deadline_s=-1"):
+        Go2BipedEnv(stand_deadline_s=-1)
