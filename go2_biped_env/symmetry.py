@@ -3,19 +3,20 @@
 The mirror is the reflection of the world in a vertical plane, y -> -y. It swaps the left and right
 legs (FL <-> FR, RL <-> RR) and flips the sign of the hip (abduction) angles; thighs and calves keep
 theirs. Vectors lose their y component's sign, and angular velocities (pseudovectors) the signs of x
-and z. The gait clock moves by half a period, since it tells RL from RR. The privileged critic
-observation is left out: its push and gravity-offset vectors are in the world frame, whose mirror
-depends on where the robot faces.
+and z. This holds in every frame the observations use: the mirror turns a yaw of psi into -psi, so a
+heading-frame or body-frame vector mirrors as a world-frame one does. The gait clock moves by half a
+period, since it tells RL from RR.
 
-Data augmentation (rsl_rl's symmetry option) trains on each sample and its mirror image; see
-``tests/test_symmetry.py`` for the identities these maps satisfy.
+Data augmentation (rsl_rl's symmetry option, ``DPPO(symmetry_augmentation=...)``) trains on each
+sample and its mirror image, :func:`mirror_batch`; see ``tests/test_symmetry.py`` for the identities
+these maps satisfy.
 """
 
 from __future__ import annotations
 
 import numpy as np
 
-from go2_biped_env.core import PAPER_OBS_DIM, TaskSettings
+from go2_biped_env.core import PAPER_OBS_DIM, PRIVILEGED_OBS_DIM, TaskSettings
 from go2_biped_env.robot import LEGS
 
 #: Joint order is LEGS x (hip, thigh, calf); the mirror takes each leg's joints from its mirror leg.
@@ -25,6 +26,16 @@ JOINT_SIGNS = np.tile([-1.0, 1.0, 1.0], 4)
 _VECTOR_SIGNS = np.array([1.0, -1.0, 1.0])  # a vector: y flips
 _PSEUDOVECTOR_SIGNS = np.array([-1.0, 1.0, -1.0])  # an angular velocity: x and z flip
 _COMMAND_SIGNS = np.array([1.0, -1.0, -1.0, 1.0, 1.0])  # vx, vy, wyaw, z^c, f^c
+LEG_PERMUTATION = np.array([LEGS.index(_MIRROR_LEG[leg]) for leg in LEGS])
+#: The privileged observation's signs (core.Go2BipedTask.privileged_observation): friction, restitution, added
+#: mass, CoM shift (body frame), motor strength, Kp and Kd factors, gravity offset (world frame), base velocity
+#: (heading frame), angular velocity (body frame), base height, push force and forearm force (world frame);
+#: then the foot contacts, which swap legs.
+_PRIVILEGED_SIGNS = np.concatenate([[1.0, 1.0, 1.0], _VECTOR_SIGNS, [1.0, 1.0, 1.0], _VECTOR_SIGNS, _VECTOR_SIGNS,
+                                    _PSEUDOVECTOR_SIGNS, [1.0], _VECTOR_SIGNS, _VECTOR_SIGNS])
+#: Actor observation sizes and the layouts they mean: (gait_clock, imu_gyro).
+ACTOR_LAYOUTS = {TaskSettings.from_kwargs(gait_clock=clock, imu_gyro=gyro).actor_obs_dim: (clock, gyro)
+                 for clock in (False, True) for gyro in (False, True)}
 
 
 def mirror_joints(values: np.ndarray) -> np.ndarray:
@@ -53,6 +64,40 @@ def mirror_actor_observation(obs: np.ndarray, settings: TaskSettings) -> np.ndar
     if settings.imu_gyro:
         out[..., index:index + 3] = obs[..., index:index + 3] * _PSEUDOVECTOR_SIGNS
     return out
+
+
+def mirror_privileged_observation(obs: np.ndarray) -> np.ndarray:
+    """Privileged (critic) observations (..., 29) of the mirror image."""
+    obs = np.asarray(obs)
+    if obs.shape[-1] != PRIVILEGED_OBS_DIM:
+        raise ValueError(f"privileged observation of size {obs.shape[-1]}, expected {PRIVILEGED_OBS_DIM}")
+    n_signed = len(_PRIVILEGED_SIGNS)
+    contacts = obs[..., n_signed:]
+    return np.concatenate([obs[..., :n_signed] * _PRIVILEGED_SIGNS, contacts[..., LEG_PERMUTATION]], axis=-1)
+
+
+def mirror_batch(observations: np.ndarray | dict[str, np.ndarray], actions: np.ndarray
+                 ) -> tuple[np.ndarray | dict[str, np.ndarray], np.ndarray]:
+    """The mirror images of a batch of Go2Biped-v0 observations (an actor array, or the privileged layout's
+    ``{"policy", "critic"}`` dict) and actions: the ``symmetry_augmentation`` of DPPO and sb3_dppo's PPO.
+
+    The actor layout (gait clock, gyro) is read from the observation size, 44 to 49.
+    """
+    def actor(obs: np.ndarray) -> np.ndarray:
+        size = np.shape(obs)[-1]
+        if size not in ACTOR_LAYOUTS:
+            raise ValueError(f"actor observation of size {size}: a Go2Biped-v0 layout has one of {sorted(ACTOR_LAYOUTS)}")
+        clock, gyro = ACTOR_LAYOUTS[size]
+        return mirror_actor_observation(obs, TaskSettings.from_kwargs(gait_clock=clock, imu_gyro=gyro))
+
+    if isinstance(observations, dict):
+        if set(observations) != {"policy", "critic"}:
+            raise ValueError(f"observation keys {sorted(observations)}: expected Go2Biped-v0's 'policy' and 'critic'")
+        mirrored = {"policy": actor(observations["policy"]),
+                    "critic": mirror_privileged_observation(observations["critic"])}
+    else:
+        mirrored = actor(observations)
+    return mirrored, mirror_action(np.asarray(actions))
 
 
 def mirror_command(command: np.ndarray) -> np.ndarray:

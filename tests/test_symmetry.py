@@ -8,8 +8,8 @@ import pytest
 
 from go2_biped_env import Go2BipedEnv
 from go2_biped_env.core import TaskSettings
-from go2_biped_env.symmetry import (mirror_action, mirror_actor_observation, mirror_command, mirror_joints,
-                                    mirror_state)
+from go2_biped_env.symmetry import (mirror_action, mirror_actor_observation, mirror_batch, mirror_command,
+                                    mirror_joints, mirror_privileged_observation, mirror_state)
 
 QUIET = dict(randomization={"enabled": False}, perturbations={"push_force_max": 0.0})
 
@@ -34,7 +34,7 @@ def test_the_mirror_swaps_left_and_right_legs_and_negates_hips() -> None:
 @pytest.mark.parametrize("start_upright", [0.0, 1.0])
 def test_a_mirrored_state_stepped_with_the_mirrored_action_gives_the_mirrored_next_state(start_upright: float) -> None:
     command = np.array([0.4, 0.2, -0.5, 0.5, 2.5])
-    settings = dict(QUIET, imu_gyro=True, upright_start_fraction=start_upright)
+    settings = dict(QUIET, imu_gyro=True, privileged_obs=True, upright_start_fraction=start_upright)
     env = Go2BipedEnv(command=command, **settings)
     mirrored = Go2BipedEnv(command=mirror_command(command), **settings)
     env.reset(seed=3)
@@ -57,12 +57,37 @@ def test_a_mirrored_state_stepped_with_the_mirrored_action_gives_the_mirrored_ne
         expected_qpos, expected_qvel = mirror_state(env.data.qpos, env.data.qvel, layout.joint_qpos, layout.joint_qvel)
         np.testing.assert_allclose(mirrored.data.qpos, expected_qpos, atol=1e-3)  # measured: 3e-4
         np.testing.assert_allclose(mirrored.data.qvel, expected_qvel, atol=0.03)  # 8e-3; the model is not exactly
-        np.testing.assert_allclose(obs_m, mirror_actor_observation(obs, env.settings), atol=0.01)  # symmetric
+        expected_obs, expected_action = mirror_batch(obs, action)
+        np.testing.assert_array_equal(expected_action, mirror_action(action))
+        np.testing.assert_allclose(obs_m["policy"], expected_obs["policy"], atol=0.01)  # symmetric
+        np.testing.assert_allclose(obs_m["critic"], expected_obs["critic"], atol=0.01)
         assert reward_m == pytest.approx(reward, rel=0.01)
         assert info_m["reward_terms"] == pytest.approx(info["reward_terms"], rel=0.02, abs=1e-6)
         assert max(abs(v) for v in info["reward_terms"].values()) > 1e-3  # terms worth comparing
 
 
+def test_the_privileged_mirror_flips_lateral_components_and_swaps_feet() -> None:
+    obs = np.arange(1.0, 30.0)
+    mirrored = mirror_privileged_observation(obs)
+    np.testing.assert_array_equal(mirror_privileged_observation(mirrored), obs)
+    flipped = {4, 10, 13, 15, 17, 20, 23}  # CoM shift y, gravity offset y, velocity y, angular x and z, push y, forearm y
+    np.testing.assert_array_equal(mirrored[:25], [-v if i in flipped else v for i, v in enumerate(obs[:25])])
+    np.testing.assert_array_equal(mirrored[25:], obs[[26, 25, 28, 27]])  # FL <-> FR, RL <-> RR
+
+
+def test_mirror_batch_reads_the_layout_from_the_size() -> None:
+    for settings in ({}, {"gait_clock": False}, {"imu_gyro": True}):
+        s = TaskSettings.from_kwargs(**settings)
+        obs = np.random.default_rng(0).normal(size=(3, s.actor_obs_dim))
+        np.testing.assert_array_equal(mirror_batch(obs, np.zeros((3, 12)))[0], mirror_actor_observation(obs, s))
+    with pytest.raises(ValueError, match="size 45"):
+        mirror_batch(np.zeros((2, 45)), np.zeros((2, 12)))
+    with pytest.raises(ValueError, match="observation keys"):
+        mirror_batch({"policy": np.zeros((2, 46))}, np.zeros((2, 12)))
+
+
 def test_wrong_observation_size_is_named() -> None:
     with pytest.raises(ValueError, match="size 44"):
         mirror_actor_observation(np.zeros(44), TaskSettings.from_kwargs())
+    with pytest.raises(ValueError, match="size 28"):
+        mirror_privileged_observation(np.zeros(28))

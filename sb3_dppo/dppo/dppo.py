@@ -13,6 +13,7 @@ from stable_baselines3.common.vec_env import VecEnv
 
 from sb3_dppo.common.adaptive_lr import KLAdaptiveLearningRate
 from sb3_dppo.common.buffers import QuantileDictRolloutBuffer, QuantileRolloutBuffer
+from sb3_dppo.common.symmetry import Mirror, SymmetryAugmentation
 from sb3_dppo.common.risk_measures import DistortionRiskMeasure, distorted_expectation, get_risk_measure
 from sb3_dppo.common.utils import quantile_regression_loss
 from sb3_dppo.dppo.policies import CnnPolicy, MlpPolicy, MultiInputPolicy, QuantileActorCriticPolicy
@@ -22,7 +23,7 @@ SelfDPPO = TypeVar("SelfDPPO", bound="DPPO")
 QUANTILE_LOSSES = ("quantile", "huber")
 
 
-class DPPO(KLAdaptiveLearningRate, OnPolicyAlgorithm):
+class DPPO(KLAdaptiveLearningRate, SymmetryAugmentation, OnPolicyAlgorithm):
     """
     Risk-aware Distributional Proximal Policy Optimization (DPPO).
 
@@ -78,6 +79,10 @@ class DPPO(KLAdaptiveLearningRate, OnPolicyAlgorithm):
     :param critic_learning_rate: With ``desired_kl``, a fixed learning rate for the critic's own parameters
         (quantile head, critic MLP, critic features), so that the KL rule sets the actor's rate alone.
         None (default): one adapted rate for all, as rsl_rl.
+    :param symmetry_augmentation: A mirror ``f(observations, actions) -> (observations, actions)`` on NumPy
+        batches, or its import path (``"go2_biped_env.symmetry.mirror_batch"``): every minibatch is trained
+        together with its mirror image (rsl_rl's data augmentation), see ``sb3_dppo.common.symmetry``.
+        None (default): no augmentation.
     :param n_quantiles: Number ``N`` of quantiles predicted by the critic (64 in the paper)
     :param risk_measure: Distortion risk measure defining ``V_alpha``: a name (``"wang"``, ``"neutral"``,
         ``"cvar"``, ``"cpw"``, ``"power"``) or a ``DistortionRiskMeasure`` instance
@@ -133,6 +138,7 @@ class DPPO(KLAdaptiveLearningRate, OnPolicyAlgorithm):
         target_kl: float | None = None,
         desired_kl: float | None = None,
         critic_learning_rate: float | None = None,
+        symmetry_augmentation: Mirror | str | None = None,
         n_quantiles: int = 64,
         risk_measure: str | DistortionRiskMeasure = "wang",
         alpha: float = 0.0,
@@ -202,6 +208,7 @@ class DPPO(KLAdaptiveLearningRate, OnPolicyAlgorithm):
         self.normalize_advantage = normalize_advantage
         self.target_kl = target_kl
         self._check_desired_kl(desired_kl, learning_rate, critic_learning_rate)
+        self.symmetry_augmentation = symmetry_augmentation
         self.n_quantiles = n_quantiles
         self.risk_measure = get_risk_measure(risk_measure)
         self.risk_measure.weights(n_quantiles, alpha)  # a bad (measure, alpha) pair fails here, not mid-training
@@ -227,6 +234,7 @@ class DPPO(KLAdaptiveLearningRate, OnPolicyAlgorithm):
         }
         super()._setup_model()
         self._setup_rollout_policy()
+        self._setup_symmetry()
 
         # Initialize schedules for policy/critic clipping
         self.clip_range = FloatSchedule(self.clip_range)
@@ -376,7 +384,7 @@ class DPPO(KLAdaptiveLearningRate, OnPolicyAlgorithm):
         for epoch in range(self.n_epochs):
             approx_kl_divs = []
             # Do a complete pass on the rollout buffer
-            for rollout_data in self.rollout_buffer.get(self.batch_size):
+            for rollout_data in self._with_mirrors(self.rollout_buffer.get(self.batch_size)):
                 if self.desired_kl is not None:
                     self._adapt_learning_rate(rollout_data.observations)
                 actions = rollout_data.actions
