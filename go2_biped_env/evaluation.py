@@ -6,12 +6,18 @@ x_RMSE and y_RMSE are taken over all envs and all *live* steps: every step from 
 action up to and including the step that ends the episode, so a crash still counts the error
 it made while falling and no step after it counts. Errors are those of the base velocity in the
 heading frame against the command; the stand-up phase is part of the episode and counts too.
+
+Also the presets that every evaluation shares: the settings of a trained run's env
+(:func:`trained_env_kwargs`), the evaluation env (:func:`evaluation_env_kwargs`), and the paper's
+Tables II-IV (:func:`paper_tables`, from ``paper_tables.json`` beside this file).
 """
 
 from __future__ import annotations
 
+import json
 from dataclasses import asdict, dataclass
-from typing import Any, Callable, Iterable
+from importlib.resources import files
+from typing import Any, Callable, Iterable, Mapping
 
 import numpy as np
 
@@ -22,7 +28,38 @@ OUT_OF_DISTRIBUTION_VX = (-1.0, 1.0)
 FOREARM_TEST_FORCE = (0.0, 0.0, -10.0)
 FOREARM_TEST_VX = 1.0
 
+#: The task version of a run that recorded none: runs from before versions existed trained on version 1.
+UNRECORDED_TASK_VERSION = 1
+#: No pushes on the base.
+NO_PUSHES: dict[str, Any] = {"perturbations": {"push_force_max": 0.0}}
+#: Every episode starts on four legs, whatever start curriculum the training used.
+FOUR_LEGGED_START: dict[str, Any] = {"upright_start_fraction": 0.0}
+#: The evaluation env: the training env's settings (randomization included) without pushes, started on four legs.
+EVALUATION_OVERRIDES: dict[str, Any] = {**NO_PUSHES, **FOUR_LEGGED_START}
+
 Policy = Callable[[Any], np.ndarray]
+Cell = tuple[float, float] | float
+
+
+def trained_env_kwargs(recorded: Mapping[str, Any] | None) -> dict[str, Any]:
+    """The env settings a run trained on, from the ``env_kwargs`` it recorded (its ``config.yml``): a run without a
+    ``task_version`` trained on :data:`UNRECORDED_TASK_VERSION` (see :data:`go2_biped_env.core.TASK_REVISIONS`)."""
+    return {"task_version": UNRECORDED_TASK_VERSION, **(recorded or {})}
+
+
+def evaluation_env_kwargs(recorded: Mapping[str, Any] | None, **overrides: Any) -> dict[str, Any]:
+    """The evaluation env of a run: :func:`trained_env_kwargs` with :data:`EVALUATION_OVERRIDES`, then ``overrides``
+    (e.g. ``command=``, or a ``perturbations`` dict, which replaces the preset's whole)."""
+    return {**trained_env_kwargs(recorded), **EVALUATION_OVERRIDES, **overrides}
+
+
+def paper_tables() -> dict[str, dict[str, tuple[Cell, ...]]]:
+    """The paper's Tables II-IV by method and table (``"II"``, ``"III"``, ``"IV"``): a cell is (mean, std) over the
+    paper's seeds, or a bare float for Table IV's relative success-rate drop in %."""
+    data = json.loads(files("go2_biped_env").joinpath("paper_tables.json").read_text())
+    return {method: {table: tuple(tuple(cell) if isinstance(cell, list) else float(cell) for cell in row)
+                     for table, row in tables.items()}
+            for method, tables in data["methods"].items()}
 
 
 @dataclass(frozen=True)
