@@ -3,53 +3,41 @@
     python scripts/demo.py                    # about 2 minutes on 2 cores
     python scripts/demo.py --timesteps 200000
 
-It trains DPPO_adaptive with the shipped hyperparameters (zoo_hyperparams/dppo_adaptive.yml:
-privileged critic, 64 quantiles, alpha from 0 towards -0.2 by eq. (8)) on the batched VecEnv,
-then prints the steps, wall time, speed, the alpha and CV trajectory, and how reward, episode
-length and upright time changed. The model is saved under runs/demo/. A short run does not make
-the robot walk; it shows the machinery working end to end.
+It trains DPPO_adaptive exactly as ``scripts/train.py --conf-file zoo_hyperparams/dppo_adaptive.yml``
+does (privileged critic, 64 quantiles, alpha from 0 towards -0.2 by eq. (8), the command curriculum),
+on ``--n-envs`` batched envs instead of the YAML's 64 and without evaluations, then prints the steps,
+wall time, speed, the alpha and CV trajectory, and how reward, episode length and upright time changed,
+from the run's TensorBoard log. The run is a zoo run folder under runs/demo/ (``runs/demo/dppo/Go2Biped-v0_N``),
+which every script takes as a trained model. A short run does not make the robot walk; it shows the
+machinery working end to end.
 """
 
 from __future__ import annotations
 
 import argparse
-import sys
 import time
 from pathlib import Path
 
-import numpy as np
-import torch
-import yaml
-from stable_baselines3.common.callbacks import BaseCallback, CallbackList
-from stable_baselines3.common.vec_env import VecMonitor, VecNormalize
+from rl_zoo3.utils import get_latest_run_id
+from tensorboard.backend.event_processing.event_accumulator import EventAccumulator
 
-sys.path.insert(0, str(Path(__file__).resolve().parent))
-from go2_zoo import Go2TrainingCallback  # noqa: E402
-
-from go2_biped_env.vec_env import make_go2_vec_env  # noqa: E402
-from sb3_dppo import DPPO, RiskAdaptiveCallback  # noqa: E402
+from go2_biped_env.sb3.zoo import Go2ExperimentManager
+from sb3_dppo import zoo
+from sb3_dppo.common.checkpoints import saved_timesteps
 
 CONFIG = Path(__file__).resolve().parent.parent / "zoo_hyperparams" / "dppo_adaptive.yml"
+ENV_ID = "Go2Biped-v0"
+#: What the report shows, from the run's TensorBoard scalars: (tag, label).
+REPORTED = (("rollout/ep_rew_mean", "episode reward"), ("rollout/ep_len_mean", "episode length"),
+            ("go2/upright_fraction", "upright fraction"))
 
 
-class History(BaseCallback):
-    """Records alpha, CV and the episode statistics after every rollout."""
-
-    def _on_training_start(self) -> None:
-        self.rows: list[dict[str, float]] = []
-
-    def _on_step(self) -> bool:
-        return True
-
-    def _on_rollout_end(self) -> None:
-        values = self.logger.name_to_value
-        episodes = self.model.ep_info_buffer
-        self.rows.append({
-            "steps": self.num_timesteps, "alpha": self.model.alpha, "cv": values.get("train/cv", float("nan")),
-            "reward": float(np.mean([e["r"] for e in episodes])) if episodes else float("nan"),
-            "length": float(np.mean([e["l"] for e in episodes])) if episodes else float("nan"),
-            "upright": values.get("go2/upright_fraction", float("nan")),
-        })
+def first_and_last(events: EventAccumulator, tag: str) -> tuple[float, float]:
+    """The first and the last logged value of a scalar; NaN for one never logged."""
+    if tag not in events.Tags()["scalars"]:
+        return float("nan"), float("nan")
+    values = events.Scalars(tag)
+    return values[0].value, values[-1].value
 
 
 def main(argv: list[str] | None = None) -> None:
@@ -59,37 +47,30 @@ def main(argv: list[str] | None = None) -> None:
     parser.add_argument("--seed", type=int, default=0)
     parser.add_argument("--out", type=Path, default=Path("runs/demo"))
     args = parser.parse_args(argv)
-    torch.set_num_threads(1)  # the physics threads use the other core
-    config = yaml.safe_load(CONFIG.read_text())["Go2Biped-v0"]
-    env = VecNormalize(VecMonitor(make_go2_vec_env(args.n_envs, seed=args.seed, **config["env_kwargs"])),
-                       norm_obs=True, norm_reward=False)
-    policy_kwargs = eval(config["policy_kwargs"], {"dict": dict, "nn": torch.nn})
-    hyper = {key: config[key] for key in ("n_steps", "n_epochs", "learning_rate", "gamma", "gae_lambda", "clip_range",
-                                          "ent_coef", "vf_coef", "max_grad_norm", "n_quantiles", "risk_measure",
-                                          "quantile_loss", "alpha", "target_kl")}
-    hyper["batch_size"] = args.n_envs * config["n_steps"] // 4
-    model = DPPO(config["policy"], env, policy_kwargs=policy_kwargs, seed=args.seed, device="cpu",
-                 tensorboard_log=str(args.out / "tb"), **hyper)
-    history = History()
-    print(f"Training DPPO_adaptive on Go2Biped-v0: {args.timesteps:,} steps, {args.n_envs} batched envs "
+    print(f"Training DPPO_adaptive on {ENV_ID}: {args.timesteps:,} steps, {args.n_envs} batched envs "
           f"(hyperparameters from {CONFIG.name}) ...")
     start = time.perf_counter()
-    model.learn(args.timesteps, callback=CallbackList([RiskAdaptiveCallback(alpha_0=0.0, alpha_T=-0.2),
-                                                       Go2TrainingCallback(), history]), progress_bar=True)
+    zoo.train(["--algo", "dppo", "--env", ENV_ID, "--conf-file", str(CONFIG), "-n", str(args.timesteps),
+               "--seed", str(args.seed), "-f", str(args.out), "--tensorboard-log", str(args.out / "tb"),
+               "--eval-freq", "-1", "--num-threads", "1", "--device", "cpu", "--verbose", "0", "--progress",
+               "--hyperparams", f"n_envs:{args.n_envs}"], Go2ExperimentManager)
     wall = time.perf_counter() - start
-    args.out.mkdir(parents=True, exist_ok=True)
-    model.save(args.out / "dppo_adaptive")
-    env.save(str(args.out / "vecnormalize.pkl"))
-    rows = history.rows
-    first, last = rows[0], rows[-1]
+    run_dir = args.out / "dppo" / f"{ENV_ID}_{get_latest_run_id(str(args.out / 'dppo'), ENV_ID)}"
+    steps = saved_timesteps(run_dir / f"{ENV_ID}.zip")
+    events = EventAccumulator(zoo.read_run_record(run_dir / ENV_ID)["tensorboard"])
+    events.Reload()
+    rollouts = len(events.Scalars("train/alpha"))
+    alpha, cv = first_and_last(events, "train/alpha"), first_and_last(events, "train/cv")
     print("\nWhat the demo did")
-    print(f"  steps: {model.num_timesteps:,} in {wall:.0f} s ({model.num_timesteps / wall:,.0f} env steps/s, "
-          f"{len(rows)} rollouts)")
-    print(f"  alpha: {first['alpha']:+.3f} -> {last['alpha']:+.3f} (eq. 8, alpha_0 = 0, alpha_T = -0.2); "
-          f"CV {first['cv']:.2f} -> {last['cv']:.2f}")
-    for key, label in (("reward", "episode reward"), ("length", "episode length"), ("upright", "upright fraction")):
-        print(f"  {label}: {first[key]:.3f} -> {last[key]:.3f}")
-    print(f"  model: {args.out / 'dppo_adaptive.zip'}; TensorBoard: tensorboard --logdir {args.out / 'tb'}")
+    print(f"  steps: {steps:,} in {wall:.0f} s, training included its setup ({steps / wall:,.0f} env steps/s, "
+          f"{rollouts} rollouts)")
+    print(f"  alpha: {alpha[0]:+.3f} -> {alpha[1]:+.3f} (eq. 8, alpha_0 = 0, alpha_T = -0.2); "
+          f"CV {cv[0]:.2f} -> {cv[1]:.2f}")
+    for tag, label in REPORTED:
+        first, last = first_and_last(events, tag)
+        print(f"  {label}: {first:.3f} -> {last:.3f}")
+    print(f"  run: {run_dir} (a trained model for every script, e.g. scripts/evaluate.py --model DPPO_adaptive="
+          f"{run_dir}); TensorBoard: tensorboard --logdir {args.out / 'tb'}")
 
 
 if __name__ == "__main__":

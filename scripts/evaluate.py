@@ -5,12 +5,12 @@
         --model PPO=logs/ppo/Go2Biped-v0_1 --n-envs 4000 --out results/
 
 Each ``--model METHOD=PATH[,PATH...]`` names a method and its runs (zoo run folders or model
-zips); several runs of a method (seeds) are aggregated as mean +- std. For every target velocity
+zips, as every script takes a trained model); several runs of a method (seeds) are aggregated as mean +- std. For every target velocity
 vx in {0, +-0.2, +-0.5, +-0.8} (in distribution) and +-1.0 (out of distribution), with
 vy = wyaw = 0, ``--n-envs`` envs run one episode of ``--n-steps`` steps; then the same at 1 m/s
 with 10 N down on each forearm. Metrics are defined in :mod:`go2_biped_env.evaluation`.
 The env is the training env (its saved ``env_kwargs``, randomization included) without pushes
-and with every episode starting on four legs.
+and with every episode starting on four legs (:func:`go2_biped_env.evaluation.evaluation_env_kwargs`).
 Writes ``results.csv``, ``results.json``, ``tables.md`` and ``fig5_tracking.png`` to ``--out``.
 
     python scripts/evaluate.py --scenario cart --model DPPO_adaptive=logs/dppo/Go2Biped-v0_1
@@ -38,13 +38,12 @@ import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 from tqdm import tqdm  # noqa: E402
 
-sys.path.insert(0, str(Path(__file__).resolve().parent))
-from go2_zoo import load_trained  # noqa: E402
-
 from go2_biped_env.evaluation import (FOREARM_TEST_FORCE, FOREARM_TEST_VX, IN_DISTRIBUTION_VX,  # noqa: E402
-                                      OUT_OF_DISTRIBUTION_VX, TrackingResult, mean_std, run_protocol)
+                                      OUT_OF_DISTRIBUTION_VX, TrackingResult, evaluation_env_kwargs, mean_std,
+                                      paper_tables, run_protocol, trained_env_kwargs)
 from go2_biped_env.scenarios import run_scenario_episodes  # noqa: E402
 from go2_biped_env.vec_env import make_go2_vec_env  # noqa: E402
+from sb3_dppo.zoo import load_trained  # noqa: E402
 
 NO_FORCE, FOREARM = "none", "forearm_10N"
 SCENARIOS = {"cart": "Go2BipedCart-v0", "probe": "Go2BipedProbe-v0", "payload": "Go2BipedPayload-v0"}
@@ -53,8 +52,7 @@ SCENARIOS = {"cart": "Go2BipedCart-v0", "probe": "Go2BipedProbe-v0", "payload": 
 def evaluate_run(path: str, n_envs: int, n_steps: int, seed: int, bar: tqdm) -> list[tuple[str, TrackingResult]]:
     """All protocol conditions for one model: [(force condition, result)]."""
     trained = load_trained(path)
-    # The protocol's episodes start on four legs, without pushes, whatever curriculum the training used.
-    env_kwargs = {**trained.env_kwargs, "perturbations": {"push_force_max": 0.0}, "upright_start_fraction": 0.0}
+    env_kwargs = evaluation_env_kwargs(trained.env_kwargs)
 
     def run(vx: float, forearm_force: tuple[float, float, float] | None = None) -> TrackingResult:
         kwargs = dict(env_kwargs)
@@ -68,24 +66,8 @@ def evaluate_run(path: str, n_envs: int, n_steps: int, seed: int, bar: tqdm) -> 
     return results
 
 
-#: The paper's Tables II-IV (mean, std over its seeds), printed beside ours. Table IV's drop is relative, in %.
-PAPER_TABLES: dict[str, dict[str, tuple[tuple[float, float] | float, ...]]] = {
-    "DPPO_adaptive": {"II": ((0.964, 0.0044), (0.128, 0.0100), (0.072, 0.0002)),
-                      "III": ((0.976, 0.009), (0.151, 0.007), (0.072, 0.001), (0.880, 0.009), (0.194, 0.039),
-                              (0.087, 0.007)),
-                      "IV": ((0.601, 0.418), 38.42, (0.272, 0.063), (0.097, 0.021))},
-    "DPPO_averse": {"II": ((0.922, 0.0142), (0.135, 0.0088), (0.080, 0.0028)),
-                    "III": ((0.911, 0.088), (0.175, 0.021), (0.086, 0.010), (0.819, 0.010), (0.183, 0.026),
-                            (0.094, 0.009)),
-                    "IV": ((0.327, 0.268), 64.11, (0.247, 0.025), (0.120, 0.012))},
-    "DPPO_neutral": {"II": ((0.962, 0.0006), (0.139, 0.0035), (0.074, 0.0010)),
-                     "III": ((0.956, 0.018), (0.154, 0.014), (0.083, 0.005), (0.875, 0.003), (0.235, 0.014),
-                             (0.088, 0.008)),
-                     "IV": ((0.016, 0.009), 98.32, (0.337, 0.026), (0.144, 0.004))},
-    "PPO": {"II": ((0.962, 0.0011), (0.149, 0.0003), (0.077, 0.0002)),
-            "III": ((0.929, 0.004), (0.174, 0.005), (0.097, 0.004), (0.864, 0.006), (0.249, 0.005), (0.098, 0.001)),
-            "IV": ((0.029, 0.003), 89.77, (0.300, 0.001), (0.118, 0.004))},
-}
+#: The paper's Tables II-IV, printed beside ours.
+PAPER_TABLES = paper_tables()
 
 
 def fmt(mean_and_std: tuple[float, float] | float) -> str:
@@ -179,7 +161,7 @@ def evaluate_scenario(name: str, methods: dict[str, list[str]], n_episodes: int,
         for path in paths:
             trained = load_trained(path)
             runs.append(run_scenario_episodes(SCENARIOS[name], trained.act, n_episodes, seed=seed,
-                                              max_episode_steps=n_steps, **trained.env_kwargs))
+                                              max_episode_steps=n_steps, **trained_env_kwargs(trained.env_kwargs)))
         per_method[method] = runs
     keys = [k for k in per_method[next(iter(per_method))][0] if k != "episodes"]
     lines = [f"Scenario {name} ({SCENARIOS[name]}), {n_episodes} episodes of up to {n_steps} steps per model", "",

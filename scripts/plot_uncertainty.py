@@ -13,7 +13,6 @@ velocity deviation |v_xy - 0|, and the push magnitude. Writes the PNG and a CSV 
 from __future__ import annotations
 
 import argparse
-import sys
 from pathlib import Path
 
 import matplotlib
@@ -24,14 +23,13 @@ import numpy as np  # noqa: E402
 import torch as th  # noqa: E402
 from tqdm import trange  # noqa: E402
 
-sys.path.insert(0, str(Path(__file__).resolve().parent))
-from go2_zoo import load_trained  # noqa: E402
-
 from go2_biped_env.config import PerturbationConfig  # noqa: E402
 from go2_biped_env.core import TaskSettings  # noqa: E402
+from go2_biped_env.evaluation import trained_env_kwargs  # noqa: E402
 from go2_biped_env.vec_env import make_go2_vec_env  # noqa: E402
 from sb3_dppo import DPPO  # noqa: E402
 from sb3_dppo.common.utils import coefficient_of_variation  # noqa: E402
+from sb3_dppo.zoo import load_trained  # noqa: E402
 
 
 def main(argv: list[str] | None = None) -> None:
@@ -49,15 +47,15 @@ def main(argv: list[str] | None = None) -> None:
         raise SystemExit(f"{args.model} holds a {type(trained.model).__name__} model; the CV needs a DPPO critic")
     protocol = PerturbationConfig()
     period, duration = protocol.scheduled_push_period_s, protocol.scheduled_push_duration_s
-    control_dt = TaskSettings().control_dt
     # Schedule: pushes start one period in; quiet ones (0 N) fill the settling time.
     n_quiet = max(0, round(args.settle_s / period) - 1)
     forces = (0.0,) * n_quiet + tuple(args.forces)
+    env_kwargs = {**trained_env_kwargs(trained.env_kwargs), "command": (0.0, 0.0, 0.0),
+                  "perturbations": dict(scheduled_push_forces=forces, scheduled_push_period_s=period,
+                                        scheduled_push_duration_s=duration)}
+    control_dt = TaskSettings.from_kwargs(**env_kwargs).control_dt  # the run's
     n_steps = round((len(forces) + 1) * period / control_dt)
-    env = make_go2_vec_env(
-        args.n_envs, seed=args.seed, max_episode_steps=n_steps, command=(0.0, 0.0, 0.0),
-        **{**trained.env_kwargs, "perturbations": dict(scheduled_push_forces=forces, scheduled_push_period_s=period,
-                                                        scheduled_push_duration_s=duration)})
+    env = make_go2_vec_env(args.n_envs, seed=args.seed, max_episode_steps=n_steps, **env_kwargs)
     obs = env.reset()
     policy = trained.model.policy
     cv, deviation, push = (np.full((n_steps, args.n_envs), np.nan) for _ in range(3))

@@ -13,7 +13,6 @@ from __future__ import annotations
 
 import argparse
 import os
-import sys
 from pathlib import Path
 
 os.environ.setdefault("MUJOCO_GL", "egl")
@@ -22,10 +21,9 @@ import gymnasium as gym  # noqa: E402
 import imageio  # noqa: E402
 from stable_baselines3.common.vec_env import DummyVecEnv  # noqa: E402
 
-sys.path.insert(0, str(Path(__file__).resolve().parent))
-from go2_zoo import load_trained  # noqa: E402
-
 import go2_biped_env  # noqa: E402, F401
+from go2_biped_env.evaluation import evaluation_env_kwargs  # noqa: E402
+from sb3_dppo.zoo import load_trained  # noqa: E402
 
 DEFAULT_PROGRAM = ((0.0, 0.0, 0.0, 4.0), (0.5, 0.0, 0.0, 4.0), (-0.5, 0.0, 0.0, 4.0), (0.0, 0.0, 0.8, 4.0))
 
@@ -49,9 +47,7 @@ def main(argv: list[str] | None = None) -> None:
     args = parser.parse_args(argv)
     program = args.segment or DEFAULT_PROGRAM
     trained = load_trained(args.model)
-    # starts on four legs, without pushes, whatever curriculum the training used
-    env_kwargs = {**trained.env_kwargs, "command": program[0][:3], "perturbations": {"push_force_max": 0.0},
-                  "upright_start_fraction": 0.0}
+    env_kwargs = evaluation_env_kwargs(trained.env_kwargs, command=program[0][:3])  # four legs, no pushes
     venv = DummyVecEnv([lambda: gym.make(args.env, render_mode="rgb_array", width=args.width, height=args.height,
                                          max_episode_steps=10**9, **env_kwargs)])
     env = venv.envs[0].unwrapped

@@ -12,16 +12,13 @@ four legs (or upright with ``--upright-start``), without pushes, under the comma
 from __future__ import annotations
 
 import argparse
-import sys
-from pathlib import Path
 
 import numpy as np
 
-sys.path.insert(0, str(Path(__file__).resolve().parent))
-from go2_zoo import load_trained  # noqa: E402
-
-from go2_biped_env.core import TaskSettings  # noqa: E402
-from go2_biped_env.vec_env import make_go2_vec_env  # noqa: E402
+from go2_biped_env.core import TaskSettings
+from go2_biped_env.evaluation import evaluation_env_kwargs
+from go2_biped_env.vec_env import make_go2_vec_env
+from sb3_dppo.zoo import load_trained
 
 SETTLE_S = 2.0
 REAR_THIGHS = [7, 10]  # RL and RR thigh in the action
@@ -41,8 +38,7 @@ def main(argv: list[str] | None = None) -> None:
     if args.seconds <= SETTLE_S:
         raise SystemExit(f"--seconds {args.seconds} must exceed the {SETTLE_S} s stand-up")
     trained = load_trained(args.model)
-    env_kwargs = {**trained.env_kwargs, "perturbations": {"push_force_max": 0.0},
-                  "upright_start_fraction": 1.0 if args.upright_start else 0.0}
+    env_kwargs = evaluation_env_kwargs(trained.env_kwargs, upright_start_fraction=1.0 if args.upright_start else 0.0)
     control_dt = TaskSettings.from_kwargs(**env_kwargs).control_dt
     n_steps, settle = round(args.seconds / control_dt), round(SETTLE_S / control_dt)
     env = make_go2_vec_env(args.n_envs, seed=args.seed, max_episode_steps=n_steps + 1, command=(args.vx, 0.0, 0.0),

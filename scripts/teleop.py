@@ -4,8 +4,8 @@ Usage::
 
     python scripts/teleop.py exported/policy.onnx [--robot primitive|menagerie|PATH]
 
-The control loop is ``scripts/deploy_sim.py``'s (sensor-only observation, ONNX policy, PD at 50 Hz),
-paced in real time, with MuJoCo's passive viewer (``mujoco.viewer.launch_passive``) and its key
+The control loop is ``scripts/deploy_sim.py``'s, :class:`go2_biped_env.deploy.Deployment` (sensor-only
+observation, ONNX policy, PD at 50 Hz), paced in real time, with MuJoCo's passive viewer (``mujoco.viewer.launch_passive``) and its key
 callback changing the command. MuJoCo's viewer binds almost every letter key (rendering toggles),
 so the command uses the arrow and navigation keys; the key map is printed at start and by ``--help``.
 Commands stay within Go2Biped-v0's training ranges. It needs a display: without one (no DISPLAY
@@ -22,10 +22,9 @@ import time
 
 import numpy as np
 
-from deploy_sim import Deployment  # scripts/ is on sys.path when this file runs as a script
-
 from go2_biped_env.commands import command_bounds
 from go2_biped_env.config import CommandConfig
+from go2_biped_env.deploy import Deployment
 
 # GLFW key codes, as the viewer's key callback receives them.
 KEY_UP, KEY_DOWN, KEY_LEFT, KEY_RIGHT = 265, 264, 263, 262

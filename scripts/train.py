@@ -27,11 +27,8 @@ import runpy
 import sys
 from pathlib import Path
 
-sys.path.insert(0, str(Path(__file__).resolve().parent))  # go2_zoo, for the YAML's callback paths
-
-import go2_zoo  # noqa: E402  (importing it registers the Go2Biped envs too)
-
-from sb3_dppo.common.checkpoints import interrupt_on_sigterm  # noqa: E402
+from go2_biped_env.sb3.zoo import Go2ExperimentManager, install_test_envs
+from sb3_dppo import zoo
 
 ENTRY_POINTS = {"train": "rl_zoo3.train", "enjoy": "rl_zoo3.enjoy", "record_video": "rl_zoo3.record_video"}
 
@@ -41,7 +38,8 @@ def main(argv: list[str]) -> None:
     if argv and argv[0] in ENTRY_POINTS:
         entry, argv = argv[0], argv[1:]
     if entry != "train":
-        go2_zoo.install()
+        zoo.register_algorithms()
+        install_test_envs()  # they build a run's env with the task version it trained on
         sys.argv = [f"rl_zoo3 {entry}", *argv]
         runpy.run_module(ENTRY_POINTS[entry], run_name="__main__")
         return
@@ -56,18 +54,14 @@ def main(argv: list[str]) -> None:
                         "--eval-env-kwargs", "-params", "--hyperparams"} & set(argv))
         if fixed:  # (rl_zoo3 would replace a recorded dict whole, not merge into it)
             raise SystemExit(f"--resume sets {fixed} itself, from the run's folder")
-        resumed = go2_zoo.resume_arguments(options.resume)
+        resumed = zoo.resume_arguments(options.resume)
         if resumed is None:
             print(f"{options.resume} has already reached its total steps; nothing to resume")
             return
         argv = resumed + argv  # later arguments override the recorded ones (e.g. --num-threads on a new machine)
         print(f"Resuming {options.resume}: rl_zoo3 train {' '.join(argv)}")
-    go2_zoo.install(keep_checkpoints=options.keep_checkpoints or None, resume_dir=options.resume)
-    interrupt_on_sigterm()
-    sys.argv = [f"rl_zoo3 {entry}", *argv]
-    import rl_zoo3.train
-
-    rl_zoo3.train.train()
+    zoo.train(argv, Go2ExperimentManager, keep_checkpoints=options.keep_checkpoints or None,
+              resume_dir=options.resume)
 
 
 if __name__ == "__main__":

@@ -21,6 +21,7 @@ from tensorboard.backend.event_processing.event_accumulator import EventAccumula
 from sb3_dppo import DPPO
 from sb3_dppo.common.checkpoints import (AtomicCheckpointCallback, atomic_write, checkpoints,
                                          newest_complete_checkpoint, saved_timesteps)
+from sb3_dppo.zoo import resume_arguments
 
 ROOT = Path(__file__).resolve().parent.parent
 # 4 envs x 24 steps a rollout, a checkpoint every rollout, small nets.
@@ -220,16 +221,14 @@ def _fake_run(folder: Path, n_timesteps: int, trained_agent: str = "", record: d
     return folder
 
 
-def test_resume_finds_the_total_steps_of_any_run(load_script, tmp_path: Path) -> None:
-    go2_zoo = load_script("go2_zoo")
-
+def test_resume_finds_the_total_steps_of_any_run(tmp_path: Path) -> None:
     def steps_left(run: Path) -> str:
-        argv = go2_zoo.resume_arguments(run)
+        argv = resume_arguments(run)
         return argv[argv.index("-n") + 1]
 
     assert steps_left(_fake_run(tmp_path / "recorded", -1, record={"total_timesteps": 500})) == "400"
     assert steps_left(_fake_run(tmp_path / "yaml_total", -1)) == "860"  # no -n: the YAML's 960
     assert steps_left(_fake_run(tmp_path / "cli_total", 300)) == "200"
     with pytest.raises(ValueError, match="total steps are unknown"):
-        go2_zoo.resume_arguments(_fake_run(tmp_path / "warm_start", 300, trained_agent="old.zip"))
-    assert go2_zoo.resume_arguments(_fake_run(tmp_path / "done", -1, record={"total_timesteps": 100})) is None
+        resume_arguments(_fake_run(tmp_path / "warm_start", 300, trained_agent="old.zip"))
+    assert resume_arguments(_fake_run(tmp_path / "done", -1, record={"total_timesteps": 100})) is None

@@ -1,4 +1,4 @@
-"""scripts/deploy_sim.py and scripts/teleop.py: the sensor-only 50 Hz loop, headless."""
+"""go2_biped_env.deploy, scripts/deploy_sim.py and scripts/teleop.py: the sensor-only 50 Hz loop, headless."""
 
 from __future__ import annotations
 
@@ -6,8 +6,6 @@ import os
 import subprocess
 import sys
 from pathlib import Path
-from types import ModuleType
-from typing import Callable
 
 import mujoco
 import numpy as np
@@ -15,8 +13,10 @@ import pytest
 from stable_baselines3 import PPO
 
 from go2_biped_env import Go2BipedEnv
+from go2_biped_env.deploy import Deployment, HardwareSensors, add_hardware_sensors
 from go2_biped_env.kinematics import quat_to_mat
 from go2_biped_env.robot import compile_go2
+from sb3_dppo.export import DeterministicActor, export
 
 pytest.importorskip("onnxruntime")
 ROOT = Path(__file__).resolve().parents[1]
@@ -25,41 +25,38 @@ needs_menagerie = pytest.mark.skipif(not (MENAGERIE and (Path(MENAGERIE) / "unit
                                      reason="set MENAGERIE_ROOT to a folder with unitree_go2/ (../shared/menagerie)")
 
 
-@pytest.fixture(scope="module")
-def deploy_sim(load_script: Callable[[str], ModuleType]) -> ModuleType:
-    return load_script("deploy_sim")
+def deploy_sim(*args: str) -> subprocess.CompletedProcess:
+    return subprocess.run([sys.executable, str(ROOT / "scripts" / "deploy_sim.py"), *args], capture_output=True,
+                          text=True, timeout=120, cwd=ROOT)
 
 
 @pytest.fixture(scope="module")
-def tiny_policy(load_script: Callable[[str], ModuleType], tmp_path_factory: pytest.TempPathFactory) -> str:
+def tiny_policy(tmp_path_factory: pytest.TempPathFactory) -> str:
     """An untrained tiny PPO actor exported to ONNX."""
-    export_policy = load_script("export_policy")
     model = PPO("MlpPolicy", Go2BipedEnv(), n_steps=16, batch_size=16, policy_kwargs=dict(net_arch=[16]), seed=0,
                 device="cpu")
-    onnx_path, _ = export_policy.export(export_policy.DeterministicActor(model.policy), tmp_path_factory.mktemp("p"))
+    onnx_path, _ = export(DeterministicActor(model.policy), tmp_path_factory.mktemp("p"))
     return str(onnx_path)
 
 
-def test_deploy_loop_runs_headless_and_reports(deploy_sim: ModuleType, tiny_policy: str,
-                                               capsys: pytest.CaptureFixture) -> None:
-    report = deploy_sim.main([tiny_policy, "--steps", "300", "--command", "0.3", "0", "0"])
+def test_deploy_loop_runs_headless_and_reports(tiny_policy: str) -> None:
+    report = Deployment(tiny_policy, command=(0.3, 0.0, 0.0)).run(300)
     assert report.steps == 300
     assert 0 < report.latency_median_ms <= report.latency_p99_ms < 50
     assert 0.1 < report.tracking_rmse < 1.0  # a near-standing robot commanded 0.3 m/s
-    assert "policy latency median" in capsys.readouterr().out
+    result = deploy_sim(tiny_policy, "--steps", "20", "--command", "0.3", "0", "0")
+    assert result.returncode == 0 and "20 control steps: policy latency median" in result.stdout, result.stderr
 
 
 @pytest.mark.parametrize("settings", [{}, {"imu_gyro": True}, {"task_version": 1}])
-def test_deploy_loop_reproduces_the_env_step_for_step(deploy_sim: ModuleType, load_script: Callable[[str], ModuleType],
-                                                      tmp_path: Path, settings: dict) -> None:
+def test_deploy_loop_reproduces_the_env_step_for_step(tmp_path: Path, settings: dict) -> None:
     command = (0.3, 0.1, 0.2, 0.5, 2.5)
     env = Go2BipedEnv(randomization={"enabled": False}, perturbations={"push_force_max": 0.0}, command=command,
                       **settings)
     obs, _ = env.reset(seed=3)
-    export_policy = load_script("export_policy")
     model = PPO("MlpPolicy", env, n_steps=16, batch_size=16, policy_kwargs=dict(net_arch=[4]), device="cpu")
-    onnx_path, _ = export_policy.export(export_policy.DeterministicActor(model.policy), tmp_path)
-    deployment = deploy_sim.Deployment(str(onnx_path), command=command, task_version=env.settings.task_version)
+    onnx_path, _ = export(DeterministicActor(model.policy), tmp_path)
+    deployment = Deployment(str(onnx_path), command=command, task_version=env.settings.task_version)
     deployment.data.qpos[:], deployment.data.ctrl[:] = env.data.qpos, env.data.ctrl  # the env's random start
     actions = np.random.default_rng(0).uniform(-1.5, 1.5, size=(30, 12))  # clipping included
     seen: list[np.ndarray] = []
@@ -76,38 +73,35 @@ def test_deploy_loop_reproduces_the_env_step_for_step(deploy_sim: ModuleType, lo
     np.testing.assert_allclose(deployment.data.qpos[:19], env.data.qpos, atol=1e-5)
 
 
-def test_gravity_and_body_rates_come_from_a_rotated_imu(deploy_sim: ModuleType) -> None:
+def test_gravity_and_body_rates_come_from_a_rotated_imu() -> None:
     def pitched_imu(spec: mujoco.MjSpec) -> None:
         spec.site("imu").quat = (np.cos(0.3), 0.0, np.sin(0.3), 0.0)  # mounted pitched by 0.6 rad
-        deploy_sim.add_hardware_sensors(spec)
+        add_hardware_sensors(spec)
 
     model = compile_go2(scene=pitched_imu)
     data = mujoco.MjData(model)
     data.qpos[2], data.qpos[3:7] = 1.0, [np.cos(0.4), np.sin(0.4), 0.0, 0.0]  # base rolled by 0.8 rad
     mujoco.mj_forward(model, data)
-    gravity = deploy_sim.HardwareSensors(model).projected_gravity(data)
+    gravity = HardwareSensors(model).projected_gravity(data)
     np.testing.assert_allclose(gravity, -quat_to_mat(data.qpos[3:7])[2], atol=1e-12)
     assert gravity[1] < -0.5  # the left side up: gravity points to the body's right (-y)
     data.qvel[3:6] = (0.3, -0.7, 1.1)  # body-frame angular velocity of the base
     mujoco.mj_forward(model, data)
-    np.testing.assert_allclose(deploy_sim.HardwareSensors(model).base_angular_velocity(data), data.qvel[3:6], atol=1e-12)
+    np.testing.assert_allclose(HardwareSensors(model).base_angular_velocity(data), data.qvel[3:6], atol=1e-12)
 
 
-def test_missing_or_wrong_size_policy_is_rejected(deploy_sim: ModuleType, load_script: Callable[[str], ModuleType],
-                                              tmp_path: Path) -> None:
-    export_policy = load_script("export_policy")
+def test_missing_or_wrong_size_policy_is_rejected(tmp_path: Path) -> None:
     model = PPO("MlpPolicy", "Pendulum-v1", n_steps=16, batch_size=16, policy_kwargs=dict(net_arch=[4]), device="cpu")
-    onnx_path, _ = export_policy.export(export_policy.DeterministicActor(model.policy), tmp_path)
+    onnx_path, _ = export(DeterministicActor(model.policy), tmp_path)
     with pytest.raises(ValueError, match="takes 3 inputs"):
-        deploy_sim.Deployment(str(onnx_path))
+        Deployment(str(onnx_path))
     with pytest.raises(FileNotFoundError, match="nope.onnx"):
-        deploy_sim.Deployment(str(tmp_path / "nope.onnx"))
+        Deployment(str(tmp_path / "nope.onnx"))
 
 
 @needs_menagerie
-def test_deploy_loop_runs_the_official_model(deploy_sim: ModuleType, tiny_policy: str) -> None:
-    report = deploy_sim.main([tiny_policy, "--steps", "50", "--robot", "menagerie"])
-    assert report.steps == 50
+def test_deploy_loop_runs_the_official_model(tiny_policy: str) -> None:
+    assert Deployment(tiny_policy, robot_model="menagerie").run(50).steps == 50
 
 
 def test_teleop_without_a_display_exits_with_a_message(tiny_policy: str) -> None:

@@ -2,14 +2,22 @@
 
 from __future__ import annotations
 
+import json
 import pickle
+import shutil
 import subprocess
 import sys
 from pathlib import Path
 
 import pytest
 import yaml
+from rl_zoo3.utils import get_class_by_name
 from tensorboard.backend.event_processing.event_accumulator import EventAccumulator
+
+from go2_biped_env.evaluation import trained_env_kwargs
+from go2_biped_env.sb3 import CommandCurriculum, Go2TrainingCallback
+from go2_biped_env.sb3.zoo import LEGACY_CALLBACKS, upgrade_callbacks, with_recorded_task_version
+from sb3_dppo.zoo import load_trained
 
 ROOT = Path(__file__).resolve().parent.parent
 SCRIPTS = ROOT / "scripts"
@@ -41,10 +49,13 @@ def test_methods_share_every_hyperparameter_that_applies() -> None:
             assert config[key] == reference[key], f"{name}.{key} differs from dppo_adaptive"
         assert config["env_kwargs"]["privileged_obs"] is True
     assert {c["alpha"] for n, c in configs.items() if n != "ppo"} == {0.0, 0.2, -0.2}
-    curriculum = [c for c in reference["callback"] if isinstance(c, dict) and "go2_zoo.CommandCurriculum" in c]
+    curriculum = [c for c in reference["callback"] if isinstance(c, dict) and "go2_biped_env.sb3.CommandCurriculum" in c]
     for name, config in configs.items():  # every method trains under the same command curriculum
-        assert [c for c in config["callback"] if isinstance(c, dict) and "go2_zoo.CommandCurriculum" in c
+        assert [c for c in config["callback"] if isinstance(c, dict) and "go2_biped_env.sb3.CommandCurriculum" in c
                 ] == curriculum != [], name
+        for callback in config["callback"]:  # each names an importable class, as rl_zoo3 resolves it
+            assert isinstance(get_class_by_name(next(iter(callback)) if isinstance(callback, dict) else callback),
+                              type), (name, callback)
     assert configs["dppo_adaptive_wo_support"]["env_kwargs"]["reward_scales"] == {"support_polygon": 0.0}
     assert configs["dppo_adaptive_wo_balance"]["env_kwargs"]["reward_scales"] == {"upright_balance": 0.0}
 
@@ -78,7 +89,7 @@ def test_zoo_training_writes_models_and_tensorboard(trained: Path) -> None:
     assert "go2/reward/support_polygon" in ppo_tags and "train/alpha" not in ppo_tags
 
 
-def test_continuing_a_run_resumes_it(trained: Path, tmp_path: Path, load_script) -> None:
+def test_continuing_a_run_resumes_it(trained: Path, tmp_path: Path) -> None:
     from sb3_dppo import DPPO
 
     first = trained / "dppo" / "Go2Biped-v0_1" / "Go2Biped-v0.zip"
@@ -94,7 +105,7 @@ def test_continuing_a_run_resumes_it(trained: Path, tmp_path: Path, load_script)
     # with their observation statistics of that moment, which load_trained picks up
     stats = checkpoint.with_name(f"rl_model_vecnormalize_{before.num_timesteps + 96}_steps.pkl")
     final_stats = tmp_path / "dppo" / "Go2Biped-v0_1" / "Go2Biped-v0" / "vecnormalize.pkl"
-    trained = load_script("go2_zoo").load_trained(checkpoint)
+    trained = load_trained(checkpoint)
     assert stats.is_file() and trained.obs_normalization.obs_rms["policy"].count < pickle.loads(
         final_stats.read_bytes()).obs_rms["policy"].count
 
@@ -166,12 +177,12 @@ def test_record_video_writes_mp4(trained: Path, tmp_path: Path) -> None:
     assert "20 frames, 2 segments" in out and video.stat().st_size > 1000
 
 
-def test_command_curriculum_ramps_from_start_scale_to_full(load_script) -> None:
+def test_command_curriculum_ramps_from_start_scale_to_full() -> None:
     from stable_baselines3 import PPO
 
     from go2_biped_env.vec_env import make_go2_vec_env
 
-    curriculum_cls = load_script("go2_zoo").CommandCurriculum
+    curriculum_cls = CommandCurriculum
     curriculum = curriculum_cls(start_scale=0.25, ramp_fraction=0.5)
     scales = [curriculum.scale(t, 1000) for t in (0, 250, 500, 900)]
     assert scales == pytest.approx([0.25, 0.625, 1.0, 1.0])
@@ -186,16 +197,15 @@ def test_command_curriculum_ramps_from_start_scale_to_full(load_script) -> None:
             curriculum_cls(**bad)
 
 
-def test_zoo_registration_and_optuna_sampler(load_script) -> None:
+def test_zoo_registration_and_optuna_sampler() -> None:
     import optuna
     import rl_zoo3.hyperparams_opt
     import rl_zoo3.utils
 
-    from sb3_dppo import DPPO
+    from sb3_dppo import DPPO, PPO, zoo
 
-    go2_zoo = load_script("go2_zoo")
-    go2_zoo.install()
-    assert rl_zoo3.utils.ALGOS["dppo"] is DPPO
+    zoo.register_algorithms()
+    assert rl_zoo3.utils.ALGOS["dppo"] is DPPO and rl_zoo3.utils.ALGOS["ppo"] is PPO
     sampler = rl_zoo3.hyperparams_opt.HYPERPARAMS_SAMPLER["dppo"]
     trial = optuna.create_study(sampler=optuna.samplers.RandomSampler(seed=0)).ask()
     params = sampler(trial, 1, 2, {})
@@ -204,26 +214,76 @@ def test_zoo_registration_and_optuna_sampler(load_script) -> None:
     assert model.n_quantiles == params["n_quantiles"] and model.alpha == params["alpha"]
 
 
-def test_runs_recorded_before_task_versions_evaluate_as_version_1(load_script, trained: Path, tmp_path: Path) -> None:
-    go2_zoo = load_script("go2_zoo")
+def test_runs_recorded_before_task_versions_evaluate_as_version_1(trained: Path, tmp_path: Path) -> None:
     seen = []
 
     def fake_create_test_env(env_id, n_envs=1, env_kwargs=None):
         seen.append((env_id, env_kwargs))
 
-    create = go2_zoo.with_recorded_task_version(fake_create_test_env)
+    create = with_recorded_task_version(fake_create_test_env)
     create("Go2Biped-v0", env_kwargs={"privileged_obs": True})
     create("Go2BipedCart-v0", env_kwargs={"task_version": 2})
     create("CartPole-v1")
     assert seen == [("Go2Biped-v0", {"task_version": 1, "privileged_obs": True}),
                     ("Go2BipedCart-v0", {"task_version": 2}), ("CartPole-v1", None)]
-    # load_trained: a run records its version (the YAMLs set it); one without it is version 1
+    # a run records its version (the YAMLs set it); one without it is version 1
     run_dir = trained / "dppo" / "Go2Biped-v0_1"
-    assert go2_zoo.load_trained(run_dir).env_kwargs["task_version"] == 2
+    assert load_trained(run_dir).env_kwargs["task_version"] == 2
+    assert trained_env_kwargs(load_trained(run_dir).env_kwargs)["task_version"] == 2
     config = yaml.unsafe_load((run_dir / "Go2Biped-v0" / "config.yml").read_text())
     config["env_kwargs"] = {k: v for k, v in config["env_kwargs"].items() if k != "task_version"}
     old = tmp_path / "old_run"
     (old / "Go2Biped-v0").mkdir(parents=True)
     (old / "Go2Biped-v0" / "config.yml").write_text(yaml.dump(config))
     (old / "Go2Biped-v0.zip").write_bytes((run_dir / "Go2Biped-v0.zip").read_bytes())
-    assert go2_zoo.load_trained(old).env_kwargs["task_version"] == 1
+    assert "task_version" not in load_trained(old).env_kwargs
+    assert trained_env_kwargs(load_trained(old).env_kwargs)["task_version"] == 1
+
+
+def test_old_callback_names_map_to_the_moved_callbacks() -> None:
+    assert {name: get_class_by_name(path) for name, path in LEGACY_CALLBACKS.items()} == {
+        "go2_zoo.Go2TrainingCallback": Go2TrainingCallback, "go2_zoo.CommandCurriculum": CommandCurriculum}
+    # every form of rl_zoo3's callback hyperparameter; other names stay as they are
+    assert upgrade_callbacks("go2_zoo.Go2TrainingCallback") == "go2_biped_env.sb3.Go2TrainingCallback"
+    assert upgrade_callbacks(None) is None
+    assert upgrade_callbacks([{"sb3_dppo.RiskAdaptiveCallback": {"alpha_T": -0.2}}, "go2_zoo.Go2TrainingCallback",
+                              {"go2_zoo.CommandCurriculum": {"start_scale": 0.25}}]) == [
+        {"sb3_dppo.RiskAdaptiveCallback": {"alpha_T": -0.2}}, "go2_biped_env.sb3.Go2TrainingCallback",
+        {"go2_biped_env.sb3.CommandCurriculum": {"start_scale": 0.25}}]
+    # the shipped run recorded the old names
+    shipped = yaml.unsafe_load((ROOT / "models" / "dppo_adaptive" / "Go2Biped-v0" / "config.yml").read_text())
+    assert "go2_zoo.Go2TrainingCallback" in shipped["callback"]
+    assert "go2_biped_env.sb3.Go2TrainingCallback" in upgrade_callbacks(shipped["callback"])
+
+
+def test_a_run_recorded_with_the_old_callback_names_resumes(trained: Path, tmp_path: Path) -> None:
+    """A run of a YAML that named ``go2_zoo.*`` (before the callbacks moved) continues with ``--resume``."""
+    old_yaml = tmp_path / "dppo_adaptive_old.yml"
+    old_yaml.write_text((ROOT / "zoo_hyperparams" / "dppo_adaptive.yml").read_text().replace("go2_biped_env.sb3.",
+                                                                                               "go2_zoo."))
+    run_dir = tmp_path / "dppo" / "Go2Biped-v0_1"
+    shutil.copytree(trained / "dppo" / "Go2Biped-v0_1", run_dir)
+    params = run_dir / "Go2Biped-v0"
+    args = yaml.unsafe_load((params / "args.yml").read_text())
+    args["conf_file"], args["log_folder"], args["tensorboard_log"] = str(old_yaml), str(tmp_path), str(tmp_path / "tb")
+    (params / "args.yml").write_text(yaml.dump(args))
+    record = json.loads((params / "run.json").read_text())
+    (params / "run.json").write_text(json.dumps({"total_timesteps": record["total_timesteps"] + 96,
+                                                 "tensorboard": str(tmp_path / "tb" / "DPPO_1")}))
+    out = run("train.py", "--resume", str(run_dir), "--eval-freq", "-1", cwd=ROOT)
+    assert "go2_zoo.CommandCurriculum" in out  # rl_zoo3 read the old names from the YAML
+    assert load_trained(run_dir).model.num_timesteps == record["total_timesteps"] + 96
+    assert "go2/command_velocity_scale" in _scalar_tags(tmp_path / "tb" / "DPPO_1")  # the curriculum ran
+
+
+def test_plot_uncertainty_runs_at_the_run_control_rate(trained: Path, tmp_path: Path) -> None:
+    run_dir = tmp_path / "slow_run"
+    shutil.copytree(trained / "dppo" / "Go2Biped-v0_1", run_dir)
+    config = yaml.unsafe_load((run_dir / "Go2Biped-v0" / "config.yml").read_text())
+    config["env_kwargs"] = {**config["env_kwargs"], "n_substeps": 8}  # 25 Hz
+    (run_dir / "Go2Biped-v0" / "config.yml").write_text(yaml.dump(config))
+    run("plot_uncertainty.py", "--model", str(run_dir), "--forces", "20", "100", "--settle-s", "0", "--n-envs", "1",
+        "--out", str(tmp_path / "fig7.png"), cwd=ROOT)
+    lines = (tmp_path / "fig7.csv").read_text().splitlines()
+    assert len(lines) == 1 + 150  # (2 pushes + 1) periods of 2 s at 25 Hz
+    assert float(lines[2].split(",")[0]) == pytest.approx(0.04)

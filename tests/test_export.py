@@ -1,10 +1,10 @@
-"""scripts/export_policy.py: ONNX and TorchScript actors equal SB3's deterministic predict."""
+"""sb3_dppo.export and scripts/export_policy.py: ONNX and TorchScript actors equal SB3's deterministic predict."""
 
 from __future__ import annotations
 
+import runpy
 from pathlib import Path
-from types import ModuleType
-from typing import Any, Callable
+from typing import Any
 
 import numpy as np
 import pytest
@@ -14,14 +14,16 @@ from stable_baselines3.common.vec_env import DummyVecEnv, VecNormalize
 
 from go2_biped_env import Go2BipedEnv
 from sb3_dppo import DPPO, AsymmetricActorCriticPolicy
+from sb3_dppo.export import DeterministicActor
+from sb3_dppo.zoo import load_trained, saved_algorithm
 
 ort = pytest.importorskip("onnxruntime")
 TINY = dict(n_steps=16, batch_size=16, seed=0, device="cpu")
+ROOT = Path(__file__).resolve().parents[1]
 
 
-@pytest.fixture(scope="module")
-def export_policy(load_script: Callable[[str], ModuleType]) -> ModuleType:
-    return load_script("export_policy")
+#: scripts/export_policy.py's main(argv), run in this process.
+export_policy = runpy.run_path(str(ROOT / "scripts" / "export_policy.py"))["main"]
 
 
 def _tiny_model(algo: str, privileged: bool, **kwargs: Any) -> PPO | DPPO:
@@ -58,8 +60,8 @@ def _vec_normalize(model: PPO | DPPO, rng: np.random.Generator, path: Path) -> V
     ("dppo", False, False, {}),
     ("dppo", True, True, {}),
 ])
-def test_exported_actions_equal_sb3_predict(export_policy: ModuleType, tmp_path: Path, algo: str, privileged: bool,
-                                            normalized: bool, kwargs: dict) -> None:
+def test_exported_actions_equal_sb3_predict(tmp_path: Path, algo: str, privileged: bool, normalized: bool,
+                                            kwargs: dict) -> None:
     rng = np.random.default_rng(0)
     model = _tiny_model(algo, privileged, **kwargs)
     model.save(tmp_path / "model.zip")
@@ -68,7 +70,7 @@ def test_exported_actions_equal_sb3_predict(export_policy: ModuleType, tmp_path:
     if normalized:
         vec_normalize = _vec_normalize(model, rng, tmp_path / "vecnormalize.pkl")
         args += ["--vecnormalize", str(tmp_path / "vecnormalize.pkl")]
-    export_policy.main(args)  # algo detected from the zip
+    export_policy(args)  # algo detected from the zip
 
     policy_obs = rng.normal(scale=3.0, size=(64, 46)).astype(np.float32)
     obs: Any = {"policy": policy_obs, "critic": rng.normal(size=(64, 29)).astype(np.float32)} if privileged else policy_obs
@@ -81,27 +83,32 @@ def test_exported_actions_equal_sb3_predict(export_policy: ModuleType, tmp_path:
         torchscript_actions = th.jit.load(str(tmp_path / "out" / "policy.pt"))(th.as_tensor(policy_obs)).numpy()
     np.testing.assert_allclose(onnx_actions, expected, atol=1e-5, rtol=0)
     np.testing.assert_allclose(torchscript_actions, expected, atol=1e-5, rtol=0)
-    assert export_policy.detect_algo(tmp_path / "model.zip") == algo
+    assert saved_algorithm(tmp_path / "model.zip") == algo
 
 
-def test_normalization_is_applied_not_ignored(export_policy: ModuleType, tmp_path: Path) -> None:
+def test_normalization_is_applied_not_ignored(tmp_path: Path) -> None:
     model = _tiny_model("ppo", False)
     vec_normalize = _vec_normalize(model, np.random.default_rng(1), tmp_path / "vecnormalize.pkl")
     obs = np.random.default_rng(2).normal(size=(8, 46)).astype(np.float32)
     with th.no_grad():
-        raw = export_policy.DeterministicActor(model.policy)(th.as_tensor(obs)).numpy()
-        folded = export_policy.DeterministicActor(model.policy, vec_normalize)(th.as_tensor(obs)).numpy()
+        raw = DeterministicActor(model.policy)(th.as_tensor(obs)).numpy()
+        folded = DeterministicActor(model.policy, vec_normalize)(th.as_tensor(obs)).numpy()
     assert np.abs(raw - folded).max() > 0.1
 
 
-def test_actor_reading_every_dict_key_is_rejected(export_policy: ModuleType) -> None:
+def test_actor_reading_every_dict_key_is_rejected() -> None:
     model = PPO("MultiInputPolicy", Go2BipedEnv(privileged_obs=True), **TINY)
     with pytest.raises(ValueError, match="reads every key"):
-        export_policy.DeterministicActor(model.policy)
+        DeterministicActor(model.policy)
 
 
-def test_missing_model_and_bad_algo_fail_clearly(export_policy: ModuleType, tmp_path: Path) -> None:
+def test_missing_model_and_bad_algo_fail_clearly(tmp_path: Path) -> None:
     with pytest.raises(FileNotFoundError, match="nope.zip"):
-        export_policy.load_model(tmp_path / "nope.zip")
+        load_trained(tmp_path / "nope.zip")
+    with pytest.raises(FileNotFoundError, match="neither a model .zip nor a zoo run folder"):
+        load_trained(tmp_path)
+    _tiny_model("ppo", False).save(tmp_path / "model.zip")
     with pytest.raises(ValueError, match="algo='sac'"):
-        export_policy.load_model(tmp_path / "nope.zip", algo="sac")
+        load_trained(tmp_path / "model.zip", algo="sac")
+    with pytest.raises(FileNotFoundError, match="nope.pkl"):
+        load_trained(tmp_path / "model.zip", vecnormalize=tmp_path / "nope.pkl")

@@ -12,7 +12,9 @@ from typing import Any, Callable
 import numpy as np
 import pytest
 
+from go2_biped_env.evaluation import evaluation_env_kwargs
 from go2_biped_env.vec_env import make_go2_vec_env
+from sb3_dppo.zoo import load_trained
 
 SHIPPED = Path(__file__).resolve().parents[1] / "models" / "dppo_adaptive"
 
@@ -48,10 +50,10 @@ def test_training_env_rollout_is_unchanged() -> None:
     assert obs_abs == pytest.approx(16035.165272669765, rel=1e-9)
 
 
-def test_shipped_policy_rollout_in_the_evaluation_env_is_unchanged(load_script) -> None:
+def test_shipped_policy_rollout_in_the_evaluation_env_is_unchanged() -> None:
     """The shipped model, loaded from its run folder (task version 1, its statistics), in the evaluation env."""
-    trained = load_script("go2_zoo").load_trained(SHIPPED)
-    env_kwargs = {**trained.env_kwargs, "perturbations": {"push_force_max": 0.0}, "upright_start_fraction": 0.0}
+    trained = load_trained(SHIPPED)
+    env_kwargs = evaluation_env_kwargs(trained.env_kwargs)
     assert env_kwargs == {"privileged_obs": True, "task_version": 1, "upright_start_fraction": 0.0,
                           "perturbations": {"push_force_max": 0.0}}
     rewards, obs_sum, obs_abs, actions, dones = _rollout(2, 60, lambda t, obs: trained.act(obs),

@@ -10,15 +10,17 @@ from pathlib import Path
 
 import numpy as np
 
+from go2_biped_env.evaluation import evaluation_env_kwargs
 from go2_biped_env.vec_env import make_go2_vec_env
+from sb3_dppo.zoo import load_trained
 
 SHIPPED = Path(__file__).resolve().parents[1] / "models" / "dppo_adaptive"
 
 
-def test_shipped_policy_stands_up_from_four_legs_and_stays_up(load_script) -> None:
-    trained = load_script("go2_zoo").load_trained(SHIPPED)
+def test_shipped_policy_stands_up_from_four_legs_and_stays_up() -> None:
+    trained = load_trained(SHIPPED)
     n_envs, n_steps = 8, 300  # 6 s; the stand-up takes about 1 s
-    env_kwargs = {**trained.env_kwargs, "upright_start_fraction": 0.0, "perturbations": {"push_force_max": 0.0}}
+    env_kwargs = evaluation_env_kwargs(trained.env_kwargs)
     env = make_go2_vec_env(n_envs, seed=0, max_episode_steps=n_steps + 1, command=(0.0, 0.0, 0.0), **env_kwargs)
     obs = env.reset()
     upright = np.zeros((n_steps, n_envs), dtype=bool)

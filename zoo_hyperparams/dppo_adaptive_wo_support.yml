@@ -33,7 +33,7 @@ Go2Biped-v0:
     - sb3_dppo.RiskAdaptiveCallback:
         alpha_0: 0.0              # [paper]
         alpha_T: -0.2             # [paper]
-    - go2_zoo.Go2TrainingCallback
-    - go2_zoo.CommandCurriculum:   # [ours] velocity command ranges from 1/4 to full over the first half of T
+    - go2_biped_env.sb3.Go2TrainingCallback
+    - go2_biped_env.sb3.CommandCurriculum: # [ours] velocity command ranges from 1/4 to full over the first half of T
         start_scale: 0.25
         ramp_fraction: 0.5

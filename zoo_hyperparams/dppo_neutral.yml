@@ -28,7 +28,7 @@ Go2Biped-v0:
   quantile_loss: quantile         # [paper] eq. (3), plain quantile regression
   alpha: 0.0                      # [paper]
   callback:
-    - go2_zoo.Go2TrainingCallback
-    - go2_zoo.CommandCurriculum:   # [ours] velocity command ranges from 1/4 to full over the first half of T
+    - go2_biped_env.sb3.Go2TrainingCallback
+    - go2_biped_env.sb3.CommandCurriculum: # [ours] velocity command ranges from 1/4 to full over the first half of T
         start_scale: 0.25
         ramp_fraction: 0.5

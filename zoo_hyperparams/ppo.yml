@@ -24,7 +24,7 @@ Go2Biped-v0:
   policy_kwargs: "dict(net_arch=dict(pi=[512, 256, 128], vf=[512, 256, 128]), activation_fn=nn.ELU, log_std_init=-1.8)"  # [paper] nets, [wtw] ELU; [ours] std 0.165 x action scale 1.5 rad = 0.25 rad, wtw's effective exploration
   policy: sb3_dppo.AsymmetricActorCriticPolicy  # SB3 PPO, actor on "policy" only, critic on all keys
   callback:
-    - go2_zoo.Go2TrainingCallback
-    - go2_zoo.CommandCurriculum:   # [ours] velocity command ranges from 1/4 to full over the first half of T
+    - go2_biped_env.sb3.Go2TrainingCallback
+    - go2_biped_env.sb3.CommandCurriculum: # [ours] velocity command ranges from 1/4 to full over the first half of T
         start_scale: 0.25
         ramp_fraction: 0.5

@@ -1,0 +1,218 @@
+"""A deployment-shaped 50 Hz MuJoCo loop running an exported ONNX policy from sensor readings only.
+
+The loop is what runs on the robot, with MuJoCo in place of the hardware:
+
+1. read the sensors: joint encoders (``jointpos``/``jointvel`` sensors) and the IMU (``framequat``
+   and ``gyro`` sensors on the ``imu`` site); projected gravity comes from the IMU quaternion;
+2. assemble the actor observation exactly as Go2Biped-v0 does (:mod:`go2_biped_env.core`): the
+   policy's input size tells the layout, 44 (the paper's), 46 (with the gait clock), 47 (with the
+   gyro) or 49 (both);
+3. run the policy with onnxruntime (its latency is timed);
+4. joint targets ``q* = q_nominal + scale * a`` (the env's :func:`~go2_biped_env.core.joint_targets`),
+   tracked by the model's PD actuators (Kp 25, Kd 0.6, torque limits), for 4 physics steps of 5 ms.
+
+The action scales and joint dynamics are those of the task version the policy was trained on. The robot
+starts from the four-legged stand of its task version, at rest. ``scripts/deploy_sim.py`` runs it headless
+and ``scripts/teleop.py`` in MuJoCo's viewer.
+"""
+
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Sequence
+
+import mujoco
+import numpy as np
+
+from go2_biped_env.commands import fixed_command
+from go2_biped_env.core import (PAPER_OBS_DIM, TASK_VERSION, TaskSettings, action_scales, advance_gait_phase,
+                                assemble_actor_observation, joint_targets)
+from go2_biped_env.kinematics import quat_to_mat, robot_state
+from go2_biped_env.robot import (JOINT_NAMES, NOMINAL_BASE_HEIGHT, NOMINAL_JOINT_POS, SensorLayout,
+                                 compile_go2)
+from go2_biped_env.stance import settled_four_legged_stand
+
+_ENCODER_POS, _ENCODER_VEL, _IMU_QUAT, _IMU_GYRO = "{joint}_encoder_pos", "{joint}_encoder_vel", "imu_quat", "imu_gyro"
+#: Actor input sizes: (gait clock, gyro) of each.
+OBS_LAYOUTS = {PAPER_OBS_DIM: (False, False), PAPER_OBS_DIM + 2: (True, False), PAPER_OBS_DIM + 3: (False, True),
+               PAPER_OBS_DIM + 5: (True, True)}
+
+
+def add_hardware_sensors(spec: mujoco.MjSpec) -> None:
+    """Adds the robot's own sensors: an encoder (position, velocity) per joint, the IMU orientation and gyro."""
+    joint, site = mujoco.mjtObj.mjOBJ_JOINT, mujoco.mjtObj.mjOBJ_SITE
+    for name in JOINT_NAMES:
+        spec.add_sensor(name=_ENCODER_POS.format(joint=name), type=mujoco.mjtSensor.mjSENS_JOINTPOS, objtype=joint,
+                        objname=name)
+        spec.add_sensor(name=_ENCODER_VEL.format(joint=name), type=mujoco.mjtSensor.mjSENS_JOINTVEL, objtype=joint,
+                        objname=name)
+    spec.add_sensor(name=_IMU_QUAT, type=mujoco.mjtSensor.mjSENS_FRAMEQUAT, objtype=site, objname="imu")
+    spec.add_sensor(name=_IMU_GYRO, type=mujoco.mjtSensor.mjSENS_GYRO, objtype=site, objname="imu")
+
+
+class HardwareSensors:
+    """Reads the encoders and the IMU of a model built with :func:`add_hardware_sensors`."""
+
+    def __init__(self, model: mujoco.MjModel) -> None:
+        def adr(name: str) -> int:
+            return int(model.sensor_adr[model.sensor(name).id])
+
+        self.joint_pos = np.array([adr(_ENCODER_POS.format(joint=name)) for name in JOINT_NAMES])
+        self.joint_vel = np.array([adr(_ENCODER_VEL.format(joint=name)) for name in JOINT_NAMES])
+        self.imu_quat = slice(adr(_IMU_QUAT), adr(_IMU_QUAT) + 4)
+        self.imu_gyro = slice(adr(_IMU_GYRO), adr(_IMU_GYRO) + 3)
+        # The IMU's mounting rotation in the base, to recover the base orientation from the IMU's.
+        self._imu_in_base = model.site_quat[model.site("imu").id].copy()
+        self._imu_to_base = np.zeros(4)
+        mujoco.mju_negQuat(self._imu_to_base, self._imu_in_base)
+
+    def projected_gravity(self, data: mujoco.MjData) -> np.ndarray:
+        """Unit gravity direction in the base frame, from the IMU quaternion."""
+        base_quat = np.zeros(4)
+        mujoco.mju_mulQuat(base_quat, data.sensordata[self.imu_quat], self._imu_to_base)
+        return -quat_to_mat(base_quat)[2, :]
+
+    def base_angular_velocity(self, data: mujoco.MjData) -> np.ndarray:
+        """Angular velocity of the base in its own frame [rad/s], from the IMU gyro."""
+        rate = np.zeros(3)
+        mujoco.mju_rotVecQuat(rate, data.sensordata[self.imu_gyro], self._imu_in_base)
+        return rate
+
+    def observation(self, data: mujoco.MjData, command: np.ndarray, last_action: np.ndarray,
+                    gait_phase: float | None, gyro: bool = False) -> np.ndarray:
+        """The actor observation (44 to 49,) of Go2Biped-v0 from the current sensor readings."""
+        phase = None if gait_phase is None else np.array([gait_phase])
+        rate = self.base_angular_velocity(data)[None] if gyro else None
+        return assemble_actor_observation(data.sensordata[self.joint_pos][None], data.sensordata[self.joint_vel][None],
+                                          self.projected_gravity(data)[None], command[None], last_action[None],
+                                          phase, rate)[0]
+
+
+class OnnxPolicy:
+    """An exported policy (:mod:`sb3_dppo.export`, ``scripts/export_policy.py``) on onnxruntime: observation (D,) -> action (12,)."""
+
+    def __init__(self, path: str) -> None:
+        import onnxruntime
+
+        if not Path(path).is_file():
+            raise FileNotFoundError(f"policy file {path!r} does not exist; export one with scripts/export_policy.py")
+        self.session = onnxruntime.InferenceSession(path, providers=["CPUExecutionProvider"])
+        self.input_name = self.session.get_inputs()[0].name
+        self.obs_dim = self.session.get_inputs()[0].shape[-1]
+        if self.obs_dim not in OBS_LAYOUTS:
+            raise ValueError(f"{path!r} takes {self.obs_dim} inputs; a Go2Biped actor takes one of "
+                             f"{sorted(OBS_LAYOUTS)} (the paper's layout, with the gait clock, the gyro, or both)")
+
+    def __call__(self, obs: np.ndarray) -> np.ndarray:
+        return self.session.run(None, {self.input_name: obs[None].astype(np.float32)})[0][0]
+
+
+@dataclass(frozen=True)
+class DeployReport:
+    """Latency [ms] of the policy calls, tracking RMSE [m/s] of (vx, vy) in the heading frame, first fall."""
+
+    steps: int
+    latency_median_ms: float
+    latency_p99_ms: float
+    tracking_rmse: float
+    fell_at_step: int | None
+
+    def summary(self) -> str:
+        fall = "no fall" if self.fell_at_step is None else f"fell at step {self.fell_at_step}"
+        return (f"{self.steps} control steps: policy latency median {self.latency_median_ms:.3f} ms, "
+                f"p99 {self.latency_p99_ms:.3f} ms; velocity tracking RMSE {self.tracking_rmse:.3f} m/s; {fall}")
+
+
+class Deployment:
+    """The simulated robot and its 50 Hz controller running an exported policy.
+
+    Args:
+        policy_path: ONNX file from ``scripts/export_policy.py``.
+        robot_model: ``"primitive"``, ``"menagerie"`` or an MJCF path, as Go2Biped-v0's ``robot_model``.
+        command: (vx, vy, wyaw) or (vx, vy, wyaw, z^c, f^c); :attr:`command` can change between steps.
+        task_version: the Go2Biped-v0 version the policy trained on (action scales, joint dynamics).
+    """
+
+    def __init__(self, policy_path: str, robot_model: str = "primitive",
+                 command: Sequence[float] = (0.0, 0.0, 0.0), task_version: int = TASK_VERSION) -> None:
+        # Kp 25, Kd 0.6, 5 ms x 4, action scales and joint dynamics of that version
+        self.settings = TaskSettings.from_kwargs(robot_model=robot_model, task_version=task_version)
+        self.model = compile_go2(robot_model, kp=self.settings.kp, kd=self.settings.kd, sim_dt=self.settings.sim_dt,
+                                 scene=add_hardware_sensors, joint_dynamics=self.settings.joint_dynamics,
+                                 physics=self.settings.physics)
+        self.data = mujoco.MjData(self.model)
+        self.sensors = HardwareSensors(self.model)
+        self.layout = SensorLayout.from_model(self.model)  # ground truth, for the report only
+        self.policy = OnnxPolicy(policy_path)
+        self.gait_clock, self.gyro = OBS_LAYOUTS[self.policy.obs_dim]
+        self.scales = action_scales(self.settings)
+        self.command = fixed_command(command)
+        self.reset()
+
+    def reset(self) -> None:
+        """The four-legged start of the policy's task version, at rest, facing world x: where the PD holds the nominal
+        pose under gravity (version 2), or the nominal pose at the menagerie's home height (version 1)."""
+        mujoco.mj_resetData(self.model, self.data)
+        s = self.settings
+        if s.settled_start:
+            height, pitch, joints = settled_four_legged_stand(s.robot_model, s.kp, s.kd, s.sim_dt, s.joint_dynamics,
+                                                              s.physics)
+            self.data.qpos[2], self.data.qpos[3:7] = height, pitch
+            self.data.qpos[self.layout.joint_qpos] = joints
+        else:
+            self.data.qpos[2], self.data.qpos[3] = NOMINAL_BASE_HEIGHT, 1.0
+            self.data.qpos[self.layout.joint_qpos] = NOMINAL_JOINT_POS
+        self.data.ctrl[:] = NOMINAL_JOINT_POS
+        mujoco.mj_forward(self.model, self.data)
+        self.last_action = np.zeros(12)
+        self.gait_phase = 0.0
+
+    def step(self) -> float:
+        """One control step: sense, infer, actuate, 4 physics steps. Returns the policy's latency [s]."""
+        m, d = self.model, self.data
+        mujoco.mj_step1(m, d)  # positions and velocities, and the sensors that read them, at the current state
+        obs = self.sensors.observation(d, self.command, self.last_action, self.gait_phase if self.gait_clock else None,
+                                       self.gyro)
+        start = time.perf_counter()
+        action = self.policy(obs)
+        latency = time.perf_counter() - start
+        self.last_action = np.clip(action.astype(np.float64), -1.0, 1.0)
+        d.ctrl[:] = joint_targets(self.last_action, self.scales)
+        mujoco.mj_step2(m, d)
+        mujoco.mj_step(m, d, nstep=self.settings.n_substeps - 1)
+        self.gait_phase = float(advance_gait_phase(self.gait_phase, self.command[4], self.settings.control_dt))
+        return latency
+
+    def ground_truth_velocity_error(self) -> np.ndarray:
+        """(vx, vy) in the heading frame minus their command, from the simulator's state."""
+        d = self.data
+        state = robot_state(d.qpos[None], d.qvel[None], d.sensordata[None], self.layout,
+                            self.settings.upright_threshold)
+        return state.lin_vel[0, :2] - self.command[:2]
+
+    def has_fallen(self) -> bool:
+        """Trunk or head on the floor, or the base below Go2Biped-v0's termination height."""
+        d = self.data
+        return bool(d.sensordata[self.layout.base_contact] > 0 or d.qpos[2] < self.settings.min_base_height)
+
+    def run(self, steps: int, realtime: bool = False) -> DeployReport:
+        """Runs ``steps`` control steps (paced at 50 Hz with ``realtime``) and reports."""
+        if not (isinstance(steps, int) and steps >= 1):
+            raise ValueError(f"steps={steps!r} must be an integer >= 1")
+        latencies, errors, fell_at = [], [], None
+        next_tick = time.perf_counter()
+        for k in range(steps):
+            latencies.append(self.step())
+            errors.append(self.ground_truth_velocity_error())
+            if fell_at is None and self.has_fallen():
+                fell_at = k
+            if realtime:
+                next_tick += self.settings.control_dt
+                time.sleep(max(0.0, next_tick - time.perf_counter()))
+        latency_ms = 1e3 * np.array(latencies)
+        return DeployReport(steps=steps, latency_median_ms=float(np.median(latency_ms)),
+                            latency_p99_ms=float(np.percentile(latency_ms, 99)),
+                            tracking_rmse=float(np.sqrt(np.mean(np.sum(np.square(errors), axis=1)))),
+                            fell_at_step=fell_at)

@@ -1,0 +1,102 @@
+"""SB3 callbacks for Go2Biped-v0 training, with any SB3 algorithm: what the infos say, and a command curriculum.
+
+The zoo YAMLs name them ``go2_biped_env.sb3.Go2TrainingCallback`` and ``go2_biped_env.sb3.CommandCurriculum``.
+"""
+
+from __future__ import annotations
+
+from collections import defaultdict
+
+import numpy as np
+from stable_baselines3.common.callbacks import BaseCallback
+
+from go2_biped_env.commands import check_velocity_scale
+from go2_biped_env.core import TERMINATION_CAUSES
+
+
+class Go2TrainingCallback(BaseCallback):
+    """Logs, at each rollout end, what Go2Biped's infos say about the last rollout.
+
+    - ``go2/reward/<term>``: mean weighted value of each reward term per step;
+    - ``go2/termination_rate``: episodes ended by a crash per episode ended, and
+      ``go2/termination/<cause>``: the share of each cause among all ended episodes;
+    - ``go2/tracking_error_x`` and ``_y``: RMS velocity error in the heading frame;
+    - ``go2/upright_fraction``: fraction of steps with the robot upright.
+    """
+
+    def _on_rollout_start(self) -> None:
+        self._terms: dict[str, list[float]] = defaultdict(list)
+        self._causes: dict[str, int] = defaultdict(int)
+        self._episodes = 0
+        self._errors: list[np.ndarray] = []
+        self._upright: list[bool] = []
+
+    def _on_step(self) -> bool:
+        for info, done in zip(self.locals["infos"], self.locals["dones"]):
+            if "reward_terms" not in info:
+                continue
+            for name, value in info["reward_terms"].items():
+                self._terms[name].append(value)
+            self._errors.append(info["tracking_error"])
+            self._upright.append(info["is_upright"])
+            if done:
+                self._episodes += 1
+                if info["termination"] is not None:
+                    self._causes[info["termination"]] += 1
+        return True
+
+    def _on_rollout_end(self) -> None:
+        if not self._errors:
+            return
+        for name, values in self._terms.items():
+            self.logger.record(f"go2/reward/{name}", float(np.mean(values)))
+        errors = np.asarray(self._errors)
+        self.logger.record("go2/tracking_error_x", float(np.sqrt(np.mean(errors[:, 0] ** 2))))
+        self.logger.record("go2/tracking_error_y", float(np.sqrt(np.mean(errors[:, 1] ** 2))))
+        self.logger.record("go2/upright_fraction", float(np.mean(self._upright)))
+        if self._episodes:
+            self.logger.record("go2/termination_rate", sum(self._causes.values()) / self._episodes)
+            for cause in TERMINATION_CAUSES:
+                self.logger.record(f"go2/termination/{cause}", self._causes[cause] / self._episodes)
+
+
+class CommandCurriculum(BaseCallback):
+    """Widens the command velocity ranges during training: ``start_scale`` of them at t = 0, all of them from
+    t = ``ramp_fraction`` T on, linearly in between.
+
+    T is ``total_timesteps``, or else the run's total steps as SB3 counts them (which grow at each resume
+    with ``-n``: pass the first run's T to keep the ramp where it was, as for the alpha schedule). At the
+    training start and at each rollout start it calls the envs' ``set_command_velocity_scale``, which scales
+    (vx, vy, wyaw) of the commands sampled after it (the first ones, drawn before training starts, are full
+    range), and it logs ``go2/command_velocity_scale``. ``scripts/evaluate.py`` fixes its commands; the zoo's
+    EvalCallback samples the full ranges.
+    """
+
+    def __init__(self, start_scale: float = 0.25, ramp_fraction: float = 0.5, total_timesteps: int | None = None,
+                 verbose: int = 0) -> None:
+        super().__init__(verbose)
+        if not 0.0 < ramp_fraction <= 1.0:
+            raise ValueError(f"ramp_fraction={ramp_fraction!r} must be in (0, 1]")
+        if total_timesteps is not None and total_timesteps < 1:
+            raise ValueError(f"total_timesteps={total_timesteps!r} must be >= 1")
+        self.start_scale = check_velocity_scale(start_scale)
+        self.ramp_fraction, self.total_timesteps = ramp_fraction, total_timesteps
+
+    def scale(self, num_timesteps: int, total_timesteps: int) -> float:
+        """The velocity scale at step ``num_timesteps`` of ``total_timesteps``."""
+        progress = min(1.0, num_timesteps / (self.ramp_fraction * total_timesteps))
+        return self.start_scale + (1.0 - self.start_scale) * progress
+
+    def _apply(self) -> float:
+        scale = self.scale(self.model.num_timesteps, self.total_timesteps or self.model._total_timesteps)
+        self.training_env.env_method("set_command_velocity_scale", scale)
+        return scale
+
+    def _on_training_start(self) -> None:
+        self._apply()
+
+    def _on_rollout_start(self) -> None:
+        self.logger.record("go2/command_velocity_scale", self._apply())
+
+    def _on_step(self) -> bool:
+        return True

@@ -1,0 +1,104 @@
+"""Export of the deterministic actor of an SB3 actor-critic policy (PPO's, or DPPO's quantile policy) to ONNX and
+TorchScript, with the observation normalization folded in.
+
+The exported module maps a batch of raw observations (float32, ``(batch, obs_dim)``) to the action that
+``model.predict(normalized_obs, deterministic=True)`` returns:
+
+1. observation normalization of the VecNormalize statistics, when given:
+   ``clip((obs - mean) / sqrt(var + epsilon), -clip_obs, clip_obs)``;
+2. the actor: features extractor, ``mlp_extractor.forward_actor``, ``action_net``; the
+   deterministic action is the mean of the Gaussian;
+3. as SB3's ``predict``: clipped to the action-space bounds, or, for a policy with ``squash_output``
+   (gSDE), squashed by tanh and rescaled to the bounds.
+
+For Dict observations (the asymmetric DPPO ``MultiInputPolicy``, whose actor reads only ``obs["policy"]``,
+and PPO with :class:`~sb3_dppo.AsymmetricActorCriticPolicy`), the exported input is that actor vector alone.
+"""
+
+from __future__ import annotations
+
+import warnings
+from pathlib import Path
+
+import numpy as np
+import torch as th
+from gymnasium import spaces
+from stable_baselines3.common.policies import ActorCriticPolicy
+from stable_baselines3.common.vec_env import VecNormalize
+from torch import nn
+
+
+def actor_obs_key(policy: ActorCriticPolicy) -> str | None:
+    """The observation key that the actor reads (Dict observations), None for a Box observation."""
+    if not isinstance(policy.observation_space, spaces.Dict):
+        return None
+    key = getattr(policy, "actor_obs_key", None)
+    if key is None:
+        raise ValueError(f"the actor reads every key of the Dict observation {list(policy.observation_space.spaces)}; "
+                         "export needs an actor that reads one vector (the actor_obs_key of DPPO's MultiInputPolicy "
+                         "or of AsymmetricActorCriticPolicy)")
+    return key
+
+
+class DeterministicActor(nn.Module):
+    """Raw observation (batch, obs_dim) -> the action of ``predict(..., deterministic=True)``, normalization folded in.
+
+    Args:
+        policy: an SB3 ``ActorCriticPolicy`` (PPO's, or DPPO's quantile policy) with a Gaussian actor.
+        vec_normalize: VecNormalize statistics of the training env, or None for raw observations.
+    """
+
+    def __init__(self, policy: ActorCriticPolicy, vec_normalize: VecNormalize | None = None) -> None:
+        super().__init__()
+        if not isinstance(policy.action_space, spaces.Box):
+            raise ValueError(f"only Box action spaces can be exported, got {policy.action_space}")
+        self.obs_key = actor_obs_key(policy)
+        obs_space = policy.observation_space[self.obs_key] if self.obs_key else policy.observation_space
+        if not (isinstance(obs_space, spaces.Box) and len(obs_space.shape) == 1):
+            raise ValueError(f"the actor's observation must be a vector Box, got {obs_space}")
+        self.obs_dim = obs_space.shape[0]
+        self.features_extractor = policy.pi_features_extractor
+        self.mlp_extractor = policy.mlp_extractor
+        self.action_net = policy.action_net
+        self.squash_output = bool(policy.squash_output)
+        self.register_buffer("action_low", th.as_tensor(policy.action_space.low, dtype=th.float32))
+        self.register_buffer("action_high", th.as_tensor(policy.action_space.high, dtype=th.float32))
+        mean, inv_std, clip_obs = np.zeros(self.obs_dim), np.ones(self.obs_dim), np.inf
+        if vec_normalize is not None and vec_normalize.norm_obs:
+            stats = vec_normalize.obs_rms
+            if self.obs_key is not None:
+                stats = stats[self.obs_key] if self.obs_key in vec_normalize.norm_obs_keys else None
+            if stats is not None:
+                if stats.mean.shape != (self.obs_dim,):
+                    raise ValueError(f"VecNormalize statistics of shape {stats.mean.shape} do not fit the actor's "
+                                     f"observation ({self.obs_dim},)")
+                mean, inv_std = stats.mean, 1.0 / np.sqrt(stats.var + vec_normalize.epsilon)
+                clip_obs = vec_normalize.clip_obs
+        self.register_buffer("obs_mean", th.as_tensor(mean, dtype=th.float32))
+        self.register_buffer("obs_inv_std", th.as_tensor(inv_std, dtype=th.float32))
+        self.clip_obs = float(clip_obs)
+
+    def forward(self, obs: th.Tensor) -> th.Tensor:
+        normalized = th.clamp((obs - self.obs_mean) * self.obs_inv_std, -self.clip_obs, self.clip_obs)
+        features = self.features_extractor({self.obs_key: normalized} if self.obs_key else normalized)
+        mean_action = self.action_net(self.mlp_extractor.forward_actor(features))
+        if self.squash_output:  # gSDE's tanh bijector, then SB3's unscale_action to the bounds
+            return self.action_low + 0.5 * (th.tanh(mean_action) + 1.0) * (self.action_high - self.action_low)
+        return th.maximum(th.minimum(mean_action, self.action_high), self.action_low)
+
+
+def export(actor: DeterministicActor, out_dir: str | Path, name: str = "policy") -> tuple[Path, Path]:
+    """Writes ``name.onnx`` and ``name.pt`` (TorchScript) of the actor into ``out_dir``; returns their paths."""
+    out_dir = Path(out_dir)
+    out_dir.mkdir(parents=True, exist_ok=True)
+    onnx_path, torchscript_path = out_dir / f"{name}.onnx", out_dir / f"{name}.pt"
+    actor = actor.eval()
+    example = th.zeros(1, actor.obs_dim)
+    # The legacy (TorchScript-based) ONNX exporter needs no onnxscript; both it and torch.jit warn that
+    # they are deprecated in favour of torch.export, which is not what deployment runtimes load.
+    with th.no_grad(), warnings.catch_warnings():
+        warnings.simplefilter("ignore", DeprecationWarning)
+        th.onnx.export(actor, (example,), str(onnx_path), dynamo=False, input_names=["obs"], output_names=["action"],
+                       dynamic_axes={"obs": {0: "batch"}, "action": {0: "batch"}})
+        th.jit.trace(actor, example).save(str(torchscript_path))
+    return onnx_path, torchscript_path
