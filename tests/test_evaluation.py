@@ -1,11 +1,15 @@
-"""The evaluation metrics on synthetic trajectories with known success rates and RMSEs."""
+"""The evaluation metrics on synthetic trajectories with known success rates and RMSEs, and the evaluation presets."""
 
 from __future__ import annotations
+
+import configparser
+from pathlib import Path
 
 import numpy as np
 import pytest
 
-from go2_biped_env.evaluation import TrackingResult, mean_std, run_protocol, tracking_metrics
+from go2_biped_env.evaluation import (TrackingResult, evaluation_env_kwargs, mean_std, paper_tables, run_protocol,
+                                      trained_env_kwargs, tracking_metrics)
 from go2_biped_env.vec_env import make_go2_vec_env
 
 
@@ -52,3 +56,24 @@ def test_protocol_on_the_env_with_a_still_policy() -> None:
     assert all(r.success_rate == 1.0 for r in results.values())
     assert results[0.5].x_rmse ** 2 + results[-0.5].x_rmse ** 2 == pytest.approx(2 * results[0.0].x_rmse ** 2 + 0.5)
     assert results[0.0].y_rmse < 0.01
+
+
+def test_the_evaluation_env_preset() -> None:
+    recorded = {"privileged_obs": True, "task_version": 2, "upright_start_fraction": 0.5,
+                "perturbations": {"forearm_force": (0.0, 0.0, -5.0)}}
+    assert evaluation_env_kwargs(recorded) == {"privileged_obs": True, "task_version": 2, "upright_start_fraction": 0.0,
+                                               "perturbations": {"push_force_max": 0.0}}
+    assert evaluation_env_kwargs(recorded, upright_start_fraction=1.0)["upright_start_fraction"] == 1.0
+    assert evaluation_env_kwargs({"privileged_obs": True})["task_version"] == 1  # recorded before versions existed
+    assert trained_env_kwargs(None) == {"task_version": 1}
+    assert recorded["upright_start_fraction"] == 0.5  # the run's own settings are not touched
+
+
+def test_paper_tables_are_package_data() -> None:
+    tables = paper_tables()
+    assert set(tables) == {"DPPO_adaptive", "DPPO_averse", "DPPO_neutral", "PPO"}
+    assert [len(tables["PPO"][t]) for t in ("II", "III", "IV")] == [3, 6, 4]
+    assert tables["DPPO_adaptive"]["II"][0] == (0.964, 0.0044) and tables["PPO"]["IV"][1] == 89.77
+    setup = configparser.ConfigParser()
+    setup.read(Path(__file__).resolve().parents[1] / "setup.cfg")  # shipped by a non-editable install too
+    assert "paper_tables.json" in setup["options.package_data"]["go2_biped_env"]

@@ -112,3 +112,15 @@ def test_missing_model_and_bad_algo_fail_clearly(tmp_path: Path) -> None:
         load_trained(tmp_path / "model.zip", algo="sac")
     with pytest.raises(FileNotFoundError, match="nope.pkl"):
         load_trained(tmp_path / "model.zip", vecnormalize=tmp_path / "nope.pkl")
+
+
+def test_a_run_folder_exports_with_its_own_statistics(tmp_path: Path) -> None:
+    """``export_policy.py models/dppo_adaptive``: the run's model and VecNormalize statistics, as load_trained has them."""
+    shipped = ROOT / "models" / "dppo_adaptive"
+    export_policy([str(shipped), "--out-dir", str(tmp_path)])
+    trained = load_trained(shipped)
+    assert trained.obs_normalization is not None
+    rng = np.random.default_rng(3)
+    obs = {"policy": rng.normal(size=(16, 46)).astype(np.float32), "critic": rng.normal(size=(16, 29)).astype(np.float32)}
+    onnx_actions = ort.InferenceSession(str(tmp_path / "policy.onnx")).run(["action"], {"obs": obs["policy"]})[0]
+    np.testing.assert_allclose(onnx_actions, trained.act(obs), atol=1e-5, rtol=0)
