@@ -237,6 +237,40 @@ def assemble_actor_observation(joint_pos: np.ndarray, joint_vel: np.ndarray, pro
     return np.concatenate(parts, axis=1).astype(np.float32)
 
 
+def replace_diverged(qpos: np.ndarray, qvel: np.ndarray, sensordata: np.ndarray
+                     ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """The state with diverged envs (non-finite, or past ``DIVERGENCE_LIMIT``) replaced by a finite one (zeros,
+    unit quaternion), and which envs diverged; their episodes end anyway."""
+    diverged = ~(np.all(np.abs(qpos) < DIVERGENCE_LIMIT, axis=1) & np.all(np.abs(qvel) < DIVERGENCE_LIMIT, axis=1)
+                 & np.all(np.isfinite(sensordata), axis=1))
+    if diverged.any():
+        qpos, qvel, sensordata = (np.where(diverged[:, None], 0.0, a) for a in (qpos, qvel, sensordata))
+        qpos[diverged, 3] = 1.0
+    return qpos, qvel, sensordata, diverged
+
+
+def termination_causes(state: RobotState, settings: TaskSettings, command: np.ndarray, elapsed_s: np.ndarray | float,
+                       diverged: np.ndarray | None = None) -> dict[str, np.ndarray]:
+    """Per cause of :data:`TERMINATION_CAUSES`, which of the N envs it ends: the task's termination rule, which
+    deployment uses too. ``elapsed_s`` is the time into the episode (for ``stand_deadline_s``)."""
+    s = settings
+    n = len(state.base_height)
+    thigh_rule = s.thigh_contact_terminates
+    thigh_ends = state.is_upright if thigh_rule == "upright" else np.full(n, thigh_rule == "always")
+    not_standing = np.zeros(n, dtype=bool)
+    if s.stand_deadline_s is not None:  # the grace termination of a public Go2 hind-leg stand (rsl_rl)
+        standing = state.is_upright & (state.base_height >= s.stand_min_height_fraction * command[:, 3])
+        not_standing = (np.asarray(elapsed_s) >= s.stand_deadline_s) & ~standing
+    return {
+        "base_contact": state.base_contact,
+        "thigh_contact": state.thigh_contact.any(axis=1) & thigh_ends,
+        "flipped": state.rotation[:, 2, 2] < s.flip_threshold,
+        "low_base": state.base_height < s.min_base_height,
+        "not_standing": not_standing,
+        "physics_diverged": np.zeros(n, dtype=bool) if diverged is None else diverged,
+    }
+
+
 class Go2BipedTask:
     """State and logic of N Go2 biped envs; each env has its own MjModel (randomization) and MjData.
 
@@ -388,9 +422,10 @@ class Go2BipedTask:
         active = pert.push_active(step, self.push_period, self.push_duration)
         self.push_force[~active] = 0.0
 
-    def evaluate(self, qpos: np.ndarray, qvel: np.ndarray, sensordata: np.ndarray
-                 ) -> tuple[RobotState, np.ndarray, np.ndarray, list[dict[str, Any]]]:
-        """After the physics of one control step: state, reward (N,), terminated (N,), infos.
+    def post_physics_step(self, qpos: np.ndarray, qvel: np.ndarray, sensordata: np.ndarray
+                          ) -> tuple[RobotState, np.ndarray, np.ndarray, list[dict[str, Any]]]:
+        """After the physics of one control step: state, reward (N,), terminated (N,), infos; then the
+        command and gravity resampling of the envs that go on.
 
         An env whose physics diverged (NaN, inf, or a value past ``DIVERGENCE_LIMIT`` in its state;
         MuJoCo's own auto-reset is disabled so that this shows) terminates with reward 0 and
@@ -399,38 +434,41 @@ class Go2BipedTask:
         batched envs share this.
         """
         s = self.settings
-        diverged = ~(np.all(np.abs(qpos) < DIVERGENCE_LIMIT, axis=1) & np.all(np.abs(qvel) < DIVERGENCE_LIMIT, axis=1)
-                     & np.all(np.isfinite(sensordata), axis=1))
-        if diverged.any():  # keep the arrays finite; the episode ends anyway
-            qpos, qvel, sensordata = (np.where(diverged[:, None], 0.0, a) for a in (qpos, qvel, sensordata))
-            qpos[diverged, 3] = 1.0
+        qpos, qvel, sensordata, diverged = replace_diverged(qpos, qvel, sensordata)
+        self._advance_clocks()
+        state = robot_state(qpos, qvel, sensordata, self.layout, s.upright_threshold)
+        reward, terms = self._reward(state)
+        causes = termination_causes(state, s, self.command, self.episode_step * self.control_dt, diverged)
+        terminated = np.logical_or.reduce(list(causes.values()))
+        reward = add_termination(reward, terms, terminated, s.reward, self.control_dt)
+        reward = np.where(diverged, 0.0, reward)
+        infos = self._infos(state, terms, causes)
+        self._resample(terminated)
+        return state, reward, terminated, infos
+
+    def _advance_clocks(self) -> None:
         self.episode_step += 1
         self.gait_phase = advance_gait_phase(self.gait_phase, self.command[:, 4], self.control_dt)
-        state = robot_state(qpos, qvel, sensordata, self.layout, s.upright_threshold)
+
+    def _reward(self, state: RobotState) -> tuple[np.ndarray, dict[str, np.ndarray]]:
+        """Table I's reward of this step and its weighted terms; remembers the joint velocities for the next."""
+        s = self.settings
         inputs = RewardInputs(state=state, command=self.command, action=self.action, last_action=self.last_action,
                               last_last_action=self.last_last_action, last_joint_vel=self.last_joint_vel,
                               gait_phase=self.gait_phase, joint_limits=self.soft_joint_limits, dt=self.control_dt,
                               config=s.reward, target_pitch=s.target_pitch)
-        reward, terms = compute_reward(inputs)
         self.last_joint_vel = state.joint_vel
-        causes = {
-            "base_contact": state.base_contact,
-            "thigh_contact": state.thigh_contact.any(axis=1) & self._thigh_contact_ends(state),
-            "flipped": state.rotation[:, 2, 2] < s.flip_threshold,
-            "low_base": state.base_height < s.min_base_height,
-            "not_standing": self._misses_stand_deadline(state),
-            "physics_diverged": diverged,
-        }
-        terminated = np.logical_or.reduce(list(causes.values()))
-        reward = add_termination(reward, terms, terminated, s.reward, self.control_dt)
-        reward = np.where(diverged, 0.0, reward)
+        return compute_reward(inputs)
+
+    def _infos(self, state: RobotState, terms: dict[str, np.ndarray], causes: dict[str, np.ndarray]
+               ) -> list[dict[str, Any]]:
         infos = []
         for i in range(self.n_envs):
             cause = next((name for name in TERMINATION_CAUSES if causes[name][i]), None)
             infos.append({
                 "reward_terms": {name: float(value[i]) for name, value in terms.items()},
                 "termination": cause,
-                "physics_diverged": bool(diverged[i]),
+                "physics_diverged": bool(causes["physics_diverged"][i]),
                 "is_upright": bool(state.is_upright[i]),
                 "front_feet_contacts": int(state.foot_contact[i, :2].sum()),
                 "tracking_error": state.lin_vel[i, :2] - self.command[i, :2],
@@ -438,21 +476,7 @@ class Go2BipedTask:
                 "push_force": self.push_force[i].copy(),
                 "forearm_force": self.forearm_force.copy(),
             })
-        self._resample(terminated)
-        return state, reward, terminated, infos
-
-    def _misses_stand_deadline(self, state: RobotState) -> np.ndarray:
-        """The grace termination of a public Go2 hind-leg stand (rsl_rl): from ``stand_deadline_s`` into the
-        episode on, not upright or a base below ``stand_min_height_fraction`` x the commanded height ends it."""
-        s = self.settings
-        if s.stand_deadline_s is None:
-            return np.zeros(self.n_envs, dtype=bool)
-        standing = state.is_upright & (state.base_height >= s.stand_min_height_fraction * self.command[:, 3])
-        return (self.episode_step * self.control_dt >= s.stand_deadline_s) & ~standing
-
-    def _thigh_contact_ends(self, state: RobotState) -> np.ndarray | bool:
-        rule = self.settings.thigh_contact_terminates
-        return state.is_upright if rule == "upright" else rule == "always"
+        return infos
 
     def _resample(self, terminated: np.ndarray) -> None:
         """Command and gravity resampling on their intervals (live envs only)."""

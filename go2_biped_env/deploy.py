@@ -27,8 +27,8 @@ import mujoco
 import numpy as np
 
 from go2_biped_env.commands import fixed_command
-from go2_biped_env.core import (PAPER_OBS_DIM, TASK_VERSION, TaskSettings, action_scales, advance_gait_phase,
-                                assemble_actor_observation, joint_targets)
+from go2_biped_env.core import (PAPER_OBS_DIM, TASK_VERSION, TERMINATION_CAUSES, TaskSettings, action_scales,
+                                advance_gait_phase, assemble_actor_observation, joint_targets, termination_causes)
 from go2_biped_env.kinematics import quat_to_mat, robot_state
 from go2_biped_env.robot import (JOINT_NAMES, NOMINAL_BASE_HEIGHT, NOMINAL_JOINT_POS, SensorLayout,
                                  compile_go2)
@@ -168,6 +168,7 @@ class Deployment:
         mujoco.mj_forward(self.model, self.data)
         self.last_action = np.zeros(12)
         self.gait_phase = 0.0
+        self.steps = 0
 
     def step(self) -> float:
         """One control step: sense, infer, actuate, 4 physics steps. Returns the policy's latency [s]."""
@@ -183,6 +184,7 @@ class Deployment:
         mujoco.mj_step2(m, d)
         mujoco.mj_step(m, d, nstep=self.settings.n_substeps - 1)
         self.gait_phase = float(advance_gait_phase(self.gait_phase, self.command[4], self.settings.control_dt))
+        self.steps += 1
         return latency
 
     def ground_truth_velocity_error(self) -> np.ndarray:
@@ -192,10 +194,13 @@ class Deployment:
                             self.settings.upright_threshold)
         return state.lin_vel[0, :2] - self.command[:2]
 
-    def has_fallen(self) -> bool:
-        """Trunk or head on the floor, or the base below Go2Biped-v0's termination height."""
+    def termination(self) -> str | None:
+        """The cause by which Go2Biped-v0 would end the episode now (its own rule, ground truth), or None."""
         d = self.data
-        return bool(d.sensordata[self.layout.base_contact] > 0 or d.qpos[2] < self.settings.min_base_height)
+        state = robot_state(d.qpos[None], d.qvel[None], d.sensordata[None], self.layout,
+                            self.settings.upright_threshold)
+        causes = termination_causes(state, self.settings, self.command[None], self.steps * self.settings.control_dt)
+        return next((name for name in TERMINATION_CAUSES if causes[name][0]), None)
 
     def run(self, steps: int, realtime: bool = False) -> DeployReport:
         """Runs ``steps`` control steps (paced at 50 Hz with ``realtime``) and reports."""
@@ -206,7 +211,7 @@ class Deployment:
         for k in range(steps):
             latencies.append(self.step())
             errors.append(self.ground_truth_velocity_error())
-            if fell_at is None and self.has_fallen():
+            if fell_at is None and self.termination() is not None:
                 fell_at = k
             if realtime:
                 next_tick += self.settings.control_dt

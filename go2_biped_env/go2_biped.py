@@ -166,7 +166,7 @@ class Go2BipedEnv(gym.Env):
         d.xfrc_applied[self.task.layout.base_body, :3] = push[0]
         d.qacc_warmstart[:] = 0.0  # as mujoco.rollout starts each call, so that batched envs match this one
         mujoco.mj_step(self.model, d, nstep=self.settings.n_substeps)
-        state, reward, terminated, infos = self.task.evaluate(d.qpos[None], d.qvel[None], d.sensordata[None])
+        state, reward, terminated, infos = self.task.post_physics_step(d.qpos[None], d.qvel[None], d.sensordata[None])
         if self.render_mode == "human":
             self.render()
         return self._observation(state), float(reward[0]), bool(terminated[0]), False, infos[0]

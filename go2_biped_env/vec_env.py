@@ -92,7 +92,7 @@ class Go2BipedVecEnv(VecEnv):
                            skip_checks=True)
         self._state[:] = self._state_out[:, -1]
         self._sensordata[:] = self._sensordata_out[:, -1]
-        robot, rewards, terminated, infos = self.task.evaluate(self._state[:, self._qpos], self._state[:, self._qvel],
+        robot, rewards, terminated, infos = self.task.post_physics_step(self._state[:, self._qpos], self._state[:, self._qvel],
                                                                self._sensordata)
         obs = self.task.observe(robot)
         truncated = (self.task.episode_step >= self.max_episode_steps) & ~terminated

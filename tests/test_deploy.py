@@ -110,3 +110,26 @@ def test_teleop_without_a_display_exits_with_a_message(tiny_policy: str) -> None
                             capture_output=True, text=True, timeout=60, cwd=ROOT)
     assert result.returncode != 0
     assert "needs a display" in result.stderr
+
+
+def test_deployment_ends_where_the_env_would(tiny_policy: str) -> None:
+    """Deployment's fall detection is the task's own termination rule: sitting down from the hind-leg stance
+    ends both at the same step, for the same cause."""
+    env = Go2BipedEnv(randomization={"enabled": False}, perturbations={"push_force_max": 0.0},
+                      upright_start_fraction=1.0, command=(0.0, 0.0, 0.0))
+    env.reset(seed=0)
+    deployment = Deployment(tiny_policy, command=(0.0, 0.0, 0.0))
+    deployment.data.qpos[:], deployment.data.ctrl[:] = env.data.qpos, env.data.ctrl
+    assert deployment.termination() is None
+    fold = np.zeros(12)
+    fold[[8, 11]] = -1.0  # rear knees folded: it sits down on its rear thighs
+    deployment.policy = lambda observation: fold
+    causes = []
+    for _ in range(20):
+        deployment.step()
+        info = env.step(fold)[4]
+        assert deployment.termination() == info["termination"]
+        causes.append(info["termination"])
+        if info["termination"] is not None:
+            break
+    assert causes[-1] == "thigh_contact" and causes[:-1] == [None] * (len(causes) - 1)

@@ -47,7 +47,11 @@ def test_batched_env_equals_independent_envs(privileged: bool) -> None:
         np.testing.assert_allclose(rew_b, rew_r, rtol=1e-5, atol=1e-7)
         np.testing.assert_array_equal(done_b, done_r)
         for ib, ir in zip(info_b, info_r):
-            assert ib["termination"] == ir["termination"]
+            assert ib["termination"] == ir["termination"] and ib["is_upright"] == ir["is_upright"]
+            assert ib["reward_terms"].keys() == ir["reward_terms"].keys()
+            np.testing.assert_allclose(list(ib["reward_terms"].values()), list(ir["reward_terms"].values()),
+                                       rtol=1e-5, atol=1e-7)
+            np.testing.assert_allclose(ib["tracking_error"], ir["tracking_error"], atol=1e-6)
             np.testing.assert_allclose(ib["push_force"], ir["push_force"])
             pushes_seen += bool(np.any(ib["push_force"]))
             if "terminal_observation" in ir:
