@@ -12,7 +12,7 @@ export MUJOCO_GL ?= egl
 # The shipped policy that `make demo` evaluates and films.
 DEMO_MODEL ?= models/dppo_adaptive
 
-.PHONY: demo demo-train test install clean
+.PHONY: demo demo-train test lint install clean
 
 $(STAMP): setup.cfg pyproject.toml
 	test -x $(PY) || $(PYTHON) -m venv $(VENV)
@@ -33,6 +33,11 @@ demo-train: $(STAMP)
 
 test: $(STAMP)
 	$(PY) -m pytest -q tests
+
+# ruff, configured in pyproject.toml (SB3's line length); CI runs it before the tests.
+lint: $(STAMP)
+	$(PY) -m ruff check .
+	$(PY) -m ruff format --check .
 
 clean:
 	rm -rf $(VENV) runs logs videos results

@@ -6,11 +6,10 @@ spaces: Go2BipedCart-v0 (cart pushing), Go2BipedProbe-v0 (obstacle probing) and 
 
 from gymnasium.envs.registration import register
 
-from go2_biped_env.config import (CommandConfig, NoiseConfig, PerturbationConfig, RandomizationConfig,
-                                  RewardConfig)
+from go2_biped_env.config import CommandConfig, NoiseConfig, PerturbationConfig, RandomizationConfig, RewardConfig
 from go2_biped_env.go2_biped import Go2BipedEnv
 
-__all__ = ["Go2BipedEnv", "CommandConfig", "NoiseConfig", "PerturbationConfig", "RandomizationConfig", "RewardConfig"]
+__all__ = ["CommandConfig", "Go2BipedEnv", "NoiseConfig", "PerturbationConfig", "RandomizationConfig", "RewardConfig"]
 
 register(id="Go2Biped-v0", entry_point="go2_biped_env.go2_biped:Go2BipedEnv", max_episode_steps=1000)
 register(id="Go2BipedCart-v0", entry_point="go2_biped_env.scenarios:CartPushEnv", max_episode_steps=1000)

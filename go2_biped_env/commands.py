@@ -34,7 +34,7 @@ def check_velocity_scale(scale: float) -> float:
     return float(scale)
 
 
-def fixed_command(command: "np.typing.ArrayLike") -> np.ndarray:
+def fixed_command(command: np.typing.ArrayLike) -> np.ndarray:
     """A fixed command from (vx, vy, wyaw) or the full 5-vector; checks its length and finiteness."""
     value = np.asarray(command, dtype=np.float64).ravel()
     if value.shape == (3,):

@@ -9,8 +9,9 @@ from __future__ import annotations
 
 import dataclasses
 import math
+from collections.abc import Mapping
 from dataclasses import dataclass, field
-from typing import Any, Mapping, TypeVar
+from typing import Any, TypeVar
 
 Range = tuple[float, float]
 T = TypeVar("T")
@@ -125,8 +126,9 @@ class RandomizationConfig:
             _check_range("RandomizationConfig", name, getattr(self, name), 0.0)
         _check_range("RandomizationConfig", "gravity_offset", self.gravity_offset, -9.0, 9.0)
         if self.gravity_resample_interval_s <= 0:
-            raise ValueError("RandomizationConfig.gravity_resample_interval_s="
-                             f"{self.gravity_resample_interval_s!r} must be > 0")
+            raise ValueError(
+                f"RandomizationConfig.gravity_resample_interval_s={self.gravity_resample_interval_s!r} must be > 0"
+            )
 
 
 @dataclass(frozen=True)
@@ -160,8 +162,9 @@ class PerturbationConfig:
         if self.push_duration_s > self.push_interval_s or self.scheduled_push_duration_s > self.scheduled_push_period_s:
             raise ValueError("PerturbationConfig: a push must not last longer than its period")
         if self.push_force_max < 0 or any(f < 0 for f in self.scheduled_push_forces):
-            raise ValueError(f"PerturbationConfig: push forces must be >= 0, got {self.push_force_max!r}, "
-                             f"{self.scheduled_push_forces!r}")
+            raise ValueError(
+                f"PerturbationConfig: push forces must be >= 0, got {self.push_force_max!r}, {self.scheduled_push_forces!r}"
+            )
         if len(self.forearm_force) != 3:
             raise ValueError(f"PerturbationConfig.forearm_force={self.forearm_force!r} must have 3 components")
 
@@ -213,8 +216,9 @@ class RewardConfig:
             if getattr(self, name) <= 0:
                 raise ValueError(f"RewardConfig.{name}={getattr(self, name)!r} must be > 0")
         if self.angular_tracking_kernel not in ("divide", "multiply"):
-            raise ValueError(f"RewardConfig.angular_tracking_kernel={self.angular_tracking_kernel!r} must be "
-                             "'divide' or 'multiply'")
+            raise ValueError(
+                f"RewardConfig.angular_tracking_kernel={self.angular_tracking_kernel!r} must be 'divide' or 'multiply'"
+            )
         if not 0 < self.soft_joint_limit <= 1:
             raise ValueError(f"RewardConfig.soft_joint_limit={self.soft_joint_limit!r} must be in (0, 1]")
 
@@ -259,7 +263,9 @@ def physics_config(value: str | PhysicsConfig | Mapping[str, Any] | None) -> Phy
     """A PhysicsConfig from a preset name, an instance, a dict of overrides of ``"accurate"``, or None."""
     if isinstance(value, str):
         if value not in PHYSICS_PRESETS:
-            raise ValueError(f"physics={value!r} must be one of the presets {sorted(PHYSICS_PRESETS)}, "
-                             "a PhysicsConfig or a dict of its fields")
+            raise ValueError(
+                f"physics={value!r} must be one of the presets {sorted(PHYSICS_PRESETS)}, "
+                "a PhysicsConfig or a dict of its fields"
+            )
         return PHYSICS_PRESETS[value]
     return merge(PhysicsConfig, value)

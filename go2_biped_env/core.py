@@ -11,8 +11,9 @@ from __future__ import annotations
 import copy
 import math
 import os
+from collections.abc import Mapping
 from dataclasses import dataclass
-from typing import Any, Mapping
+from typing import Any
 
 import mujoco
 import numpy as np
@@ -22,12 +23,27 @@ from gymnasium.utils import seeding
 from go2_biped_env import commands as cmd
 from go2_biped_env import perturbations as pert
 from go2_biped_env import randomization as dr
-from go2_biped_env.config import (CommandConfig, NoiseConfig, PerturbationConfig, PhysicsConfig, RandomizationConfig,
-                                  RewardConfig, merge, physics_config)
+from go2_biped_env.config import (
+    CommandConfig,
+    NoiseConfig,
+    PerturbationConfig,
+    PhysicsConfig,
+    RandomizationConfig,
+    RewardConfig,
+    merge,
+    physics_config,
+)
 from go2_biped_env.kinematics import RobotState, nose_up_quat, robot_state
 from go2_biped_env.rewards import RewardInputs, add_termination, compute_reward
-from go2_biped_env.robot import (JOINT_NAMES, NOMINAL_BASE_HEIGHT, NOMINAL_JOINT_POS, JointDynamics, SceneBuilder,
-                                 SensorLayout, compile_go2)
+from go2_biped_env.robot import (
+    JOINT_NAMES,
+    NOMINAL_BASE_HEIGHT,
+    NOMINAL_JOINT_POS,
+    JointDynamics,
+    SceneBuilder,
+    SensorLayout,
+    compile_go2,
+)
 from go2_biped_env.stance import UPRIGHT_FRONT_LEG, UPRIGHT_REAR_LEG, settled_four_legged_stand
 
 #: Actor observation scales (walk-these-ways): joint velocity 0.05, and per command component.
@@ -63,8 +79,13 @@ TASK_REVISIONS: dict[int, dict[str, Any]] = {
     },
     2: {},
 }
-_NESTED_SETTINGS = (("commands", CommandConfig), ("reward", RewardConfig), ("randomization", RandomizationConfig),
-                    ("perturbations", PerturbationConfig), ("noise", NoiseConfig))
+_NESTED_SETTINGS = (
+    ("commands", CommandConfig),
+    ("reward", RewardConfig),
+    ("randomization", RandomizationConfig),
+    ("perturbations", PerturbationConfig),
+    ("noise", NoiseConfig),
+)
 
 
 def _over(defaults: Mapping[str, Any], given: Any) -> Any:
@@ -117,7 +138,7 @@ class TaskSettings:
     init_joint_noise: float = 0.1
 
     @classmethod
-    def from_kwargs(cls, reward_scales: Mapping[str, float] | None = None, **kwargs: Any) -> "TaskSettings":
+    def from_kwargs(cls, reward_scales: Mapping[str, float] | None = None, **kwargs: Any) -> TaskSettings:
         """Validated settings; dataclass fields accept dicts of overrides, ``reward_scales`` is a shortcut.
 
         Settings not given take the defaults of ``task_version`` (see :data:`TASK_REVISIONS`).
@@ -161,15 +182,17 @@ class TaskSettings:
         if not -1 <= self.flip_threshold < 1:
             raise ValueError(f"flip_threshold={self.flip_threshold!r} must be in [-1, 1)")
         if self.thigh_contact_terminates not in THIGH_CONTACT_RULES:
-            raise ValueError(f"thigh_contact_terminates={self.thigh_contact_terminates!r} must be one of "
-                             f"{THIGH_CONTACT_RULES}")
+            raise ValueError(
+                f"thigh_contact_terminates={self.thigh_contact_terminates!r} must be one of {THIGH_CONTACT_RULES}"
+            )
         if self.stand_deadline_s is not None and not self.stand_deadline_s >= 0:
             raise ValueError(f"stand_deadline_s={self.stand_deadline_s!r} must be >= 0 (or None: no deadline)")
         if not 0 <= self.stand_min_height_fraction <= 1:
             raise ValueError(f"stand_min_height_fraction={self.stand_min_height_fraction!r} must be in [0, 1]")
         if self.min_base_height < 0 or self.init_joint_noise < 0:
-            raise ValueError(f"min_base_height={self.min_base_height!r} and init_joint_noise="
-                             f"{self.init_joint_noise!r} must be >= 0")
+            raise ValueError(
+                f"min_base_height={self.min_base_height!r} and init_joint_noise={self.init_joint_noise!r} must be >= 0"
+            )
 
     @property
     def control_dt(self) -> float:
@@ -188,8 +211,9 @@ class TaskSettings:
         policy = spaces.Box(-np.inf, np.inf, shape=(self.actor_obs_dim,), dtype=np.float32)
         if not self.privileged_obs:
             return policy
-        return spaces.Dict({"policy": policy,
-                            "critic": spaces.Box(-np.inf, np.inf, shape=(PRIVILEGED_OBS_DIM,), dtype=np.float32)})
+        return spaces.Dict(
+            {"policy": policy, "critic": spaces.Box(-np.inf, np.inf, shape=(PRIVILEGED_OBS_DIM,), dtype=np.float32)}
+        )
 
     @staticmethod
     def action_space() -> spaces.Box:
@@ -218,17 +242,28 @@ def advance_gait_phase(phase: np.ndarray, step_frequency: np.ndarray, control_dt
     return np.mod(phase + step_frequency * control_dt, 1.0)
 
 
-def assemble_actor_observation(joint_pos: np.ndarray, joint_vel: np.ndarray, projected_gravity: np.ndarray,
-                               command: np.ndarray, last_action: np.ndarray, gait_phase: np.ndarray | None,
-                               gyro: np.ndarray | None = None) -> np.ndarray:
+def assemble_actor_observation(
+    joint_pos: np.ndarray,
+    joint_vel: np.ndarray,
+    projected_gravity: np.ndarray,
+    command: np.ndarray,
+    last_action: np.ndarray,
+    gait_phase: np.ndarray | None,
+    gyro: np.ndarray | None = None,
+) -> np.ndarray:
     """Actor observations (N, 44 to 49) float32 from measured quantities of N envs, scaled as documented in
     :class:`go2_biped_env.Go2BipedEnv`; ``gait_phase`` (N,) appends the gait clock and ``gyro`` (N, 3), the
     IMU's body-frame angular velocity [rad/s], appends that; None leaves each out.
 
     ``joint_pos`` (N, 12) are absolute joint angles, ``joint_vel`` (N, 12) in rad/s, ``command`` (N, 5).
     """
-    parts = [joint_pos - NOMINAL_JOINT_POS, JOINT_VEL_SCALE * joint_vel, projected_gravity, COMMAND_SCALE * command,
-             last_action]
+    parts = [
+        joint_pos - NOMINAL_JOINT_POS,
+        JOINT_VEL_SCALE * joint_vel,
+        projected_gravity,
+        COMMAND_SCALE * command,
+        last_action,
+    ]
     if gait_phase is not None:
         angle = 2 * np.pi * gait_phase
         parts += [np.sin(angle)[:, None], np.cos(angle)[:, None]]
@@ -237,20 +272,29 @@ def assemble_actor_observation(joint_pos: np.ndarray, joint_vel: np.ndarray, pro
     return np.concatenate(parts, axis=1).astype(np.float32)
 
 
-def replace_diverged(qpos: np.ndarray, qvel: np.ndarray, sensordata: np.ndarray
-                     ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+def replace_diverged(
+    qpos: np.ndarray, qvel: np.ndarray, sensordata: np.ndarray
+) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
     """The state with diverged envs (non-finite, or past ``DIVERGENCE_LIMIT``) replaced by a finite one (zeros,
     unit quaternion), and which envs diverged; their episodes end anyway."""
-    diverged = ~(np.all(np.abs(qpos) < DIVERGENCE_LIMIT, axis=1) & np.all(np.abs(qvel) < DIVERGENCE_LIMIT, axis=1)
-                 & np.all(np.isfinite(sensordata), axis=1))
+    diverged = ~(
+        np.all(np.abs(qpos) < DIVERGENCE_LIMIT, axis=1)
+        & np.all(np.abs(qvel) < DIVERGENCE_LIMIT, axis=1)
+        & np.all(np.isfinite(sensordata), axis=1)
+    )
     if diverged.any():
         qpos, qvel, sensordata = (np.where(diverged[:, None], 0.0, a) for a in (qpos, qvel, sensordata))
         qpos[diverged, 3] = 1.0
     return qpos, qvel, sensordata, diverged
 
 
-def termination_causes(state: RobotState, settings: TaskSettings, command: np.ndarray, elapsed_s: np.ndarray | float,
-                       diverged: np.ndarray | None = None) -> dict[str, np.ndarray]:
+def termination_causes(
+    state: RobotState,
+    settings: TaskSettings,
+    command: np.ndarray,
+    elapsed_s: np.ndarray | float,
+    diverged: np.ndarray | None = None,
+) -> dict[str, np.ndarray]:
     """Per cause of :data:`TERMINATION_CAUSES`, which of the N envs it ends: the task's termination rule, which
     deployment uses too. ``elapsed_s`` is the time into the episode (for ``stand_deadline_s``)."""
     s = settings
@@ -281,8 +325,15 @@ class Go2BipedTask:
         if n_envs < 1:
             raise ValueError(f"n_envs={n_envs!r} must be >= 1")
         self.n_envs, self.settings = n_envs, settings
-        template = compile_go2(settings.robot_model, kp=settings.kp, kd=settings.kd, sim_dt=settings.sim_dt,
-                               scene=scene, joint_dynamics=settings.joint_dynamics, physics=settings.physics)
+        template = compile_go2(
+            settings.robot_model,
+            kp=settings.kp,
+            kd=settings.kd,
+            sim_dt=settings.sim_dt,
+            scene=scene,
+            joint_dynamics=settings.joint_dynamics,
+            physics=settings.physics,
+        )
         self.models = [copy.copy(template) for _ in range(n_envs)] if n_envs > 1 else [template]
         self.datas = [mujoco.MjData(m) for m in self.models]
         self.layout = SensorLayout.from_model(template)
@@ -291,15 +342,19 @@ class Go2BipedTask:
         self.action_scale = action_scales(settings)
         joint_range = np.array([template.jnt_range[template.joint(name).id] for name in JOINT_NAMES])
         mid, half = joint_range.mean(axis=1), 0.5 * (joint_range[:, 1] - joint_range[:, 0])
-        self.soft_joint_limits = np.stack([mid - half * settings.reward.soft_joint_limit,
-                                           mid + half * settings.reward.soft_joint_limit], axis=1)
+        self.soft_joint_limits = np.stack(
+            [mid - half * settings.reward.soft_joint_limit, mid + half * settings.reward.soft_joint_limit], axis=1
+        )
         self.push_period, self.push_duration = pert.push_window(settings.perturbations, self.control_dt)
         self.forearm_force = np.asarray(settings.perturbations.forearm_force, dtype=np.float64)
         self.upright_height = self._upright_start_height(template)
-        self.four_legged_start = (settled_four_legged_stand(settings.robot_model, settings.kp, settings.kd,
-                                                            settings.sim_dt, settings.joint_dynamics,
-                                                            settings.physics)
-                                  if settings.settled_start else None)
+        self.four_legged_start = (
+            settled_four_legged_stand(
+                settings.robot_model, settings.kp, settings.kd, settings.sim_dt, settings.joint_dynamics, settings.physics
+            )
+            if settings.settled_start
+            else None
+        )
         n = n_envs
         self.command = np.zeros((n, 5))
         #: Per env, the factor on the sampled velocity ranges (a command curriculum; 1 = the full ranges).
@@ -364,8 +419,9 @@ class Go2BipedTask:
         self.domain_vectors[index] = self.domain[index].vector()
         if s.randomization.enabled:
             dr.apply_domain(model, self.nominal, self.domain[index], self.layout.base_body)
-        self.command[index] = (s.command if s.command is not None
-                               else cmd.sample_command(rng, s.commands, self.command_velocity_scale[index]))
+        self.command[index] = (
+            s.command if s.command is not None else cmd.sample_command(rng, s.commands, self.command_velocity_scale[index])
+        )
         mujoco.mj_resetData(model, data)
         yaw = rng.uniform(-math.pi, math.pi)
         if not self._start_drawn[index]:
@@ -422,8 +478,9 @@ class Go2BipedTask:
         active = pert.push_active(step, self.push_period, self.push_duration)
         self.push_force[~active] = 0.0
 
-    def post_physics_step(self, qpos: np.ndarray, qvel: np.ndarray, sensordata: np.ndarray
-                          ) -> tuple[RobotState, np.ndarray, np.ndarray, list[dict[str, Any]]]:
+    def post_physics_step(
+        self, qpos: np.ndarray, qvel: np.ndarray, sensordata: np.ndarray
+    ) -> tuple[RobotState, np.ndarray, np.ndarray, list[dict[str, Any]]]:
         """After the physics of one control step: state, reward (N,), terminated (N,), infos; then the
         command and gravity resampling of the envs that go on.
 
@@ -453,29 +510,39 @@ class Go2BipedTask:
     def _reward(self, state: RobotState) -> tuple[np.ndarray, dict[str, np.ndarray]]:
         """Table I's reward of this step and its weighted terms; remembers the joint velocities for the next."""
         s = self.settings
-        inputs = RewardInputs(state=state, command=self.command, action=self.action, last_action=self.last_action,
-                              last_last_action=self.last_last_action, last_joint_vel=self.last_joint_vel,
-                              gait_phase=self.gait_phase, joint_limits=self.soft_joint_limits, dt=self.control_dt,
-                              config=s.reward, target_pitch=s.target_pitch)
+        inputs = RewardInputs(
+            state=state,
+            command=self.command,
+            action=self.action,
+            last_action=self.last_action,
+            last_last_action=self.last_last_action,
+            last_joint_vel=self.last_joint_vel,
+            gait_phase=self.gait_phase,
+            joint_limits=self.soft_joint_limits,
+            dt=self.control_dt,
+            config=s.reward,
+            target_pitch=s.target_pitch,
+        )
         self.last_joint_vel = state.joint_vel
         return compute_reward(inputs)
 
-    def _infos(self, state: RobotState, terms: dict[str, np.ndarray], causes: dict[str, np.ndarray]
-               ) -> list[dict[str, Any]]:
+    def _infos(self, state: RobotState, terms: dict[str, np.ndarray], causes: dict[str, np.ndarray]) -> list[dict[str, Any]]:
         infos = []
         for i in range(self.n_envs):
             cause = next((name for name in TERMINATION_CAUSES if causes[name][i]), None)
-            infos.append({
-                "reward_terms": {name: float(value[i]) for name, value in terms.items()},
-                "termination": cause,
-                "physics_diverged": bool(causes["physics_diverged"][i]),
-                "is_upright": bool(state.is_upright[i]),
-                "front_feet_contacts": int(state.foot_contact[i, :2].sum()),
-                "tracking_error": state.lin_vel[i, :2] - self.command[i, :2],
-                "command": self.command[i].copy(),
-                "push_force": self.push_force[i].copy(),
-                "forearm_force": self.forearm_force.copy(),
-            })
+            infos.append(
+                {
+                    "reward_terms": {name: float(value[i]) for name, value in terms.items()},
+                    "termination": cause,
+                    "physics_diverged": bool(causes["physics_diverged"][i]),
+                    "is_upright": bool(state.is_upright[i]),
+                    "front_feet_contacts": int(state.foot_contact[i, :2].sum()),
+                    "tracking_error": state.lin_vel[i, :2] - self.command[i, :2],
+                    "command": self.command[i].copy(),
+                    "push_force": self.push_force[i].copy(),
+                    "forearm_force": self.forearm_force.copy(),
+                }
+            )
         return infos
 
     def _resample(self, terminated: np.ndarray) -> None:
@@ -489,9 +556,9 @@ class Go2BipedTask:
                 self.command[i] = cmd.sample_command(self.rngs[i], s.commands, self.command_velocity_scale[i])
         if s.randomization.enabled:
             for i in np.flatnonzero(live & (self.episode_step % gravity_period == 0)):
-                self.domain[i] = dr.DomainParams(**{**self.domain[i].__dict__,
-                                                    "gravity_offset": dr.sample_gravity_offset(self.rngs[i],
-                                                                                               s.randomization)})
+                self.domain[i] = dr.DomainParams(
+                    **{**self.domain[i].__dict__, "gravity_offset": dr.sample_gravity_offset(self.rngs[i], s.randomization)}
+                )
                 dr.apply_gravity(self.models[i], self.domain[i].gravity_offset)
                 self.domain_vectors[i] = self.domain[i].vector()
 
@@ -516,16 +583,25 @@ class Go2BipedTask:
             if gyro is not None:
                 gyro = gyro + noise.ang_vel * draws[:, 27:30]
         gait_phase = self.gait_phase[envs] if s.gait_clock else None
-        return assemble_actor_observation(joint_pos, joint_vel, gravity, self.command[envs], self.action[envs],
-                                          gait_phase, gyro)
+        return assemble_actor_observation(
+            joint_pos, joint_vel, gravity, self.command[envs], self.action[envs], gait_phase, gyro
+        )
 
     def privileged_observation(self, state: RobotState, envs: np.ndarray | slice = slice(None)) -> np.ndarray:
-        """Privileged observation (29 float32 per env) of the envs ``envs``: domain parameters (12), base velocity in the heading frame (3), base angular
-        velocity in the body frame (3), base height (1), push force on the base (3), forearm force (3),
-        foot contacts (4)."""
+        """Privileged observation (29 float32 per env) of the envs ``envs``: domain parameters (12), base velocity
+        in the heading frame (3), base angular velocity in the body frame (3), base height (1), push force on the
+        base (3), forearm force (3), foot contacts (4)."""
         domain = self.domain_vectors[envs]
         forearm = np.broadcast_to(self.forearm_force, (len(domain), 3))
-        return np.concatenate([
-            domain, LIN_VEL_SCALE * state.lin_vel, ANG_VEL_SCALE * state.ang_vel, state.base_height[:, None],
-            PUSH_FORCE_SCALE * self.push_force[envs], FOREARM_FORCE_SCALE * forearm, state.foot_contact.astype(np.float64),
-        ], axis=1).astype(np.float32)
+        return np.concatenate(
+            [
+                domain,
+                LIN_VEL_SCALE * state.lin_vel,
+                ANG_VEL_SCALE * state.ang_vel,
+                state.base_height[:, None],
+                PUSH_FORCE_SCALE * self.push_force[envs],
+                FOREARM_FORCE_SCALE * forearm,
+                state.foot_contact.astype(np.float64),
+            ],
+            axis=1,
+        ).astype(np.float32)

@@ -19,35 +19,49 @@ and ``scripts/teleop.py`` in MuJoCo's viewer.
 from __future__ import annotations
 
 import time
+from collections.abc import Sequence
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Sequence
 
 import mujoco
 import numpy as np
 
 from go2_biped_env.commands import fixed_command
-from go2_biped_env.core import (PAPER_OBS_DIM, TASK_VERSION, TERMINATION_CAUSES, TaskSettings, action_scales,
-                                advance_gait_phase, assemble_actor_observation, joint_targets, termination_causes)
+from go2_biped_env.core import (
+    PAPER_OBS_DIM,
+    TASK_VERSION,
+    TERMINATION_CAUSES,
+    TaskSettings,
+    action_scales,
+    advance_gait_phase,
+    assemble_actor_observation,
+    joint_targets,
+    termination_causes,
+)
 from go2_biped_env.kinematics import quat_to_mat, robot_state
-from go2_biped_env.robot import (JOINT_NAMES, NOMINAL_BASE_HEIGHT, NOMINAL_JOINT_POS, SensorLayout,
-                                 compile_go2)
+from go2_biped_env.robot import JOINT_NAMES, NOMINAL_BASE_HEIGHT, NOMINAL_JOINT_POS, SensorLayout, compile_go2
 from go2_biped_env.stance import settled_four_legged_stand
 
 _ENCODER_POS, _ENCODER_VEL, _IMU_QUAT, _IMU_GYRO = "{joint}_encoder_pos", "{joint}_encoder_vel", "imu_quat", "imu_gyro"
 #: Actor input sizes: (gait clock, gyro) of each.
-OBS_LAYOUTS = {PAPER_OBS_DIM: (False, False), PAPER_OBS_DIM + 2: (True, False), PAPER_OBS_DIM + 3: (False, True),
-               PAPER_OBS_DIM + 5: (True, True)}
+OBS_LAYOUTS = {
+    PAPER_OBS_DIM: (False, False),
+    PAPER_OBS_DIM + 2: (True, False),
+    PAPER_OBS_DIM + 3: (False, True),
+    PAPER_OBS_DIM + 5: (True, True),
+}
 
 
 def add_hardware_sensors(spec: mujoco.MjSpec) -> None:
     """Adds the robot's own sensors: an encoder (position, velocity) per joint, the IMU orientation and gyro."""
     joint, site = mujoco.mjtObj.mjOBJ_JOINT, mujoco.mjtObj.mjOBJ_SITE
     for name in JOINT_NAMES:
-        spec.add_sensor(name=_ENCODER_POS.format(joint=name), type=mujoco.mjtSensor.mjSENS_JOINTPOS, objtype=joint,
-                        objname=name)
-        spec.add_sensor(name=_ENCODER_VEL.format(joint=name), type=mujoco.mjtSensor.mjSENS_JOINTVEL, objtype=joint,
-                        objname=name)
+        spec.add_sensor(
+            name=_ENCODER_POS.format(joint=name), type=mujoco.mjtSensor.mjSENS_JOINTPOS, objtype=joint, objname=name
+        )
+        spec.add_sensor(
+            name=_ENCODER_VEL.format(joint=name), type=mujoco.mjtSensor.mjSENS_JOINTVEL, objtype=joint, objname=name
+        )
     spec.add_sensor(name=_IMU_QUAT, type=mujoco.mjtSensor.mjSENS_FRAMEQUAT, objtype=site, objname="imu")
     spec.add_sensor(name=_IMU_GYRO, type=mujoco.mjtSensor.mjSENS_GYRO, objtype=site, objname="imu")
 
@@ -80,18 +94,26 @@ class HardwareSensors:
         mujoco.mju_rotVecQuat(rate, data.sensordata[self.imu_gyro], self._imu_in_base)
         return rate
 
-    def observation(self, data: mujoco.MjData, command: np.ndarray, last_action: np.ndarray,
-                    gait_phase: float | None, gyro: bool = False) -> np.ndarray:
+    def observation(
+        self, data: mujoco.MjData, command: np.ndarray, last_action: np.ndarray, gait_phase: float | None, gyro: bool = False
+    ) -> np.ndarray:
         """The actor observation (44 to 49,) of Go2Biped-v0 from the current sensor readings."""
         phase = None if gait_phase is None else np.array([gait_phase])
         rate = self.base_angular_velocity(data)[None] if gyro else None
-        return assemble_actor_observation(data.sensordata[self.joint_pos][None], data.sensordata[self.joint_vel][None],
-                                          self.projected_gravity(data)[None], command[None], last_action[None],
-                                          phase, rate)[0]
+        return assemble_actor_observation(
+            data.sensordata[self.joint_pos][None],
+            data.sensordata[self.joint_vel][None],
+            self.projected_gravity(data)[None],
+            command[None],
+            last_action[None],
+            phase,
+            rate,
+        )[0]
 
 
 class OnnxPolicy:
-    """An exported policy (:mod:`sb3_dppo.export`, ``scripts/export_policy.py``) on onnxruntime: observation (D,) -> action (12,)."""
+    """An exported policy (:mod:`sb3_dppo.export`, ``scripts/export_policy.py``) on onnxruntime:
+    observation (D,) -> action (12,)."""
 
     def __init__(self, path: str) -> None:
         import onnxruntime
@@ -102,8 +124,10 @@ class OnnxPolicy:
         self.input_name = self.session.get_inputs()[0].name
         self.obs_dim = self.session.get_inputs()[0].shape[-1]
         if self.obs_dim not in OBS_LAYOUTS:
-            raise ValueError(f"{path!r} takes {self.obs_dim} inputs; a Go2Biped actor takes one of "
-                             f"{sorted(OBS_LAYOUTS)} (the paper's layout, with the gait clock, the gyro, or both)")
+            raise ValueError(
+                f"{path!r} takes {self.obs_dim} inputs; a Go2Biped actor takes one of "
+                f"{sorted(OBS_LAYOUTS)} (the paper's layout, with the gait clock, the gyro, or both)"
+            )
 
     def __call__(self, obs: np.ndarray) -> np.ndarray:
         return self.session.run(None, {self.input_name: obs[None].astype(np.float32)})[0][0]
@@ -121,8 +145,10 @@ class DeployReport:
 
     def summary(self) -> str:
         fall = "no fall" if self.fell_at_step is None else f"fell at step {self.fell_at_step}"
-        return (f"{self.steps} control steps: policy latency median {self.latency_median_ms:.3f} ms, "
-                f"p99 {self.latency_p99_ms:.3f} ms; velocity tracking RMSE {self.tracking_rmse:.3f} m/s; {fall}")
+        return (
+            f"{self.steps} control steps: policy latency median {self.latency_median_ms:.3f} ms, "
+            f"p99 {self.latency_p99_ms:.3f} ms; velocity tracking RMSE {self.tracking_rmse:.3f} m/s; {fall}"
+        )
 
 
 class Deployment:
@@ -135,13 +161,24 @@ class Deployment:
         task_version: the Go2Biped-v0 version the policy trained on (action scales, joint dynamics).
     """
 
-    def __init__(self, policy_path: str, robot_model: str = "primitive",
-                 command: Sequence[float] = (0.0, 0.0, 0.0), task_version: int = TASK_VERSION) -> None:
+    def __init__(
+        self,
+        policy_path: str,
+        robot_model: str = "primitive",
+        command: Sequence[float] = (0.0, 0.0, 0.0),
+        task_version: int = TASK_VERSION,
+    ) -> None:
         # Kp 25, Kd 0.6, 5 ms x 4, action scales and joint dynamics of that version
         self.settings = TaskSettings.from_kwargs(robot_model=robot_model, task_version=task_version)
-        self.model = compile_go2(robot_model, kp=self.settings.kp, kd=self.settings.kd, sim_dt=self.settings.sim_dt,
-                                 scene=add_hardware_sensors, joint_dynamics=self.settings.joint_dynamics,
-                                 physics=self.settings.physics)
+        self.model = compile_go2(
+            robot_model,
+            kp=self.settings.kp,
+            kd=self.settings.kd,
+            sim_dt=self.settings.sim_dt,
+            scene=add_hardware_sensors,
+            joint_dynamics=self.settings.joint_dynamics,
+            physics=self.settings.physics,
+        )
         self.data = mujoco.MjData(self.model)
         self.sensors = HardwareSensors(self.model)
         self.layout = SensorLayout.from_model(self.model)  # ground truth, for the report only
@@ -157,8 +194,7 @@ class Deployment:
         mujoco.mj_resetData(self.model, self.data)
         s = self.settings
         if s.settled_start:
-            height, pitch, joints = settled_four_legged_stand(s.robot_model, s.kp, s.kd, s.sim_dt, s.joint_dynamics,
-                                                              s.physics)
+            height, pitch, joints = settled_four_legged_stand(s.robot_model, s.kp, s.kd, s.sim_dt, s.joint_dynamics, s.physics)
             self.data.qpos[2], self.data.qpos[3:7] = height, pitch
             self.data.qpos[self.layout.joint_qpos] = joints
         else:
@@ -174,8 +210,9 @@ class Deployment:
         """One control step: sense, infer, actuate, 4 physics steps. Returns the policy's latency [s]."""
         m, d = self.model, self.data
         mujoco.mj_step1(m, d)  # positions and velocities, and the sensors that read them, at the current state
-        obs = self.sensors.observation(d, self.command, self.last_action, self.gait_phase if self.gait_clock else None,
-                                       self.gyro)
+        obs = self.sensors.observation(
+            d, self.command, self.last_action, self.gait_phase if self.gait_clock else None, self.gyro
+        )
         start = time.perf_counter()
         action = self.policy(obs)
         latency = time.perf_counter() - start
@@ -190,15 +227,13 @@ class Deployment:
     def ground_truth_velocity_error(self) -> np.ndarray:
         """(vx, vy) in the heading frame minus their command, from the simulator's state."""
         d = self.data
-        state = robot_state(d.qpos[None], d.qvel[None], d.sensordata[None], self.layout,
-                            self.settings.upright_threshold)
+        state = robot_state(d.qpos[None], d.qvel[None], d.sensordata[None], self.layout, self.settings.upright_threshold)
         return state.lin_vel[0, :2] - self.command[:2]
 
     def termination(self) -> str | None:
         """The cause by which Go2Biped-v0 would end the episode now (its own rule, ground truth), or None."""
         d = self.data
-        state = robot_state(d.qpos[None], d.qvel[None], d.sensordata[None], self.layout,
-                            self.settings.upright_threshold)
+        state = robot_state(d.qpos[None], d.qvel[None], d.sensordata[None], self.layout, self.settings.upright_threshold)
         causes = termination_causes(state, self.settings, self.command[None], self.steps * self.settings.control_dt)
         return next((name for name in TERMINATION_CAUSES if causes[name][0]), None)
 
@@ -217,7 +252,10 @@ class Deployment:
                 next_tick += self.settings.control_dt
                 time.sleep(max(0.0, next_tick - time.perf_counter()))
         latency_ms = 1e3 * np.array(latencies)
-        return DeployReport(steps=steps, latency_median_ms=float(np.median(latency_ms)),
-                            latency_p99_ms=float(np.percentile(latency_ms, 99)),
-                            tracking_rmse=float(np.sqrt(np.mean(np.sum(np.square(errors), axis=1)))),
-                            fell_at_step=fell_at)
+        return DeployReport(
+            steps=steps,
+            latency_median_ms=float(np.median(latency_ms)),
+            latency_p99_ms=float(np.percentile(latency_ms, 99)),
+            tracking_rmse=float(np.sqrt(np.mean(np.sum(np.square(errors), axis=1)))),
+            fell_at_step=fell_at,
+        )

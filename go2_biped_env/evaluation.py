@@ -15,9 +15,10 @@ Tables II-IV (:func:`paper_tables`, from ``paper_tables.json`` beside this file)
 from __future__ import annotations
 
 import json
+from collections.abc import Callable, Iterable, Mapping
 from dataclasses import asdict, dataclass
 from importlib.resources import files
-from typing import Any, Callable, Iterable, Mapping
+from typing import Any
 
 import numpy as np
 
@@ -57,9 +58,13 @@ def paper_tables() -> dict[str, dict[str, tuple[Cell, ...]]]:
     """The paper's Tables II-IV by method and table (``"II"``, ``"III"``, ``"IV"``): a cell is (mean, std) over the
     paper's seeds, or a bare float for Table IV's relative success-rate drop in %."""
     data = json.loads(files("go2_biped_env").joinpath("paper_tables.json").read_text())
-    return {method: {table: tuple(tuple(cell) if isinstance(cell, list) else float(cell) for cell in row)
-                     for table, row in tables.items()}
-            for method, tables in data["methods"].items()}
+    return {
+        method: {
+            table: tuple(tuple(cell) if isinstance(cell, list) else float(cell) for cell in row)
+            for table, row in tables.items()
+        }
+        for method, tables in data["methods"].items()
+    }
 
 
 @dataclass(frozen=True)
@@ -89,13 +94,26 @@ def tracking_metrics(errors: np.ndarray, terminated: np.ndarray, target_vx: floa
     live = ended_before == 0
     n_live = live.sum()
     x_rmse, y_rmse = (np.sqrt(np.sum(np.where(live, errors[:, :, k], 0.0) ** 2) / n_live) for k in (0, 1))
-    return TrackingResult(target_vx=float(target_vx), success_rate=float(1.0 - terminated.any(axis=0).mean()),
-                          x_rmse=float(x_rmse), y_rmse=float(y_rmse), n_envs=errors.shape[1], n_steps=errors.shape[0])
+    return TrackingResult(
+        target_vx=float(target_vx),
+        success_rate=float(1.0 - terminated.any(axis=0).mean()),
+        x_rmse=float(x_rmse),
+        y_rmse=float(y_rmse),
+        n_envs=errors.shape[1],
+        n_steps=errors.shape[0],
+    )
 
 
-def run_protocol(policy: Policy, make_vec_env: Callable[..., Any], target_vx: float, n_envs: int = 64,
-                 n_steps: int = 1000, seed: int = 0, progress: Callable[[int], None] | None = None,
-                 **env_kwargs: Any) -> TrackingResult:
+def run_protocol(
+    policy: Policy,
+    make_vec_env: Callable[..., Any],
+    target_vx: float,
+    n_envs: int = 64,
+    n_steps: int = 1000,
+    seed: int = 0,
+    progress: Callable[[int], None] | None = None,
+    **env_kwargs: Any,
+) -> TrackingResult:
     """One target velocity: ``n_envs`` episodes of ``n_steps`` under the fixed command (vx, 0, 0).
 
     ``make_vec_env(n_envs, seed=..., max_episode_steps=..., command=..., **env_kwargs)`` builds the
@@ -121,5 +139,7 @@ def run_protocol(policy: Policy, make_vec_env: Callable[..., Any], target_vx: fl
 def mean_std(results: Iterable[TrackingResult]) -> dict[str, tuple[float, float]]:
     """Mean and standard deviation of each metric over seeds or model files."""
     rows = list(results)
-    return {key: (float(np.mean([getattr(r, key) for r in rows])), float(np.std([getattr(r, key) for r in rows])))
-            for key in ("success_rate", "x_rmse", "y_rmse")}
+    return {
+        key: (float(np.mean([getattr(r, key) for r in rows])), float(np.std([getattr(r, key) for r in rows])))
+        for key in ("success_rate", "x_rmse", "y_rmse")
+    }

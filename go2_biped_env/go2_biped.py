@@ -2,7 +2,7 @@
 
 from __future__ import annotations
 
-from typing import Any
+from typing import Any, ClassVar
 
 import gymnasium as gym
 import mujoco
@@ -106,7 +106,7 @@ class Go2BipedEnv(gym.Env):
         width, height: frame size of ``rgb_array``.
     """
 
-    metadata = {"render_modes": ["human", "rgb_array"], "render_fps": 50}
+    metadata: ClassVar[dict[str, Any]] = {"render_modes": ["human", "rgb_array"], "render_fps": 50}
 
     def __init__(self, render_mode: str | None = None, width: int = 640, height: int = 480, **settings: Any) -> None:
         if render_mode is not None and render_mode not in self.metadata["render_modes"]:
@@ -146,8 +146,7 @@ class Go2BipedEnv(gym.Env):
 
     def _read_state(self) -> RobotState:
         d = self.data
-        return robot_state(d.qpos[None], d.qvel[None], d.sensordata[None], self.task.layout,
-                           self.settings.upright_threshold)
+        return robot_state(d.qpos[None], d.qvel[None], d.sensordata[None], self.task.layout, self.settings.upright_threshold)
 
     def reset(self, *, seed: int | None = None, options: dict[str, Any] | None = None):
         super().reset(seed=seed)
@@ -177,12 +176,11 @@ class Go2BipedEnv(gym.Env):
             return None
         if self._renderer is None:
             from gymnasium.envs.mujoco.mujoco_rendering import MujocoRenderer
-            self._renderer = MujocoRenderer(self.model, self.data, width=self.width, height=self.height,
-                                            camera_name="track")
+
+            self._renderer = MujocoRenderer(self.model, self.data, width=self.width, height=self.height, camera_name="track")
         return self._renderer.render(self.render_mode)
 
     def close(self) -> None:
         if self._renderer is not None:
             self._renderer.close()
             self._renderer = None
-

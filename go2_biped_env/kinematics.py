@@ -26,7 +26,7 @@ from go2_biped_env.robot import SensorLayout
 def quat_to_mat(quat: np.ndarray) -> np.ndarray:
     """Rotation matrices (..., 3, 3), body to world, of unit quaternions (..., 4) in MuJoCo's (w, x, y, z)."""
     w, x, y, z = np.moveaxis(quat, -1, 0)
-    matrix = np.empty(quat.shape[:-1] + (3, 3))
+    matrix = np.empty((*quat.shape[:-1], 3, 3))
     matrix[..., 0, 0], matrix[..., 0, 1], matrix[..., 0, 2] = 1 - 2 * (y * y + z * z), 2 * (x * y - w * z), 2 * (x * z + w * y)
     matrix[..., 1, 0], matrix[..., 1, 1], matrix[..., 1, 2] = 2 * (x * y + w * z), 1 - 2 * (x * x + z * z), 2 * (y * z - w * x)
     matrix[..., 2, 0], matrix[..., 2, 1], matrix[..., 2, 2] = 2 * (x * z - w * y), 2 * (y * z + w * x), 1 - 2 * (x * x + y * y)
@@ -37,8 +37,14 @@ def nose_up_quat(yaw: float = 0.0) -> np.ndarray:
     """The base orientation (w, x, y, z) pitched 90 degrees nose-up, its chest (body -z) facing world ``yaw``."""
     half_pitch, half_yaw = -math.pi / 4, yaw / 2
     # turn about world z, times nose-up about body y: (cos y, 0, 0, sin y) * (cos p, 0, sin p, 0)
-    return np.array([math.cos(half_yaw) * math.cos(half_pitch), -math.sin(half_yaw) * math.sin(half_pitch),
-                     math.cos(half_yaw) * math.sin(half_pitch), math.sin(half_yaw) * math.cos(half_pitch)])
+    return np.array(
+        [
+            math.cos(half_yaw) * math.cos(half_pitch),
+            -math.sin(half_yaw) * math.sin(half_pitch),
+            math.cos(half_yaw) * math.sin(half_pitch),
+            math.sin(half_yaw) * math.cos(half_pitch),
+        ]
+    )
 
 
 @dataclass
@@ -67,19 +73,23 @@ class RobotState:
     calf_contact: np.ndarray  # (N, 4) bool, shank (not foot) touches the floor
 
 
-def robot_state(qpos: np.ndarray, qvel: np.ndarray, sensordata: np.ndarray, layout: SensorLayout,
-                upright_threshold: float) -> RobotState:
+def robot_state(
+    qpos: np.ndarray, qvel: np.ndarray, sensordata: np.ndarray, layout: SensorLayout, upright_threshold: float
+) -> RobotState:
     """Features of N envs from their ``qpos`` (N, nq), ``qvel`` (N, nv) and ``sensordata`` (N, ns)."""
     rotation = quat_to_mat(qpos[:, 3:7])
     body_x, body_z = rotation[:, :, 0], rotation[:, :, 2]
     heading = body_x[:, :2] - body_z[:, :2]
     heading /= np.maximum(np.linalg.norm(heading, axis=1, keepdims=True), 1e-9)
     vel_world = qvel[:, 0:3]
-    lin_vel = np.stack([
-        heading[:, 0] * vel_world[:, 0] + heading[:, 1] * vel_world[:, 1],
-        -heading[:, 1] * vel_world[:, 0] + heading[:, 0] * vel_world[:, 1],
-        vel_world[:, 2],
-    ], axis=1)
+    lin_vel = np.stack(
+        [
+            heading[:, 0] * vel_world[:, 0] + heading[:, 1] * vel_world[:, 1],
+            -heading[:, 1] * vel_world[:, 0] + heading[:, 0] * vel_world[:, 1],
+            vel_world[:, 2],
+        ],
+        axis=1,
+    )
     ang_vel_body = qvel[:, 3:6]
     foot_contact = sensordata[:, layout.foot_contact] > 0
     calf_count = sensordata[:, layout.calf_contact] - sensordata[:, layout.foot_contact]

@@ -24,9 +24,15 @@ class NominalModel:
     biasprm: np.ndarray
 
     @classmethod
-    def of(cls, model: mujoco.MjModel, base_body: int) -> "NominalModel":
-        return cls(model.geom_friction.copy(), model.geom_solref.copy(), float(model.body_mass[base_body]),
-                   model.body_ipos[base_body].copy(), model.actuator_gainprm.copy(), model.actuator_biasprm.copy())
+    def of(cls, model: mujoco.MjModel, base_body: int) -> NominalModel:
+        return cls(
+            model.geom_friction.copy(),
+            model.geom_solref.copy(),
+            float(model.body_mass[base_body]),
+            model.body_ipos[base_body].copy(),
+            model.actuator_gainprm.copy(),
+            model.actuator_biasprm.copy(),
+        )
 
 
 @dataclass(frozen=True)
@@ -44,8 +50,18 @@ class DomainParams:
 
     def vector(self) -> np.ndarray:
         """(12,) friction, restitution, added mass, CoM shift (3), motor strength, Kp and Kd factors, gravity offset (3)."""
-        return np.array([self.friction, self.restitution, self.added_base_mass, *self.com_shift, self.motor_strength,
-                         self.kp_factor, self.kd_factor, *self.gravity_offset])
+        return np.array(
+            [
+                self.friction,
+                self.restitution,
+                self.added_base_mass,
+                *self.com_shift,
+                self.motor_strength,
+                self.kp_factor,
+                self.kd_factor,
+                *self.gravity_offset,
+            ]
+        )
 
 
 def sample_gravity_offset(rng: np.random.Generator, config: RandomizationConfig) -> tuple[float, float, float]:
@@ -58,9 +74,13 @@ def sample_domain(rng: np.random.Generator, config: RandomizationConfig, nominal
         return DomainParams(friction=nominal_friction)
     u = rng.uniform
     return DomainParams(
-        friction=u(*config.friction), restitution=u(*config.restitution),
-        added_base_mass=u(*config.added_base_mass), com_shift=tuple(u(*config.com_shift, size=3)),
-        motor_strength=u(*config.motor_strength), kp_factor=u(*config.kp_factor), kd_factor=u(*config.kd_factor),
+        friction=u(*config.friction),
+        restitution=u(*config.restitution),
+        added_base_mass=u(*config.added_base_mass),
+        com_shift=tuple(u(*config.com_shift, size=3)),
+        motor_strength=u(*config.motor_strength),
+        kp_factor=u(*config.kp_factor),
+        kd_factor=u(*config.kd_factor),
         gravity_offset=sample_gravity_offset(rng, config),
     )
 

@@ -17,8 +17,8 @@ The frames (heading frame, pitch, "is upright") are defined in :mod:`go2_biped_e
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from dataclasses import dataclass
-from typing import Callable
 
 import numpy as np
 
@@ -45,6 +45,7 @@ class RewardInputs:
 
 # Table I -------------------------------------------------------------------------------------
 
+
 def base_height(x: RewardInputs) -> np.ndarray:
     """Base Height: ``-(z - z^c)^2``."""
     return -np.square(x.state.base_height - x.command[:, 3])
@@ -59,7 +60,8 @@ def upright_balance(x: RewardInputs) -> np.ndarray:
     """Upright Balance: ``exp(-v_z^2 / sigma) + exp(-pdot^2 / sigma_yaw)`` if upright, else 0."""
     c = x.config
     value = np.exp(-np.square(x.state.lin_vel[:, 2]) / c.tracking_sigma) + np.exp(
-        -np.square(x.state.pitch_rate) / c.tracking_sigma_yaw)
+        -np.square(x.state.pitch_rate) / c.tracking_sigma_yaw
+    )
     return np.where(x.state.is_upright, value, 0.0)
 
 
@@ -111,6 +113,7 @@ def support_polygon(x: RewardInputs) -> np.ndarray:
 
 
 # Auxiliary terms (walk-these-ways), magnitudes >= 0 ------------------------------------------
+
 
 def front_feet_contact(x: RewardInputs) -> np.ndarray:
     """Number of front feet touching the floor (they should be in the air).
@@ -176,9 +179,25 @@ def foot_slip(x: RewardInputs) -> np.ndarray:
 
 
 REWARD_TERMS: dict[str, Callable[[RewardInputs], np.ndarray]] = {
-    f.__name__: f for f in (base_height, base_pitch, upright_balance, linear_tracking, angular_tracking,
-                            support_polygon, front_feet_contact, gait, action_rate, action_smoothness,
-                            torques, joint_vel, joint_acc, joint_limits, collision, foot_slip)
+    f.__name__: f
+    for f in (
+        base_height,
+        base_pitch,
+        upright_balance,
+        linear_tracking,
+        angular_tracking,
+        support_polygon,
+        front_feet_contact,
+        gait,
+        action_rate,
+        action_smoothness,
+        torques,
+        joint_vel,
+        joint_acc,
+        joint_limits,
+        collision,
+        foot_slip,
+    )
 }
 
 
@@ -187,16 +206,20 @@ def compute_reward(x: RewardInputs) -> tuple[np.ndarray, dict[str, np.ndarray]]:
     from :func:`add_termination`."""
     config = x.config
     factor = x.dt if config.scale_by_dt else 1.0
-    terms = {name: weight * factor * REWARD_TERMS[name](x)
-             for name, weight in config.scales.items() if weight != 0.0 and name != "termination"}
+    terms = {
+        name: weight * factor * REWARD_TERMS[name](x)
+        for name, weight in config.scales.items()
+        if weight != 0.0 and name != "termination"
+    }
     values = np.stack(list(terms.values())) if terms else np.zeros((1, len(x.command)))
     positive = np.where(values >= 0, values, 0.0).sum(axis=0)
     negative = np.where(values < 0, values, 0.0).sum(axis=0)
     return positive * np.exp(negative / config.negative_sigma), terms
 
 
-def add_termination(reward: np.ndarray, terms: dict[str, np.ndarray], crashed: np.ndarray, config: RewardConfig,
-                    dt: float) -> np.ndarray:
+def add_termination(
+    reward: np.ndarray, terms: dict[str, np.ndarray], crashed: np.ndarray, config: RewardConfig, dt: float
+) -> np.ndarray:
     """``reward + w * crashed`` (times dt with ``scale_by_dt``), after the r+ * exp(r- / sigma-) combination, with
     ``w`` the ``"termination"`` weight (<= 0; 0 by default, which leaves the reward as it was). Adds the term to
     ``terms`` when its weight is not 0."""

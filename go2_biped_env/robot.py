@@ -13,9 +13,9 @@ foot sphere. Collision shapes are primitives; no file or mesh of that model is u
 from __future__ import annotations
 
 import os
+from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Callable
 
 import mujoco
 import numpy as np
@@ -58,8 +58,13 @@ class _Link:
     inertia: tuple[float, float, float]
 
 
-_BASE = _Link((0, 0, NOMINAL_BASE_HEIGHT), 6.921, (0.021112, 0, -0.005366),
-              (-0.000543471, 0.713435, -0.00173769, 0.700719), (0.107027, 0.0980771, 0.0244531))
+_BASE = _Link(
+    (0, 0, NOMINAL_BASE_HEIGHT),
+    6.921,
+    (0.021112, 0, -0.005366),
+    (-0.000543471, 0.713435, -0.00173769, 0.700719),
+    (0.107027, 0.0980771, 0.0244531),
+)
 _HIP_X, _HIP_Y, _THIGH_Y, _LINK_LENGTH = 0.1934, 0.0465, 0.0955, 0.213
 _FOOT_OFFSET = (-0.002, 0.0, -_LINK_LENGTH)
 _JOINT_RANGES = {
@@ -78,17 +83,30 @@ def _leg_links(leg: str) -> tuple[_Link, _Link, _Link]:
     sx = 1.0 if leg[0] == "F" else -1.0
     sy = 1.0 if leg[1] == "L" else -1.0
     hip_quats = {  # principal axes of the hip inertia, one per leg
-        "FL": (0.497014, 0.499245, 0.505462, 0.498237), "FR": (0.498237, 0.505462, 0.499245, 0.497014),
-        "RL": (0.505462, 0.498237, 0.497014, 0.499245), "RR": (0.499245, 0.497014, 0.498237, 0.505462),
+        "FL": (0.497014, 0.499245, 0.505462, 0.498237),
+        "FR": (0.498237, 0.505462, 0.499245, 0.497014),
+        "RL": (0.505462, 0.498237, 0.497014, 0.499245),
+        "RR": (0.499245, 0.497014, 0.498237, 0.505462),
     }
-    hip = _Link((sx * _HIP_X, sy * _HIP_Y, 0), 0.678, (-sx * 0.0054, sy * 0.00194, -0.000105),
-                hip_quats[leg], (0.00088403, 0.000596003, 0.000479967))
+    hip = _Link(
+        (sx * _HIP_X, sy * _HIP_Y, 0),
+        0.678,
+        (-sx * 0.0054, sy * 0.00194, -0.000105),
+        hip_quats[leg],
+        (0.00088403, 0.000596003, 0.000479967),
+    )
     thigh_quat = (0.829533, 0.0847635, -0.0200632, 0.551623) if sy > 0 else (0.551623, -0.0200632, 0.0847635, 0.829533)
-    thigh = _Link((0, sy * _THIGH_Y, 0), 1.152, (-0.00374, -sy * 0.0223, -0.0327),
-                  thigh_quat, (0.00594973, 0.00584149, 0.000878787))
+    thigh = _Link(
+        (0, sy * _THIGH_Y, 0), 1.152, (-0.00374, -sy * 0.0223, -0.0327), thigh_quat, (0.00594973, 0.00584149, 0.000878787)
+    )
     calf_quat = (0.710672, 0.00154099, -0.00450087, 0.703508) if sy > 0 else (0.703508, -0.00450087, 0.00154099, 0.710672)
-    calf = _Link((0, 0, -_LINK_LENGTH), 0.241352, (0.00629595, -sy * 0.000622121, -0.141417),
-                 calf_quat, (0.0014901, 0.00146356, 5.31397e-05))
+    calf = _Link(
+        (0, 0, -_LINK_LENGTH),
+        0.241352,
+        (0.00629595, -sy * 0.000622121, -0.141417),
+        calf_quat,
+        (0.0014901, 0.00146356, 5.31397e-05),
+    )
     return hip, thigh, calf
 
 
@@ -103,8 +121,15 @@ def _add_link(parent: mujoco.MjsBody, name: str, link: _Link) -> mujoco.MjsBody:
 
 
 def _add_joint(body: mujoco.MjsBody, name: str, axis: tuple[float, float, float], joint_range: tuple[float, float]) -> None:
-    body.add_joint(name=name, axis=axis, range=joint_range, limited=mujoco.mjtLimited.mjLIMITED_TRUE,
-                   damping=_JOINT_DAMPING, armature=_JOINT_ARMATURE, frictionloss=_JOINT_FRICTIONLOSS)
+    body.add_joint(
+        name=name,
+        axis=axis,
+        range=joint_range,
+        limited=mujoco.mjtLimited.mjLIMITED_TRUE,
+        damping=_JOINT_DAMPING,
+        armature=_JOINT_ARMATURE,
+        frictionloss=_JOINT_FRICTIONLOSS,
+    )
 
 
 def build_go2_spec() -> mujoco.MjSpec:
@@ -127,18 +152,42 @@ def build_go2_spec() -> mujoco.MjSpec:
         sy = 1.0 if leg[1] == "L" else -1.0
         hip = _add_link(base, f"{leg}_hip", hip_link)
         _add_joint(hip, f"{leg}_hip_joint", (1, 0, 0), _JOINT_RANGES["hip"])
-        hip.add_geom(name=f"{leg}_hip_geom", type=cyl, size=(0.046, 0.02, 0), pos=(0, sy * 0.08, 0),
-                     quat=(0.707107, 0.707107, 0, 0), rgba=trunk_rgba)
+        hip.add_geom(
+            name=f"{leg}_hip_geom",
+            type=cyl,
+            size=(0.046, 0.02, 0),
+            pos=(0, sy * 0.08, 0),
+            quat=(0.707107, 0.707107, 0, 0),
+            rgba=trunk_rgba,
+        )
         thigh = _add_link(hip, f"{leg}_thigh", thigh_link)
         _add_joint(thigh, f"{leg}_thigh_joint", (0, 1, 0), _JOINT_RANGES["front_thigh" if leg[0] == "F" else "rear_thigh"])
-        thigh.add_geom(name=f"{leg}_thigh_geom", type=box, size=(0.1065, 0.01225, 0.017), pos=(0, 0, -0.1065),
-                       quat=(0.707107, 0, 0.707107, 0), rgba=trunk_rgba)
+        thigh.add_geom(
+            name=f"{leg}_thigh_geom",
+            type=box,
+            size=(0.1065, 0.01225, 0.017),
+            pos=(0, 0, -0.1065),
+            quat=(0.707107, 0, 0.707107, 0),
+            rgba=trunk_rgba,
+        )
         calf = _add_link(thigh, f"{leg}_calf", calf_link)
         _add_joint(calf, f"{leg}_calf_joint", (0, 1, 0), _JOINT_RANGES["calf"])
-        calf.add_geom(name=f"{leg}_calf_upper", type=cyl, size=(0.013, 0.06, 0), pos=(0.01, 0, -0.06),
-                      quat=(0.995004, 0, -0.0998334, 0), rgba=leg_rgba)
-        calf.add_geom(name=f"{leg}_calf_lower", type=cyl, size=(0.011, 0.0325, 0), pos=(0.02, 0, -0.148),
-                      quat=(0.999688, 0, 0.0249974, 0), rgba=leg_rgba)
+        calf.add_geom(
+            name=f"{leg}_calf_upper",
+            type=cyl,
+            size=(0.013, 0.06, 0),
+            pos=(0.01, 0, -0.06),
+            quat=(0.995004, 0, -0.0998334, 0),
+            rgba=leg_rgba,
+        )
+        calf.add_geom(
+            name=f"{leg}_calf_lower",
+            type=cyl,
+            size=(0.011, 0.0325, 0),
+            pos=(0.02, 0, -0.148),
+            quat=(0.999688, 0, 0.0249974, 0),
+            rgba=leg_rgba,
+        )
         calf.add_geom(name=leg, type=sphere, size=(FOOT_RADIUS, 0, 0), pos=_FOOT_OFFSET, rgba=leg_rgba)
     return spec
 
@@ -148,14 +197,17 @@ def _menagerie_spec() -> mujoco.MjSpec:
     try:
         import mujoco_menagerie
     except ImportError as err:
-        raise ImportError("robot_model='menagerie' needs the `mujoco-menagerie` package: "
-                          "pip install 'go2-biped-dppo[menagerie]'") from err
+        raise ImportError(
+            "robot_model='menagerie' needs the `mujoco-menagerie` package: pip install 'go2-biped-dppo[menagerie]'"
+        ) from err
     robot = mujoco_menagerie.get("unitree_go2")
     cache = mujoco_menagerie.Cache()
     if cache.root is None and not cache.is_cached(robot):
-        raise FileNotFoundError("robot_model='menagerie': the Go2 model is neither under MENAGERIE_ROOT nor in the "
-                                "menagerie cache, and this package never downloads at run time. Set MENAGERIE_ROOT "
-                                "to a folder holding unitree_go2/ (e.g. ../shared/menagerie).")
+        raise FileNotFoundError(
+            "robot_model='menagerie': the Go2 model is neither under MENAGERIE_ROOT nor in the "
+            "menagerie cache, and this package never downloads at run time. Set MENAGERIE_ROOT "
+            "to a folder holding unitree_go2/ (e.g. ../shared/menagerie)."
+        )
     return robot.spec("go2", cache)
 
 
@@ -167,15 +219,22 @@ def load_robot_spec(robot_model: str | os.PathLike) -> mujoco.MjSpec:
         return _menagerie_spec()
     path = Path(robot_model)
     if not path.is_file():
-        raise FileNotFoundError(f"robot_model={str(robot_model)!r} is neither 'primitive', 'menagerie' "
-                                f"nor an existing MJCF file")
+        raise FileNotFoundError(
+            f"robot_model={str(robot_model)!r} is neither 'primitive', 'menagerie' nor an existing MJCF file"
+        )
     return mujoco.MjSpec.from_file(str(path))
 
 
 def _contact_sensor(spec: mujoco.MjSpec, name: str, objtype: mujoco.mjtObj, objname: str) -> None:
     """Counts contacts of a body or geom with the floor (``data="found"``)."""
-    sensor = spec.add_sensor(name=name, type=mujoco.mjtSensor.mjSENS_CONTACT, objtype=objtype, objname=objname,
-                             reftype=mujoco.mjtObj.mjOBJ_GEOM, refname="floor")
+    sensor = spec.add_sensor(
+        name=name,
+        type=mujoco.mjtSensor.mjSENS_CONTACT,
+        objtype=objtype,
+        objname=objname,
+        reftype=mujoco.mjtObj.mjOBJ_GEOM,
+        refname="floor",
+    )
     sensor.intprm[0] = 1  # data = found
     sensor.intprm[1] = 0  # reduce = none
     sensor.intprm[2] = 1  # num = 1
@@ -200,9 +259,14 @@ class JointDynamics:
                 joint.frictionloss = self.frictionloss
 
 
-def instrument(spec: mujoco.MjSpec, kp: float, kd: float, sim_dt: float,
-               joint_dynamics: JointDynamics = JointDynamics(), physics: PhysicsConfig = PhysicsConfig()
-               ) -> mujoco.MjSpec:
+def instrument(
+    spec: mujoco.MjSpec,
+    kp: float,
+    kd: float,
+    sim_dt: float,
+    joint_dynamics: JointDynamics = JointDynamics(),
+    physics: PhysicsConfig = PhysicsConfig(),
+) -> mujoco.MjSpec:
     """Adds floor, light, PD actuators, foot sites, sensors and a tracking camera to a Go2 spec.
 
     The PD law ``tau = kp (q* - q) - kd qdot`` is a MuJoCo general actuator (gain ``kp``, bias
@@ -227,21 +291,43 @@ def instrument(spec: mujoco.MjSpec, kp: float, kd: float, sim_dt: float,
     spec.option.integrator = INTEGRATORS[physics.integrator]
     # Diverged physics must show in the state (the env ends the episode), not be reset silently.
     spec.option.disableflags |= mujoco.mjtDisableBit.mjDSBL_AUTORESET
-    tex = spec.add_texture(name="grid", type=mujoco.mjtTexture.mjTEXTURE_2D, builtin=mujoco.mjtBuiltin.mjBUILTIN_CHECKER,
-                           rgb1=(0.2, 0.3, 0.4), rgb2=(0.1, 0.15, 0.2), width=300, height=300)
+    tex = spec.add_texture(
+        name="grid",
+        type=mujoco.mjtTexture.mjTEXTURE_2D,
+        builtin=mujoco.mjtBuiltin.mjBUILTIN_CHECKER,
+        rgb1=(0.2, 0.3, 0.4),
+        rgb2=(0.1, 0.15, 0.2),
+        width=300,
+        height=300,
+    )
     spec.add_material(name="grid", textures=["", tex.name], texrepeat=(5, 5), reflectance=0.1)
-    spec.worldbody.add_geom(name="floor", type=mujoco.mjtGeom.mjGEOM_PLANE, size=(0, 0, 0.05), material="grid",
-                            friction=(FOOT_FRICTION, 0.02, 0.01), condim=3)
+    spec.worldbody.add_geom(
+        name="floor",
+        type=mujoco.mjtGeom.mjGEOM_PLANE,
+        size=(0, 0, 0.05),
+        material="grid",
+        friction=(FOOT_FRICTION, 0.02, 0.01),
+        condim=3,
+    )
     spec.worldbody.add_light(pos=(0, 0, 3), dir=(0, 0, -1), type=mujoco.mjtLightType.mjLIGHT_DIRECTIONAL)
-    spec.worldbody.add_camera(name="track", mode=mujoco.mjtCamLight.mjCAMLIGHT_TRACKCOM, pos=(0.0, -1.6, 0.6),
-                              xyaxes=(1, 0, 0, 0, 0.3, 1))
-    for joint, limit in zip(JOINT_NAMES, TORQUE_LIMITS):
+    spec.worldbody.add_camera(
+        name="track", mode=mujoco.mjtCamLight.mjCAMLIGHT_TRACKCOM, pos=(0.0, -1.6, 0.6), xyaxes=(1, 0, 0, 0, 0.3, 1)
+    )
+    for joint, limit in zip(JOINT_NAMES, TORQUE_LIMITS, strict=True):
         joint_range = spec.joint(joint).range
-        spec.add_actuator(name=joint.removesuffix("_joint"), target=joint, trntype=mujoco.mjtTrn.mjTRN_JOINT,
-                          gaintype=mujoco.mjtGain.mjGAIN_FIXED, gainprm=[kp] + [0] * 9,
-                          biastype=mujoco.mjtBias.mjBIAS_AFFINE, biasprm=[0, -kp, -kd] + [0] * 7,
-                          ctrllimited=mujoco.mjtLimited.mjLIMITED_TRUE, ctrlrange=joint_range,
-                          forcelimited=mujoco.mjtLimited.mjLIMITED_TRUE, forcerange=(-limit, limit))
+        spec.add_actuator(
+            name=joint.removesuffix("_joint"),
+            target=joint,
+            trntype=mujoco.mjtTrn.mjTRN_JOINT,
+            gaintype=mujoco.mjtGain.mjGAIN_FIXED,
+            gainprm=[kp] + [0] * 9,
+            biastype=mujoco.mjtBias.mjBIAS_AFFINE,
+            biasprm=[0, -kp, -kd] + [0] * 7,
+            ctrllimited=mujoco.mjtLimited.mjLIMITED_TRUE,
+            ctrlrange=joint_range,
+            forcelimited=mujoco.mjtLimited.mjLIMITED_TRUE,
+            forcerange=(-limit, limit),
+        )
     for leg in LEGS:
         foot = spec.geom(leg)
         if foot is None:
@@ -259,14 +345,22 @@ def instrument(spec: mujoco.MjSpec, kp: float, kd: float, sim_dt: float,
 def _add_sensors(spec: mujoco.MjSpec) -> None:
     site, body = mujoco.mjtObj.mjOBJ_SITE, mujoco.mjtObj.mjOBJ_BODY
     for leg in LEGS:
-        spec.add_sensor(name=_FOOT_POS.format(leg=leg), type=mujoco.mjtSensor.mjSENS_FRAMEPOS, objtype=site,
-                        objname=f"{leg}_foot")
+        spec.add_sensor(
+            name=_FOOT_POS.format(leg=leg), type=mujoco.mjtSensor.mjSENS_FRAMEPOS, objtype=site, objname=f"{leg}_foot"
+        )
     for leg in LEGS:
-        spec.add_sensor(name=_FOOT_VEL.format(leg=leg), type=mujoco.mjtSensor.mjSENS_FRAMELINVEL, objtype=site,
-                        objname=f"{leg}_foot")
+        spec.add_sensor(
+            name=_FOOT_VEL.format(leg=leg), type=mujoco.mjtSensor.mjSENS_FRAMELINVEL, objtype=site, objname=f"{leg}_foot"
+        )
     for leg in LEGS:
-        spec.add_sensor(name=_FOOT_POS_BASE.format(leg=leg), type=mujoco.mjtSensor.mjSENS_FRAMEPOS, objtype=site,
-                        objname=f"{leg}_foot", reftype=mujoco.mjtObj.mjOBJ_XBODY, refname="base")
+        spec.add_sensor(
+            name=_FOOT_POS_BASE.format(leg=leg),
+            type=mujoco.mjtSensor.mjSENS_FRAMEPOS,
+            objtype=site,
+            objname=f"{leg}_foot",
+            reftype=mujoco.mjtObj.mjOBJ_XBODY,
+            refname="base",
+        )
     for leg in LEGS:
         _contact_sensor(spec, _FOOT_CONTACT.format(leg=leg), mujoco.mjtObj.mjOBJ_GEOM, leg)
     _contact_sensor(spec, _BASE_CONTACT, body, "base")
@@ -276,8 +370,12 @@ def _add_sensors(spec: mujoco.MjSpec) -> None:
         # The calf body holds the foot too; the foot's own contacts are subtracted in SensorLayout.
         _contact_sensor(spec, _CALF_CONTACT.format(leg=leg), body, f"{leg}_calf")
     for joint in JOINT_NAMES:
-        spec.add_sensor(name=_TORQUE.format(joint=joint), type=mujoco.mjtSensor.mjSENS_ACTUATORFRC,
-                        objtype=mujoco.mjtObj.mjOBJ_ACTUATOR, objname=joint.removesuffix("_joint"))
+        spec.add_sensor(
+            name=_TORQUE.format(joint=joint),
+            type=mujoco.mjtSensor.mjSENS_ACTUATORFRC,
+            objtype=mujoco.mjtObj.mjOBJ_ACTUATOR,
+            objname=joint.removesuffix("_joint"),
+        )
 
 
 @dataclass(frozen=True)
@@ -298,7 +396,7 @@ class SensorLayout:
     calf_bodies: np.ndarray  # (4,) body ids of the calves (the forearms are the front two)
 
     @classmethod
-    def from_model(cls, model: mujoco.MjModel) -> "SensorLayout":
+    def from_model(cls, model: mujoco.MjModel) -> SensorLayout:
         def adr(name: str) -> int:
             return int(model.sensor_adr[model.sensor(name).id])
 
@@ -307,8 +405,9 @@ class SensorLayout:
 
         base = model.body("base").id
         if not (model.njnt and model.jnt_type[0] == mujoco.mjtJoint.mjJNT_FREE and model.jnt_bodyid[0] == base):
-            raise ValueError("the base's free joint must be the first joint (qpos[0:7], qvel[0:6]); "
-                             "scene bodies go after the robot")
+            raise ValueError(
+                "the base's free joint must be the first joint (qpos[0:7], qvel[0:6]); scene bodies go after the robot"
+            )
         joints = [model.joint(name) for name in JOINT_NAMES]
         return cls(
             joint_qpos=np.array([model.jnt_qposadr[j.id] for j in joints]),
@@ -330,17 +429,23 @@ class SensorLayout:
 SceneBuilder = Callable[[mujoco.MjSpec], None]
 
 
-def compile_go2(robot_model: str | os.PathLike = "primitive", kp: float = 25.0, kd: float = 0.6,
-                sim_dt: float = 0.005, scene: SceneBuilder | None = None,
-                joint_dynamics: JointDynamics = JointDynamics(), physics: PhysicsConfig = PhysicsConfig()
-                ) -> mujoco.MjModel:
+def compile_go2(
+    robot_model: str | os.PathLike = "primitive",
+    kp: float = 25.0,
+    kd: float = 0.6,
+    sim_dt: float = 0.005,
+    scene: SceneBuilder | None = None,
+    joint_dynamics: JointDynamics = JointDynamics(),
+    physics: PhysicsConfig = PhysicsConfig(),
+) -> mujoco.MjModel:
     """Loads, instruments and compiles a Go2 model; ``scene`` adds its elements to the spec first.
 
     Scene bodies are added to the world body after the robot, so their joints come after the
     base's free joint in ``qpos`` and ``qvel``; scene sensors come after the robot's in ``sensordata``.
     """
-    spec = instrument(load_robot_spec(robot_model), kp=kp, kd=kd, sim_dt=sim_dt, joint_dynamics=joint_dynamics,
-                      physics=physics)
+    spec = instrument(
+        load_robot_spec(robot_model), kp=kp, kd=kd, sim_dt=sim_dt, joint_dynamics=joint_dynamics, physics=physics
+    )
     if scene is not None:
         scene(spec)
     return spec.compile()

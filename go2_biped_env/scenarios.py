@@ -16,7 +16,8 @@ can be passed; a passed keyword replaces the default as a whole.
 from __future__ import annotations
 
 import math
-from typing import Any, Callable, Mapping, Sequence
+from collections.abc import Callable, Mapping, Sequence
+from typing import Any
 
 import gymnasium as gym
 import mujoco
@@ -106,17 +107,29 @@ class CartPushEnv(ScenarioEnv):
         **settings: Go2Biped-v0's keywords (see :class:`~go2_biped_env.Go2BipedEnv`).
     """
 
-    def __init__(self, render_mode: str | None = None, width: int = 640, height: int = 480, *,
-                 cart_mass: float = 5.0, handle_height: float = 0.55, cart_distance: float = 0.3,
-                 wheel_damping: float = 0.001, **settings: Any) -> None:
+    def __init__(
+        self,
+        render_mode: str | None = None,
+        width: int = 640,
+        height: int = 480,
+        *,
+        cart_mass: float = 5.0,
+        handle_height: float = 0.55,
+        cart_distance: float = 0.3,
+        wheel_damping: float = 0.001,
+        **settings: Any,
+    ) -> None:
         if not (isinstance(cart_mass, (int, float)) and math.isfinite(cart_mass) and cart_mass > _CART_FIXTURES_MASS):
-            raise ValueError(f"cart_mass={cart_mass!r} must be a finite number > {_CART_FIXTURES_MASS:g} kg "
-                             "(the wheels and handle)")
+            raise ValueError(
+                f"cart_mass={cart_mass!r} must be a finite number > {_CART_FIXTURES_MASS:g} kg (the wheels and handle)"
+            )
         for name, value in (("handle_height", handle_height), ("cart_distance", cart_distance)):
             _check_positive(name, value)
         if handle_height <= 2 * _WHEEL_RADIUS + 2 * _CHASSIS_HALF_THICKNESS:
-            raise ValueError(f"handle_height={handle_height!r} must be above the chassis "
-                             f"({2 * _WHEEL_RADIUS + 2 * _CHASSIS_HALF_THICKNESS:g} m)")
+            raise ValueError(
+                f"handle_height={handle_height!r} must be above the chassis "
+                f"({2 * _WHEEL_RADIUS + 2 * _CHASSIS_HALF_THICKNESS:g} m)"
+            )
         if not wheel_damping >= 0:
             raise ValueError(f"wheel_damping={wheel_damping!r} must be >= 0")
         self.cart_mass, self.handle_height = float(cart_mass), float(handle_height)
@@ -134,25 +147,54 @@ class CartPushEnv(ScenarioEnv):
         cart = spec.worldbody.add_body(name="cart", pos=(0, 0, _WHEEL_RADIUS))
         cart.add_freejoint(name="cart_root")
         chassis_mass = self.cart_mass - _CART_FIXTURES_MASS
-        cart.add_geom(name="cart_chassis", type=box, pos=(0, 0, _CHASSIS_HALF_THICKNESS), mass=chassis_mass, rgba=rgba,
-                      size=(_CART_HALF_LENGTH, _CART_HALF_WIDTH, _CHASSIS_HALF_THICKNESS))
+        cart.add_geom(
+            name="cart_chassis",
+            type=box,
+            pos=(0, 0, _CHASSIS_HALF_THICKNESS),
+            mass=chassis_mass,
+            rgba=rgba,
+            size=(_CART_HALF_LENGTH, _CART_HALF_WIDTH, _CHASSIS_HALF_THICKNESS),
+        )
         bar_z = self.handle_height - _WHEEL_RADIUS
         post_bottom = 2 * _CHASSIS_HALF_THICKNESS
         post_half_height = 0.5 * (bar_z - post_bottom)
         for side, y in (("left", _CART_HALF_WIDTH - _POST_HALF_SIDE), ("right", -_CART_HALF_WIDTH + _POST_HALF_SIDE)):
-            cart.add_geom(name=f"cart_post_{side}", type=box, mass=_HANDLE_PARTS_MASS, rgba=rgba,
-                          pos=(-_CART_HALF_LENGTH, y, post_bottom + post_half_height),
-                          size=(_POST_HALF_SIDE, _POST_HALF_SIDE, post_half_height))
-        cart.add_geom(name="cart_handle", type=capsule, pos=(-_CART_HALF_LENGTH, 0, bar_z), quat=_Z_ONTO_Y,
-                      size=(_HANDLE_RADIUS, _CART_HALF_WIDTH, 0), mass=_HANDLE_PARTS_MASS, rgba=rgba)
+            cart.add_geom(
+                name=f"cart_post_{side}",
+                type=box,
+                mass=_HANDLE_PARTS_MASS,
+                rgba=rgba,
+                pos=(-_CART_HALF_LENGTH, y, post_bottom + post_half_height),
+                size=(_POST_HALF_SIDE, _POST_HALF_SIDE, post_half_height),
+            )
+        cart.add_geom(
+            name="cart_handle",
+            type=capsule,
+            pos=(-_CART_HALF_LENGTH, 0, bar_z),
+            quat=_Z_ONTO_Y,
+            size=(_HANDLE_RADIUS, _CART_HALF_WIDTH, 0),
+            mass=_HANDLE_PARTS_MASS,
+            rgba=rgba,
+        )
         wheel_x, wheel_y = _CART_HALF_LENGTH - _WHEEL_RADIUS, _CART_HALF_WIDTH + _WHEEL_HALF_WIDTH
-        for name, x, y in (("fl", wheel_x, wheel_y), ("fr", wheel_x, -wheel_y),
-                           ("rl", -wheel_x, wheel_y), ("rr", -wheel_x, -wheel_y)):
+        for name, x, y in (
+            ("fl", wheel_x, wheel_y),
+            ("fr", wheel_x, -wheel_y),
+            ("rl", -wheel_x, wheel_y),
+            ("rr", -wheel_x, -wheel_y),
+        ):
             wheel = cart.add_body(name=f"cart_wheel_{name}", pos=(x, y, 0))
-            wheel.add_joint(name=f"cart_wheel_{name}", type=mujoco.mjtJoint.mjJNT_HINGE, axis=(0, 1, 0),
-                            damping=self.wheel_damping)
-            wheel.add_geom(name=f"cart_wheel_{name}", type=cyl, size=(_WHEEL_RADIUS, _WHEEL_HALF_WIDTH, 0),
-                           quat=_Z_ONTO_Y, mass=_WHEEL_MASS, rgba=(0.1, 0.1, 0.1, 1.0))
+            wheel.add_joint(
+                name=f"cart_wheel_{name}", type=mujoco.mjtJoint.mjJNT_HINGE, axis=(0, 1, 0), damping=self.wheel_damping
+            )
+            wheel.add_geom(
+                name=f"cart_wheel_{name}",
+                type=cyl,
+                size=(_WHEEL_RADIUS, _WHEEL_HALF_WIDTH, 0),
+                quat=_Z_ONTO_Y,
+                mass=_WHEEL_MASS,
+                rgba=(0.1, 0.1, 0.1, 1.0),
+            )
 
     def place_scene(self, base_xy: np.ndarray, heading: np.ndarray) -> None:
         centre = base_xy + (self.cart_distance + _CART_HALF_LENGTH) * heading
@@ -186,11 +228,22 @@ class ObstacleProbeEnv(ScenarioEnv):
         **settings: Go2Biped-v0's keywords (see :class:`~go2_biped_env.Go2BipedEnv`).
     """
 
-    def __init__(self, render_mode: str | None = None, width: int = 640, height: int = 480, *,
-                 obstacle_distance: float = 0.45, obstacle_height: float = 0.8, obstacle_width: float = 1.0,
-                 **settings: Any) -> None:
-        for name, value in (("obstacle_distance", obstacle_distance), ("obstacle_height", obstacle_height),
-                            ("obstacle_width", obstacle_width)):
+    def __init__(
+        self,
+        render_mode: str | None = None,
+        width: int = 640,
+        height: int = 480,
+        *,
+        obstacle_distance: float = 0.45,
+        obstacle_height: float = 0.8,
+        obstacle_width: float = 1.0,
+        **settings: Any,
+    ) -> None:
+        for name, value in (
+            ("obstacle_distance", obstacle_distance),
+            ("obstacle_height", obstacle_height),
+            ("obstacle_width", obstacle_width),
+        ):
             _check_positive(name, value)
         self.obstacle_distance, self.obstacle_height = float(obstacle_distance), float(obstacle_height)
         self.obstacle_width = float(obstacle_width)
@@ -201,12 +254,21 @@ class ObstacleProbeEnv(ScenarioEnv):
 
     def build_scene(self, spec: mujoco.MjSpec) -> None:
         wall = spec.worldbody.add_body(name="obstacle", mocap=True, pos=(0, 0, 0.5 * self.obstacle_height))
-        wall.add_geom(name="obstacle", type=mujoco.mjtGeom.mjGEOM_BOX, rgba=(0.55, 0.35, 0.25, 1.0),
-                      size=(_OBSTACLE_HALF_THICKNESS, 0.5 * self.obstacle_width, 0.5 * self.obstacle_height))
+        wall.add_geom(
+            name="obstacle",
+            type=mujoco.mjtGeom.mjGEOM_BOX,
+            rgba=(0.55, 0.35, 0.25, 1.0),
+            size=(_OBSTACLE_HALF_THICKNESS, 0.5 * self.obstacle_width, 0.5 * self.obstacle_height),
+        )
         # The force that the robot (the subtree of its base) exerts on the wall.
-        sensor = spec.add_sensor(name="obstacle_force", type=mujoco.mjtSensor.mjSENS_CONTACT,
-                                 objtype=mujoco.mjtObj.mjOBJ_XBODY, objname="base",
-                                 reftype=mujoco.mjtObj.mjOBJ_GEOM, refname="obstacle")
+        sensor = spec.add_sensor(
+            name="obstacle_force",
+            type=mujoco.mjtSensor.mjSENS_CONTACT,
+            objtype=mujoco.mjtObj.mjOBJ_XBODY,
+            objname="base",
+            reftype=mujoco.mjtObj.mjOBJ_GEOM,
+            refname="obstacle",
+        )
         sensor.intprm[0] = 2  # data = force
         sensor.intprm[1] = 3  # reduce = netforce
         sensor.intprm[2] = 1  # num = 1
@@ -243,8 +305,16 @@ class PayloadEnv(ScenarioEnv):
         **settings: Go2Biped-v0's keywords (see :class:`~go2_biped_env.Go2BipedEnv`).
     """
 
-    def __init__(self, render_mode: str | None = None, width: int = 640, height: int = 480, *,
-                 payload_mass: float = 1.5, payload_pos: Sequence[float] = (0.0, 0.0, 0.08), **settings: Any) -> None:
+    def __init__(
+        self,
+        render_mode: str | None = None,
+        width: int = 640,
+        height: int = 480,
+        *,
+        payload_mass: float = 1.5,
+        payload_pos: Sequence[float] = (0.0, 0.0, 0.08),
+        **settings: Any,
+    ) -> None:
         low, high = PAYLOAD_MASS_RANGE
         if not (isinstance(payload_mass, (int, float)) and low <= payload_mass <= high):
             raise ValueError(f"payload_mass={payload_mass!r} must be a mass in [{low}, {high}] kg")
@@ -256,15 +326,21 @@ class PayloadEnv(ScenarioEnv):
 
     def build_scene(self, spec: mujoco.MjSpec) -> None:
         payload = spec.body("base").add_body(name="payload", pos=self.payload_pos)
-        payload.add_geom(name="payload", type=mujoco.mjtGeom.mjGEOM_BOX, size=(0.06, 0.05, 0.02),
-                         mass=self.payload_mass, contype=0, conaffinity=0, rgba=(0.2, 0.5, 0.8, 1.0))
+        payload.add_geom(
+            name="payload",
+            type=mujoco.mjtGeom.mjGEOM_BOX,
+            size=(0.06, 0.05, 0.02),
+            mass=self.payload_mass,
+            contype=0,
+            conaffinity=0,
+            rgba=(0.2, 0.5, 0.8, 1.0),
+        )
 
 
 Policy = Callable[[Any], np.ndarray]
 
 
-def run_scenario_episodes(env_id: str, policy: Policy, n_episodes: int, seed: int = 0,
-                          **env_kwargs: Any) -> dict[str, Any]:
+def run_scenario_episodes(env_id: str, policy: Policy, n_episodes: int, seed: int = 0, **env_kwargs: Any) -> dict[str, Any]:
     """Runs ``n_episodes`` episodes of ``policy`` (one observation -> one action) and returns the metrics.
 
     Episode k is reset with ``seed + k``; ``env_kwargs`` go to ``gymnasium.make`` (``max_episode_steps``
@@ -296,11 +372,16 @@ def run_scenario_episodes(env_id: str, policy: Policy, n_episodes: int, seed: in
     # Episodes as columns of (T, K) arrays; a crashed episode ends with its termination, padded after it.
     n_steps = max(len(e) for e in errors)
     padded_errors, ended = np.zeros((n_steps, n_episodes, 2)), np.zeros((n_steps, n_episodes), dtype=bool)
-    for k, (episode, episode_errors) in enumerate(zip(episodes, errors)):
-        padded_errors[:len(episode_errors), k] = episode_errors
+    for k, (episode, episode_errors) in enumerate(zip(episodes, errors, strict=True)):
+        padded_errors[: len(episode_errors), k] = episode_errors
         ended[len(episode_errors) - 1, k] = not episode["success"]
     tracking = tracking_metrics(padded_errors, ended, target_vx=float(reset_info["command"][0]))
     names = [name for name, value in episodes[0].items() if not isinstance(value, bool)]
     means = {f"mean_{name}": float(np.mean([episode[name] for episode in episodes])) for name in names}
-    return {"success_rate": tracking.success_rate, "x_rmse": tracking.x_rmse, "y_rmse": tracking.y_rmse, **means,
-            "episodes": episodes}
+    return {
+        "success_rate": tracking.success_rate,
+        "x_rmse": tracking.x_rmse,
+        "y_rmse": tracking.y_rmse,
+        **means,
+        "episodes": episodes,
+    }

@@ -21,8 +21,17 @@ from scipy.optimize import least_squares
 
 from go2_biped_env.config import PhysicsConfig
 from go2_biped_env.kinematics import nose_up_quat
-from go2_biped_env.robot import (FOOT_RADIUS, JOINT_NAMES, LEGS, NOMINAL_BASE_HEIGHT, NOMINAL_JOINT_POS,
-                                 TORQUE_LIMITS, JointDynamics, SensorLayout, compile_go2)
+from go2_biped_env.robot import (
+    FOOT_RADIUS,
+    JOINT_NAMES,
+    LEGS,
+    NOMINAL_BASE_HEIGHT,
+    NOMINAL_JOINT_POS,
+    TORQUE_LIMITS,
+    JointDynamics,
+    SensorLayout,
+    compile_go2,
+)
 
 #: Hind-leg stance of the upright starts, per leg (hip, thigh, calf) [rad]: front legs folded, the whole-body CoM
 #: over the rear feet at a base height of about 0.51 m. The solver starts from its rear leg and keeps its front legs.
@@ -91,14 +100,20 @@ def balanced_stance(model: mujoco.MjModel, base_height: float, kp: float) -> Bal
     foot_forces = forces.reshape(2, 3)
     if np.any(foot_forces[:, 2] <= 0):
         raise ValueError(f"base_height={base_height!r}: the floor would pull on a rear foot ({foot_forces})")
-    return BalancedStance(base_height=float(base_height), qpos=data.qpos.copy(), joint_pos=joint_pos,
-                          joint_torques=torques, joint_targets=joint_pos + torques / kp, rear_foot_forces=foot_forces)
+    return BalancedStance(
+        base_height=float(base_height),
+        qpos=data.qpos.copy(),
+        joint_pos=joint_pos,
+        joint_torques=torques,
+        joint_targets=joint_pos + torques / kp,
+        rear_foot_forces=foot_forces,
+    )
 
 
 @functools.lru_cache(maxsize=16)
-def settled_four_legged_stand(robot_model: str | os.PathLike, kp: float, kd: float, sim_dt: float,
-                              joint_dynamics: JointDynamics, physics: PhysicsConfig
-                              ) -> tuple[float, np.ndarray, np.ndarray]:
+def settled_four_legged_stand(
+    robot_model: str | os.PathLike, kp: float, kd: float, sim_dt: float, joint_dynamics: JointDynamics, physics: PhysicsConfig
+) -> tuple[float, np.ndarray, np.ndarray]:
     """Base height, base orientation (a pitch, w x y z) and joint angles at which the nominal four-legged pose
     comes to rest under gravity with zero action, on the robot alone with its nominal masses and gains (a
     randomized robot starts a few millimetres from its own rest).
@@ -107,8 +122,7 @@ def settled_four_legged_stand(robot_model: str | os.PathLike, kp: float, kd: flo
     menagerie's home height (0.27 m) is about 6 cm above it: without passive damping, a start there overshoots
     and lands the rear thighs on the floor.
     """
-    model = copy.copy(compile_go2(robot_model, kp=kp, kd=kd, sim_dt=sim_dt, joint_dynamics=joint_dynamics,
-                                  physics=physics))
+    model = copy.copy(compile_go2(robot_model, kp=kp, kd=kd, sim_dt=sim_dt, joint_dynamics=joint_dynamics, physics=physics))
     layout = SensorLayout.from_model(model)
     model.dof_damping[layout.joint_qvel] = 2.0
     data = mujoco.MjData(model)

@@ -31,11 +31,25 @@ LEG_PERMUTATION = np.array([LEGS.index(_MIRROR_LEG[leg]) for leg in LEGS])
 #: mass, CoM shift (body frame), motor strength, Kp and Kd factors, gravity offset (world frame), base velocity
 #: (heading frame), angular velocity (body frame), base height, push force and forearm force (world frame);
 #: then the foot contacts, which swap legs.
-_PRIVILEGED_SIGNS = np.concatenate([[1.0, 1.0, 1.0], _VECTOR_SIGNS, [1.0, 1.0, 1.0], _VECTOR_SIGNS, _VECTOR_SIGNS,
-                                    _PSEUDOVECTOR_SIGNS, [1.0], _VECTOR_SIGNS, _VECTOR_SIGNS])
+_PRIVILEGED_SIGNS = np.concatenate(
+    [
+        [1.0, 1.0, 1.0],
+        _VECTOR_SIGNS,
+        [1.0, 1.0, 1.0],
+        _VECTOR_SIGNS,
+        _VECTOR_SIGNS,
+        _PSEUDOVECTOR_SIGNS,
+        [1.0],
+        _VECTOR_SIGNS,
+        _VECTOR_SIGNS,
+    ]
+)
 #: Actor observation sizes and the layouts they mean: (gait_clock, imu_gyro).
-ACTOR_LAYOUTS = {TaskSettings.from_kwargs(gait_clock=clock, imu_gyro=gyro).actor_obs_dim: (clock, gyro)
-                 for clock in (False, True) for gyro in (False, True)}
+ACTOR_LAYOUTS = {
+    TaskSettings.from_kwargs(gait_clock=clock, imu_gyro=gyro).actor_obs_dim: (clock, gyro)
+    for clock in (False, True)
+    for gyro in (False, True)
+}
 
 
 def mirror_joints(values: np.ndarray) -> np.ndarray:
@@ -59,10 +73,10 @@ def mirror_actor_observation(obs: np.ndarray, settings: TaskSettings) -> np.ndar
     out[..., 32:44] = mirror_joints(obs[..., 32:44])  # last action
     index = PAPER_OBS_DIM
     if settings.gait_clock:  # half a period on: sin and cos change sign
-        out[..., index:index + 2] = -obs[..., index:index + 2]
+        out[..., index : index + 2] = -obs[..., index : index + 2]
         index += 2
     if settings.imu_gyro:
-        out[..., index:index + 3] = obs[..., index:index + 3] * _PSEUDOVECTOR_SIGNS
+        out[..., index : index + 3] = obs[..., index : index + 3] * _PSEUDOVECTOR_SIGNS
     return out
 
 
@@ -76,13 +90,15 @@ def mirror_privileged_observation(obs: np.ndarray) -> np.ndarray:
     return np.concatenate([obs[..., :n_signed] * _PRIVILEGED_SIGNS, contacts[..., LEG_PERMUTATION]], axis=-1)
 
 
-def mirror_batch(observations: np.ndarray | dict[str, np.ndarray], actions: np.ndarray
-                 ) -> tuple[np.ndarray | dict[str, np.ndarray], np.ndarray]:
+def mirror_batch(
+    observations: np.ndarray | dict[str, np.ndarray], actions: np.ndarray
+) -> tuple[np.ndarray | dict[str, np.ndarray], np.ndarray]:
     """The mirror images of a batch of Go2Biped-v0 observations (an actor array, or the privileged layout's
     ``{"policy", "critic"}`` dict) and actions: the ``symmetry_augmentation`` of DPPO and sb3_dppo's PPO.
 
     The actor layout (gait clock, gyro) is read from the observation size, 44 to 49.
     """
+
     def actor(obs: np.ndarray) -> np.ndarray:
         size = np.shape(obs)[-1]
         if size not in ACTOR_LAYOUTS:
@@ -93,8 +109,7 @@ def mirror_batch(observations: np.ndarray | dict[str, np.ndarray], actions: np.n
     if isinstance(observations, dict):
         if set(observations) != {"policy", "critic"}:
             raise ValueError(f"observation keys {sorted(observations)}: expected Go2Biped-v0's 'policy' and 'critic'")
-        mirrored = {"policy": actor(observations["policy"]),
-                    "critic": mirror_privileged_observation(observations["critic"])}
+        mirrored = {"policy": actor(observations["policy"]), "critic": mirror_privileged_observation(observations["critic"])}
     else:
         mirrored = actor(observations)
     return mirrored, mirror_action(np.asarray(actions))
@@ -105,8 +120,9 @@ def mirror_command(command: np.ndarray) -> np.ndarray:
     return np.asarray(command) * _COMMAND_SIGNS
 
 
-def mirror_state(qpos: np.ndarray, qvel: np.ndarray, joint_qpos: np.ndarray, joint_qvel: np.ndarray
-                 ) -> tuple[np.ndarray, np.ndarray]:
+def mirror_state(
+    qpos: np.ndarray, qvel: np.ndarray, joint_qpos: np.ndarray, joint_qvel: np.ndarray
+) -> tuple[np.ndarray, np.ndarray]:
     """The mirror image (qpos, qvel) of a Go2 physics state, free joint first (world-frame linear velocity,
     body-frame angular velocity, as MuJoCo's free joint has them)."""
     qpos, qvel = np.array(qpos, dtype=np.float64), np.array(qvel, dtype=np.float64)

@@ -9,7 +9,8 @@ rewards and dones as N ``gymnasium.make("Go2Biped-v0")`` envs in a DummyVecEnv.
 from __future__ import annotations
 
 import os
-from typing import Any, Sequence
+from collections.abc import Sequence
+from typing import Any
 
 import mujoco
 import numpy as np
@@ -33,8 +34,7 @@ class Go2BipedVecEnv(VecEnv):
         **settings: any keyword of :class:`~go2_biped_env.Go2BipedEnv` except rendering.
     """
 
-    def __init__(self, n_envs: int, max_episode_steps: int = 1000, n_threads: int | None = None,
-                 **settings: Any) -> None:
+    def __init__(self, n_envs: int, max_episode_steps: int = 1000, n_threads: int | None = None, **settings: Any) -> None:
         if max_episode_steps < 1:
             raise ValueError(f"max_episode_steps={max_episode_steps!r} must be >= 1")
         self.settings = TaskSettings.from_kwargs(**settings)
@@ -54,7 +54,7 @@ class Go2BipedVecEnv(VecEnv):
         self._control = np.zeros((n_envs, nstep, model.nu + 6 * model.nbody))
         for body in self.task.layout.calf_bodies[:2]:
             start = model.nu + 6 * body
-            self._control[:, :, start:start + 3] = self.task.forearm_force
+            self._control[:, :, start : start + 3] = self.task.forearm_force
         self._state_out = np.zeros((n_envs, nstep, self._state.shape[1]))
         self._sensordata_out = np.zeros((n_envs, nstep, model.nsensordata))
         self._base_force = slice(model.nu + 6 * self.task.layout.base_body, model.nu + 6 * self.task.layout.base_body + 3)
@@ -67,8 +67,13 @@ class Go2BipedVecEnv(VecEnv):
         self._sensordata[index] = data.sensordata
 
     def _current_state(self, envs: np.ndarray | slice = slice(None)) -> RobotState:
-        return robot_state(self._state[envs, self._qpos], self._state[envs, self._qvel], self._sensordata[envs],
-                           self.task.layout, self.settings.upright_threshold)
+        return robot_state(
+            self._state[envs, self._qpos],
+            self._state[envs, self._qvel],
+            self._sensordata[envs],
+            self.task.layout,
+            self.settings.upright_threshold,
+        )
 
     def reset(self) -> VecEnvObs:
         for i in range(self.num_envs):
@@ -87,20 +92,30 @@ class Go2BipedVecEnv(VecEnv):
         targets, push = self.task.apply_action(self._actions)
         self._control[:, :, :12] = targets[:, None]
         self._control[:, :, self._base_force] = push[:, None]
-        self._pool.rollout(self.task.models, self._thread_data, self._state, self._control, control_spec=_CONTROL,
-                           nstep=self.settings.n_substeps, state=self._state_out, sensordata=self._sensordata_out,
-                           skip_checks=True)
+        self._pool.rollout(
+            self.task.models,
+            self._thread_data,
+            self._state,
+            self._control,
+            control_spec=_CONTROL,
+            nstep=self.settings.n_substeps,
+            state=self._state_out,
+            sensordata=self._sensordata_out,
+            skip_checks=True,
+        )
         self._state[:] = self._state_out[:, -1]
         self._sensordata[:] = self._sensordata_out[:, -1]
-        robot, rewards, terminated, infos = self.task.post_physics_step(self._state[:, self._qpos], self._state[:, self._qvel],
-                                                               self._sensordata)
+        robot, rewards, terminated, infos = self.task.post_physics_step(
+            self._state[:, self._qpos], self._state[:, self._qvel], self._sensordata
+        )
         obs = self.task.observe(robot)
         truncated = (self.task.episode_step >= self.max_episode_steps) & ~terminated
         dones = terminated | truncated
         done_envs = np.flatnonzero(dones)
         for i in done_envs:
-            infos[i]["terminal_observation"] = ({k: v[i].copy() for k, v in obs.items()} if isinstance(obs, dict)
-                                                else obs[i].copy())
+            infos[i]["terminal_observation"] = (
+                {k: v[i].copy() for k, v in obs.items()} if isinstance(obs, dict) else obs[i].copy()
+            )
             infos[i]["TimeLimit.truncated"] = bool(truncated[i])
             self._reset_env(i)
             self.reset_infos[i] = {"command": self.task.command[i].copy()}
@@ -129,8 +144,9 @@ class Go2BipedVecEnv(VecEnv):
     def set_attr(self, attr_name: str, value: Any, indices: VecEnvIndices = None) -> None:
         raise AttributeError(f"Go2BipedVecEnv settings are fixed at construction; cannot set {attr_name!r}")
 
-    def env_method(self, method_name: str, *method_args: Any, indices: VecEnvIndices = None, **method_kwargs: Any
-                   ) -> list[Any]:
+    def env_method(
+        self, method_name: str, *method_args: Any, indices: VecEnvIndices = None, **method_kwargs: Any
+    ) -> list[Any]:
         """Only ``set_command_velocity_scale(scale)``, as :meth:`Go2BipedEnv.set_command_velocity_scale`."""
         if method_name != "set_command_velocity_scale":
             raise AttributeError(f"Go2BipedVecEnv has no per-env method {method_name!r}")
@@ -145,8 +161,9 @@ class Go2BipedVecEnv(VecEnv):
         return [False for _ in self._get_indices(indices)]
 
     def get_images(self) -> Sequence[np.ndarray | None]:
-        raise NotImplementedError("Go2BipedVecEnv does not render; record videos with gymnasium.make('Go2Biped-v0', "
-                                  "render_mode='rgb_array')")
+        raise NotImplementedError(
+            "Go2BipedVecEnv does not render; record videos with gymnasium.make('Go2Biped-v0', render_mode='rgb_array')"
+        )
 
 
 def make_go2_vec_env(n_envs: int, seed: int | None = None, **env_kwargs: Any) -> Go2BipedVecEnv:

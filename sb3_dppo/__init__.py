@@ -20,13 +20,13 @@ __version__ = "0.1.0"
 
 __all__ = [
     "DPPO",
-    "AsymmetricActorCriticPolicy",
+    "PPO",
     "RISK_MEASURES",
+    "AsymmetricActorCriticPolicy",
     "CPWRiskMeasure",
     "CVaRRiskMeasure",
     "DistortionRiskMeasure",
     "NeutralRiskMeasure",
-    "PPO",
     "PowerRiskMeasure",
     "RiskAdaptiveCallback",
     "WangRiskMeasure",

@@ -34,9 +34,11 @@ def actor_obs_key(policy: ActorCriticPolicy) -> str | None:
         return None
     key = getattr(policy, "actor_obs_key", None)
     if key is None:
-        raise ValueError(f"the actor reads every key of the Dict observation {list(policy.observation_space.spaces)}; "
-                         "export needs an actor that reads one vector (the actor_obs_key of DPPO's MultiInputPolicy "
-                         "or of AsymmetricActorCriticPolicy)")
+        raise ValueError(
+            f"the actor reads every key of the Dict observation {list(policy.observation_space.spaces)}; "
+            "export needs an actor that reads one vector (the actor_obs_key of DPPO's MultiInputPolicy "
+            "or of AsymmetricActorCriticPolicy)"
+        )
     return key
 
 
@@ -70,8 +72,10 @@ class DeterministicActor(nn.Module):
                 stats = stats[self.obs_key] if self.obs_key in vec_normalize.norm_obs_keys else None
             if stats is not None:
                 if stats.mean.shape != (self.obs_dim,):
-                    raise ValueError(f"VecNormalize statistics of shape {stats.mean.shape} do not fit the actor's "
-                                     f"observation ({self.obs_dim},)")
+                    raise ValueError(
+                        f"VecNormalize statistics of shape {stats.mean.shape} do not fit the actor's "
+                        f"observation ({self.obs_dim},)"
+                    )
                 mean, inv_std = stats.mean, 1.0 / np.sqrt(stats.var + vec_normalize.epsilon)
                 clip_obs = vec_normalize.clip_obs
         self.register_buffer("obs_mean", th.as_tensor(mean, dtype=th.float32))
@@ -98,7 +102,14 @@ def export(actor: DeterministicActor, out_dir: str | Path, name: str = "policy")
     # they are deprecated in favour of torch.export, which is not what deployment runtimes load.
     with th.no_grad(), warnings.catch_warnings():
         warnings.simplefilter("ignore", DeprecationWarning)
-        th.onnx.export(actor, (example,), str(onnx_path), dynamo=False, input_names=["obs"], output_names=["action"],
-                       dynamic_axes={"obs": {0: "batch"}, "action": {0: "batch"}})
+        th.onnx.export(
+            actor,
+            (example,),
+            str(onnx_path),
+            dynamo=False,
+            input_names=["obs"],
+            output_names=["action"],
+            dynamic_axes={"obs": {0: "batch"}, "action": {0: "batch"}},
+        )
         th.jit.trace(actor, example).save(str(torchscript_path))
     return onnx_path, torchscript_path

@@ -34,10 +34,19 @@ from stable_baselines3.common.callbacks import BaseCallback, CheckpointCallback
 from stable_baselines3.common.logger import configure
 from stable_baselines3.common.vec_env import VecEnv, VecNormalize
 
-from sb3_dppo.common.checkpoints import (CHECKPOINT_NAME, AtomicCheckpointCallback, Checkpoint, atomic_write,
-                                         ignore_sigterm, interrupt_on_sigterm, is_complete,
-                                         newest_complete_checkpoint, save_checkpoint, saved_timesteps,
-                                         vecnormalize_path)
+from sb3_dppo.common.checkpoints import (
+    CHECKPOINT_NAME,
+    AtomicCheckpointCallback,
+    Checkpoint,
+    atomic_write,
+    ignore_sigterm,
+    interrupt_on_sigterm,
+    is_complete,
+    newest_complete_checkpoint,
+    save_checkpoint,
+    saved_timesteps,
+    vecnormalize_path,
+)
 from sb3_dppo.dppo import DPPO
 from sb3_dppo.ppo import PPO
 
@@ -108,8 +117,15 @@ def checkpoint_vecnormalize_path(zip_path: Path) -> Path | None:
 def run_env_id(run_dir: Path) -> str | None:
     """The env id of a zoo run folder (the name of its one ``<env_id>/`` folder with a ``config.yml`` or ``args.yml``),
     None when ``run_dir`` is no run folder; raises ``ValueError`` when it holds several."""
-    found = sorted(path.name for path in run_dir.iterdir() if path.is_dir()
-                   and ((path / "config.yml").is_file() or (path / "args.yml").is_file())) if run_dir.is_dir() else []
+    found = (
+        sorted(
+            path.name
+            for path in run_dir.iterdir()
+            if path.is_dir() and ((path / "config.yml").is_file() or (path / "args.yml").is_file())
+        )
+        if run_dir.is_dir()
+        else []
+    )
     if len(found) > 1:
         raise ValueError(f"{str(run_dir)!r} holds runs of several envs {found}; name the model zip")
     return found[0] if found else None
@@ -152,8 +168,9 @@ def load_trained(path: str | Path, algo: str | None = None, vecnormalize: str | 
     run_dir = path.parent if path.suffix == ".zip" else path
     env_id = run_env_id(run_dir)
     if path.suffix != ".zip" and env_id is None:
-        raise FileNotFoundError(f"{str(path)!r} is neither a model .zip nor a zoo run folder (<env_id>.zip beside "
-                                "<env_id>/config.yml)")
+        raise FileNotFoundError(
+            f"{str(path)!r} is neither a model .zip nor a zoo run folder (<env_id>.zip beside <env_id>/config.yml)"
+        )
     zip_path = path if path.suffix == ".zip" else path / f"{env_id}.zip"
     if not zip_path.is_file():
         raise FileNotFoundError(f"no model at {zip_path}")
@@ -279,9 +296,15 @@ class ResumableExperimentManager(ExperimentManager):
         run's total steps and TensorBoard folder are recorded (``run.json``) for ``--resume``."""
         super().create_callbacks()
         self.callbacks = [
-            AtomicCheckpointCallback(callback.save_freq, callback.save_path, save_vecnormalize=True,
-                                     keep_last=self.keep_checkpoints, verbose=callback.verbose)
-            if isinstance(callback, CheckpointCallback) else callback
+            AtomicCheckpointCallback(
+                callback.save_freq,
+                callback.save_path,
+                save_vecnormalize=True,
+                keep_last=self.keep_checkpoints,
+                verbose=callback.verbose,
+            )
+            if isinstance(callback, CheckpointCallback)
+            else callback
             for callback in self.callbacks
         ]
         self.callbacks.append(RunRecord(Path(self.params_path)))
@@ -302,20 +325,30 @@ class ResumableExperimentManager(ExperimentManager):
         return env
 
 
-def install(experiment_manager: type[ExperimentManager] = ExperimentManager, keep_checkpoints: int | None = None,
-            resume_dir: Path | None = None) -> type[ExperimentManager]:
+def install(
+    experiment_manager: type[ExperimentManager] = ExperimentManager,
+    keep_checkpoints: int | None = None,
+    resume_dir: Path | None = None,
+) -> type[ExperimentManager]:
     """Registers :data:`ALGORITHMS` into rl_zoo3 and makes its ``train`` use ``experiment_manager`` (an env
     package's subclass of rl_zoo3's, which builds its envs) with :class:`ResumableExperimentManager` on top;
     returns that class. See :class:`ResumableExperimentManager` for ``keep_checkpoints`` and ``resume_dir``."""
     register_algorithms()
-    manager = type(f"Resumable{experiment_manager.__name__}", (ResumableExperimentManager, experiment_manager),
-                   {"keep_checkpoints": keep_checkpoints, "resume_dir": resume_dir})
+    manager = type(
+        f"Resumable{experiment_manager.__name__}",
+        (ResumableExperimentManager, experiment_manager),
+        {"keep_checkpoints": keep_checkpoints, "resume_dir": resume_dir},
+    )
     rl_zoo3.train.ExperimentManager = manager
     return manager
 
 
-def train(argv: list[str], experiment_manager: type[ExperimentManager] = ExperimentManager,
-          keep_checkpoints: int | None = None, resume_dir: Path | None = None) -> None:
+def train(
+    argv: list[str],
+    experiment_manager: type[ExperimentManager] = ExperimentManager,
+    keep_checkpoints: int | None = None,
+    resume_dir: Path | None = None,
+) -> None:
     """``rl_zoo3 train ARGV`` with :func:`install`'s algorithms and experiment manager; SIGTERM stops it as Ctrl-C
     does, and rl_zoo3 then saves the model."""
     install(experiment_manager, keep_checkpoints, resume_dir)
@@ -329,19 +362,32 @@ def newest_saved_model(run_dir: Path, env_id: str, with_vecnormalize: bool) -> C
     for a run without any, the final model."""
     newest = newest_complete_checkpoint(run_dir, with_vecnormalize)
     final_steps = saved_timesteps(run_dir / f"{env_id}.zip")
-    final = Checkpoint(final_steps if final_steps is not None else -1, run_dir / f"{env_id}.zip",
-                       run_dir / env_id / "vecnormalize.pkl")
+    final = Checkpoint(
+        final_steps if final_steps is not None else -1, run_dir / f"{env_id}.zip", run_dir / env_id / "vecnormalize.pkl"
+    )
     if final.steps >= 0 and is_complete(final, with_vecnormalize) and (newest is None or final.steps > newest.steps):
         return final
     return newest
 
 
 #: The rl_zoo3 arguments that ``--resume`` carries over from the run's args.yml, as (flag, key).
-_RESUMED_ARGS = (("--algo", "algo"), ("--env", "env"), ("--conf-file", "conf_file"), ("-f", "log_folder"),
-                 ("--seed", "seed"), ("--tensorboard-log", "tensorboard_log"), ("--save-freq", "save_freq"),
-                 ("--eval-freq", "eval_freq"), ("--eval-episodes", "eval_episodes"), ("--n-eval-envs", "n_eval_envs"),
-                 ("--verbose", "verbose"), ("--log-interval", "log_interval"), ("--device", "device"),
-                 ("--num-threads", "num_threads"), ("--vec-env", "vec_env"))
+_RESUMED_ARGS = (
+    ("--algo", "algo"),
+    ("--env", "env"),
+    ("--conf-file", "conf_file"),
+    ("-f", "log_folder"),
+    ("--seed", "seed"),
+    ("--tensorboard-log", "tensorboard_log"),
+    ("--save-freq", "save_freq"),
+    ("--eval-freq", "eval_freq"),
+    ("--eval-episodes", "eval_episodes"),
+    ("--n-eval-envs", "n_eval_envs"),
+    ("--verbose", "verbose"),
+    ("--log-interval", "log_interval"),
+    ("--device", "device"),
+    ("--num-threads", "num_threads"),
+    ("--vec-env", "vec_env"),
+)
 #: Recorded dicts, passed on as rl_zoo3's ``key:value`` items.
 _RESUMED_DICTS = (("--env-kwargs", "env_kwargs"), ("--eval-env-kwargs", "eval_env_kwargs"), ("-params", "hyperparams"))
 
@@ -366,15 +412,16 @@ def resume_arguments(run_dir: Path) -> list[str] | None:
     total = read_run_record(run_dir / env_id).get("total_timesteps")
     if total is None:
         if args.get("trained_agent"):
-            raise ValueError(f"--resume {run_dir}: the run continued {args['trained_agent']} before run.json existed, "
-                             "so its total steps are unknown; continue it with -i CHECKPOINT -n STEPS")
+            raise ValueError(
+                f"--resume {run_dir}: the run continued {args['trained_agent']} before run.json existed, "
+                "so its total steps are unknown; continue it with -i CHECKPOINT -n STEPS"
+            )
         total = int(args["n_timesteps"]) if int(args["n_timesteps"]) > 0 else int(config["n_timesteps"])
     if saved.steps >= total:
         return None
-    argv = [str(item) for flag, key in _RESUMED_ARGS if args.get(key) not in (None, "")
-            for item in (flag, args[key])]
+    argv = [str(item) for flag, key in _RESUMED_ARGS if args.get(key) not in (None, "") for item in (flag, args[key])]
     argv += ["--progress"] if args.get("progress") else []
     for flag, key in _RESUMED_DICTS:
         if args.get(key):
             argv += [flag, *(f"{name}:{value!r}" for name, value in args[key].items())]
-    return argv + ["-n", str(total - saved.steps), "-i", str(saved.model)]
+    return [*argv, "-n", str(total - saved.steps), "-i", str(saved.model)]

@@ -29,8 +29,9 @@ import os
 import platform
 import time
 from collections import defaultdict
+from collections.abc import Callable
 from pathlib import Path
-from typing import Any, Callable
+from typing import Any
 
 import gymnasium as gym
 import mujoco
@@ -105,12 +106,14 @@ class PhaseTimer:
         setattr(owner, method, timed)
 
 
-def learn_rate(algo: type[BaseAlgorithm], n_envs: int, total_steps: int, profile: bool = False
-               ) -> tuple[float, float, dict[str, float]]:
+def learn_rate(
+    algo: type[BaseAlgorithm], n_envs: int, total_steps: int, profile: bool = False
+) -> tuple[float, float, dict[str, float]]:
     """(env steps per second, wall seconds, seconds per phase) of ``learn()`` at the shared settings."""
     env = make_go2_vec_env(n_envs, seed=0)
-    model = algo("MlpPolicy", env, n_steps=24, batch_size=n_envs * 24 // 4, n_epochs=5, seed=0, device="cpu",
-                 policy_kwargs=PAPER_NETS)
+    model = algo(
+        "MlpPolicy", env, n_steps=24, batch_size=n_envs * 24 // 4, n_epochs=5, seed=0, device="cpu", policy_kwargs=PAPER_NETS
+    )
     model.learn(n_envs * 24)  # warm-up rollout and update
     timer = PhaseTimer()
     if profile:
@@ -144,20 +147,29 @@ def anchor_rate(steps: int) -> float:
 def machine() -> str:
     cpu = platform.processor() or "unknown CPU"
     if Path("/proc/cpuinfo").exists():
-        names = [line.split(":", 1)[1].strip() for line in Path("/proc/cpuinfo").read_text().splitlines()
-                 if line.startswith("model name")]
+        names = [
+            line.split(":", 1)[1].strip()
+            for line in Path("/proc/cpuinfo").read_text().splitlines()
+            if line.startswith("model name")
+        ]
         cpu = names[0] if names else cpu
-    return (f"{cpu}, {os.cpu_count()} logical cores, {platform.system()} {platform.release()}, "
-            f"Python {platform.python_version()}, MuJoCo {mujoco.__version__}, torch {torch.__version__} "
-            f"({torch.get_num_threads()} threads), SB3 {stable_baselines3.__version__}")
+    return (
+        f"{cpu}, {os.cpu_count()} logical cores, {platform.system()} {platform.release()}, "
+        f"Python {platform.python_version()}, MuJoCo {mujoco.__version__}, torch {torch.__version__} "
+        f"({torch.get_num_threads()} threads), SB3 {stable_baselines3.__version__}"
+    )
 
 
 def profile_table(phases: dict[str, float], total_steps: int, wall: float) -> list[str]:
     per_k = 1000.0 / total_steps
     inference = phases["collection"] - phases["physics"] - phases["task"]
-    rows = [("physics (mujoco.rollout)", phases["physics"]), ("task (Python, vectorized)", phases["task"]),
-            ("policy inference and SB3 collection", inference), ("training (train())", phases["training"]),
-            ("other", wall - phases["collection"] - phases["training"])]
+    rows = [
+        ("physics (mujoco.rollout)", phases["physics"]),
+        ("task (Python, vectorized)", phases["task"]),
+        ("policy inference and SB3 collection", inference),
+        ("training (train())", phases["training"]),
+        ("other", wall - phases["collection"] - phases["training"]),
+    ]
     lines = ["| phase of (f) | ms per 1000 env steps | share |", "|---|---:|---:|"]
     lines += [f"| {name} | {1e3 * seconds * per_k:.1f} | {seconds / wall:.0%} |" for name, seconds in rows]
     return lines
@@ -168,8 +180,12 @@ def main() -> None:
     parser.add_argument("--n-envs", type=int, default=64, help="batched envs, up to 1024 or more")
     parser.add_argument("--seconds", type=float, default=8.0, help="duration of each env measurement")
     parser.add_argument("--learn-steps", type=int, default=15360, help="env steps of each learn() measurement")
-    parser.add_argument("--anchor-steps", type=int, default=32768,
-                        help="env steps of the anchor's measurement (SB3's default rollout: 16 x 2048)")
+    parser.add_argument(
+        "--anchor-steps",
+        type=int,
+        default=32768,
+        help="env steps of the anchor's measurement (SB3's default rollout: 16 x 2048)",
+    )
     parser.add_argument("--output", type=Path, default=Path("BENCHMARKS.md"))
     args = parser.parse_args()
     if args.n_envs < 1 or args.learn_steps < args.n_envs * 24:
@@ -189,37 +205,55 @@ def main() -> None:
     g = anchor_rate(args.anchor_steps)
     rows = [
         ("(a) physics only (mj_step x 4)", a, ""),
-        ("(a') as (a), physics \"fast\"", a_fast, f"(a')/(a) {a_fast / a:.2f}"),
+        ('(a\') as (a), physics "fast"', a_fast, f"(a')/(a) {a_fast / a:.2f}"),
         ("(b) one Go2Biped-v0 env", b, f"(a)/(b) cost ratio {a / b:.2f}"),
         (f"(c) DummyVecEnv, {n_dummy} envs", c, ""),
         ("(d) Go2BipedVecEnv, 64 envs", d64, f"(d)/(c) {d64 / c:.2f}"),
-        *([(f"(d) Go2BipedVecEnv, {n} envs", d, f"P2: {d / d64:.2f}x (d) at 64 envs (target >= 4 at 1024)")]
-          if n != 64 else []),
+        *(
+            [(f"(d) Go2BipedVecEnv, {n} envs", d, f"P2: {d / d64:.2f}x (d) at 64 envs (target >= 4 at 1024)")]
+            if n != 64
+            else []
+        ),
         (f"(d') as (d) at {n} envs, task version 1", d_v1, f"(d)/(d') {d / d_v1:.2f}; see the note below"),
         (f"(d'') as (d) at {n} envs, physics \"fast\"", d_fast, f"(d'')/(d) {d_fast / d:.2f}"),
         ("(e) PPO learn()", e, ""),
-        ("(f) DPPO learn()", f, f"P3: {f / a:.2f}x (a) (target >= 1.0, 0.5 with the paper's nets); "
-                                f"(f)/(e) wall {f_wall / e_wall:.2f} (target <= 1.10)"),
+        (
+            "(f) DPPO learn()",
+            f,
+            f"P3: {f / a:.2f}x (a) (target >= 1.0, 0.5 with the paper's nets); "
+            f"(f)/(e) wall {f_wall / e_wall:.2f} (target <= 1.10)",
+        ),
         ("(g) anchor: SB3 PPO defaults, DummyVecEnv x 16", g, f"(f)/(g) {f / g:.1f} (target >= 15)"),
     ]
     table = ["| measurement | env steps/s | ratio / target |", "|---|---:|---|"]
     table += [f"| {name} | {value:,.0f} | {note} |" for name, value, note in rows]
-    report = "\n".join([
-        "# Benchmarks", "",
-        f"Measured by `python scripts/benchmark.py --n-envs {n} --seconds {args.seconds} "
-        f"--learn-steps {args.learn_steps} --anchor-steps {args.anchor_steps}` on {time.strftime('%Y-%m-%d')}.", "",
-        f"Machine: {machine()}.", "",
-        "Timings on shared machines are noisy: compare the ratios, which come from one run.", "",
-        *table, "",
-        "learn() settings for (e) and (f): MlpPolicy, nets [512, 256, 128] (ELU) for actor and critic, n_steps 24, "
-        f"batch size {n * 24 // 4}, 5 epochs; DPPO with 64 quantiles. (g) is SB3's PPO as a new user would start "
-        "it: [64, 64] tanh nets, n_steps 2048, batch size 64, 10 epochs.", "",
-        f"Where the time of (f) goes, {args.learn_steps} env steps:", "",
-        *profile_table(phases, args.learn_steps, f_wall), "",
-        "Task version 1 randomized restitution, mapped to a contact damping ratio below 1: the underdamped contacts "
-        "bounce and the constraint solver works harder. Its joints also had friction loss, one more constraint row "
-        "each. Version 2 has neither, which is most of the gap between (d') and (d).", "",
-    ])
+    report = "\n".join(
+        [
+            "# Benchmarks",
+            "",
+            f"Measured by `python scripts/benchmark.py --n-envs {n} --seconds {args.seconds} "
+            f"--learn-steps {args.learn_steps} --anchor-steps {args.anchor_steps}` on {time.strftime('%Y-%m-%d')}.",
+            "",
+            f"Machine: {machine()}.",
+            "",
+            "Timings on shared machines are noisy: compare the ratios, which come from one run.",
+            "",
+            *table,
+            "",
+            "learn() settings for (e) and (f): MlpPolicy, nets [512, 256, 128] (ELU) for actor and critic, n_steps 24, "
+            f"batch size {n * 24 // 4}, 5 epochs; DPPO with 64 quantiles. (g) is SB3's PPO as a new user would start "
+            "it: [64, 64] tanh nets, n_steps 2048, batch size 64, 10 epochs.",
+            "",
+            f"Where the time of (f) goes, {args.learn_steps} env steps:",
+            "",
+            *profile_table(phases, args.learn_steps, f_wall),
+            "",
+            "Task version 1 randomized restitution, mapped to a contact damping ratio below 1: the underdamped contacts "
+            "bounce and the constraint solver works harder. Its joints also had friction loss, one more constraint row "
+            "each. Version 2 has neither, which is most of the gap between (d') and (d).",
+            "",
+        ]
+    )
     print(report)
     args.output.write_text(report)
 

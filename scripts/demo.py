@@ -28,8 +28,11 @@ from sb3_dppo.common.checkpoints import saved_timesteps
 CONFIG = Path(__file__).resolve().parent.parent / "zoo_hyperparams" / "dppo_adaptive.yml"
 ENV_ID = "Go2Biped-v0"
 #: What the report shows, from the run's TensorBoard scalars: (tag, label).
-REPORTED = (("rollout/ep_rew_mean", "episode reward"), ("rollout/ep_len_mean", "episode length"),
-            ("go2/upright_fraction", "upright fraction"))
+REPORTED = (
+    ("rollout/ep_rew_mean", "episode reward"),
+    ("rollout/ep_len_mean", "episode length"),
+    ("go2/upright_fraction", "upright fraction"),
+)
 
 
 def first_and_last(events: EventAccumulator, tag: str) -> tuple[float, float]:
@@ -47,13 +50,41 @@ def main(argv: list[str] | None = None) -> None:
     parser.add_argument("--seed", type=int, default=0)
     parser.add_argument("--out", type=Path, default=Path("runs/demo"))
     args = parser.parse_args(argv)
-    print(f"Training DPPO_adaptive on {ENV_ID}: {args.timesteps:,} steps, {args.n_envs} batched envs "
-          f"(hyperparameters from {CONFIG.name}) ...")
+    print(
+        f"Training DPPO_adaptive on {ENV_ID}: {args.timesteps:,} steps, {args.n_envs} batched envs "
+        f"(hyperparameters from {CONFIG.name}) ..."
+    )
     start = time.perf_counter()
-    zoo.train(["--algo", "dppo", "--env", ENV_ID, "--conf-file", str(CONFIG), "-n", str(args.timesteps),
-               "--seed", str(args.seed), "-f", str(args.out), "--tensorboard-log", str(args.out / "tb"),
-               "--eval-freq", "-1", "--num-threads", "1", "--device", "cpu", "--verbose", "0", "--progress",
-               "--hyperparams", f"n_envs:{args.n_envs}"], Go2ExperimentManager)
+    zoo.train(
+        [
+            "--algo",
+            "dppo",
+            "--env",
+            ENV_ID,
+            "--conf-file",
+            str(CONFIG),
+            "-n",
+            str(args.timesteps),
+            "--seed",
+            str(args.seed),
+            "-f",
+            str(args.out),
+            "--tensorboard-log",
+            str(args.out / "tb"),
+            "--eval-freq",
+            "-1",
+            "--num-threads",
+            "1",
+            "--device",
+            "cpu",
+            "--verbose",
+            "0",
+            "--progress",
+            "--hyperparams",
+            f"n_envs:{args.n_envs}",
+        ],
+        Go2ExperimentManager,
+    )
     wall = time.perf_counter() - start
     run_dir = args.out / "dppo" / f"{ENV_ID}_{get_latest_run_id(str(args.out / 'dppo'), ENV_ID)}"
     steps = saved_timesteps(run_dir / f"{ENV_ID}.zip")
@@ -62,15 +93,18 @@ def main(argv: list[str] | None = None) -> None:
     rollouts = len(events.Scalars("train/alpha"))
     alpha, cv = first_and_last(events, "train/alpha"), first_and_last(events, "train/cv")
     print("\nWhat the demo did")
-    print(f"  steps: {steps:,} in {wall:.0f} s, training included its setup ({steps / wall:,.0f} env steps/s, "
-          f"{rollouts} rollouts)")
-    print(f"  alpha: {alpha[0]:+.3f} -> {alpha[1]:+.3f} (eq. 8, alpha_0 = 0, alpha_T = -0.2); "
-          f"CV {cv[0]:.2f} -> {cv[1]:.2f}")
+    print(
+        f"  steps: {steps:,} in {wall:.0f} s, training included its setup ({steps / wall:,.0f} env steps/s, "
+        f"{rollouts} rollouts)"
+    )
+    print(f"  alpha: {alpha[0]:+.3f} -> {alpha[1]:+.3f} (eq. 8, alpha_0 = 0, alpha_T = -0.2); CV {cv[0]:.2f} -> {cv[1]:.2f}")
     for tag, label in REPORTED:
         first, last = first_and_last(events, tag)
         print(f"  {label}: {first:.3f} -> {last:.3f}")
-    print(f"  run: {run_dir} (a trained model for every script, e.g. scripts/evaluate.py --model DPPO_adaptive="
-          f"{run_dir}); TensorBoard: tensorboard --logdir {args.out / 'tb'}")
+    print(
+        f"  run: {run_dir} (a trained model for every script, e.g. scripts/evaluate.py --model DPPO_adaptive="
+        f"{run_dir}); TensorBoard: tensorboard --logdir {args.out / 'tb'}"
+    )
 
 
 if __name__ == "__main__":

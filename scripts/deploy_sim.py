@@ -23,19 +23,31 @@ import argparse
 
 from go2_biped_env.commands import fixed_command
 from go2_biped_env.core import TASK_REVISIONS, TASK_VERSION
-from go2_biped_env.deploy import DeployReport, Deployment
+from go2_biped_env.deploy import Deployment, DeployReport
 
 
 def main(argv: list[str] | None = None) -> DeployReport:
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument("policy", help="exported ONNX policy (scripts/export_policy.py)")
     parser.add_argument("--steps", type=int, default=500, help="control steps at 50 Hz (default: 500, 10 s)")
-    parser.add_argument("--command", type=float, nargs="+", default=[0.3, 0.0, 0.0], metavar="C",
-                        help="vx [m/s] vy [m/s] wyaw [rad/s] (+ z^c [m] f^c [Hz]); default: 0.3 0 0")
-    parser.add_argument("--robot", default="primitive",
-                        help="'primitive' (ours), 'menagerie' (official; set MENAGERIE_ROOT) or an MJCF path")
-    parser.add_argument("--task-version", type=int, default=TASK_VERSION, choices=sorted(TASK_REVISIONS),
-                        help=f"the Go2Biped-v0 version the policy trained on (default: {TASK_VERSION})")
+    parser.add_argument(
+        "--command",
+        type=float,
+        nargs="+",
+        default=[0.3, 0.0, 0.0],
+        metavar="C",
+        help="vx [m/s] vy [m/s] wyaw [rad/s] (+ z^c [m] f^c [Hz]); default: 0.3 0 0",
+    )
+    parser.add_argument(
+        "--robot", default="primitive", help="'primitive' (ours), 'menagerie' (official; set MENAGERIE_ROOT) or an MJCF path"
+    )
+    parser.add_argument(
+        "--task-version",
+        type=int,
+        default=TASK_VERSION,
+        choices=sorted(TASK_REVISIONS),
+        help=f"the Go2Biped-v0 version the policy trained on (default: {TASK_VERSION})",
+    )
     parser.add_argument("--realtime", action="store_true", help="pace the loop at 50 Hz wall-clock")
     args = parser.parse_args(argv)
     if args.steps < 1:

@@ -5,8 +5,8 @@
         --model PPO=logs/ppo/Go2Biped-v0_1 --n-envs 4000 --out results/
 
 Each ``--model METHOD=PATH[,PATH...]`` names a method and its runs (zoo run folders or model
-zips, as every script takes a trained model); several runs of a method (seeds) are aggregated as mean +- std. For every target velocity
-vx in {0, +-0.2, +-0.5, +-0.8} (in distribution) and +-1.0 (out of distribution), with
+zips, as every script takes a trained model); several runs of a method (seeds) are aggregated as mean +- std.
+For every target velocity vx in {0, +-0.2, +-0.5, +-0.8} (in distribution) and +-1.0 (out of distribution), with
 vy = wyaw = 0, ``--n-envs`` envs run one episode of ``--n-steps`` steps; then the same at 1 m/s
 with 10 N down on each forearm. Metrics are defined in :mod:`go2_biped_env.evaluation`.
 The env is the training env (its saved ``env_kwargs``, randomization included) without pushes
@@ -29,21 +29,29 @@ import json
 import sys
 from collections import defaultdict
 from pathlib import Path
-from typing import Any
 
 import matplotlib
 
 matplotlib.use("Agg")
-import matplotlib.pyplot as plt  # noqa: E402
-import numpy as np  # noqa: E402
-from tqdm import tqdm  # noqa: E402
+import matplotlib.pyplot as plt
+import numpy as np
+from tqdm import tqdm
 
-from go2_biped_env.evaluation import (FOREARM_TEST_FORCE, FOREARM_TEST_VX, IN_DISTRIBUTION_VX,  # noqa: E402
-                                      OUT_OF_DISTRIBUTION_VX, TrackingResult, evaluation_env_kwargs, mean_std,
-                                      paper_tables, run_protocol, trained_env_kwargs)
-from go2_biped_env.scenarios import run_scenario_episodes  # noqa: E402
-from go2_biped_env.vec_env import make_go2_vec_env  # noqa: E402
-from sb3_dppo.zoo import load_trained  # noqa: E402
+from go2_biped_env.evaluation import (
+    FOREARM_TEST_FORCE,
+    FOREARM_TEST_VX,
+    IN_DISTRIBUTION_VX,
+    OUT_OF_DISTRIBUTION_VX,
+    TrackingResult,
+    evaluation_env_kwargs,
+    mean_std,
+    paper_tables,
+    run_protocol,
+    trained_env_kwargs,
+)
+from go2_biped_env.scenarios import run_scenario_episodes
+from go2_biped_env.vec_env import make_go2_vec_env
+from sb3_dppo.zoo import load_trained
 
 NO_FORCE, FOREARM = "none", "forearm_10N"
 SCENARIOS = {"cart": "Go2BipedCart-v0", "probe": "Go2BipedProbe-v0", "payload": "Go2BipedPayload-v0"}
@@ -58,8 +66,9 @@ def evaluate_run(path: str, n_envs: int, n_steps: int, seed: int, bar: tqdm) -> 
         kwargs = dict(env_kwargs)
         if forearm_force is not None:
             kwargs["perturbations"] = {**kwargs["perturbations"], "forearm_force": forearm_force}
-        return run_protocol(trained.act, make_go2_vec_env, vx, n_envs=n_envs, n_steps=n_steps, seed=seed,
-                            progress=bar.update, **kwargs)
+        return run_protocol(
+            trained.act, make_go2_vec_env, vx, n_envs=n_envs, n_steps=n_steps, seed=seed, progress=bar.update, **kwargs
+        )
 
     results = [(NO_FORCE, run(vx)) for vx in sorted(IN_DISTRIBUTION_VX + OUT_OF_DISTRIBUTION_VX)]
     results.append((FOREARM, run(FOREARM_TEST_VX, FOREARM_TEST_FORCE)))
@@ -85,25 +94,39 @@ def paper_rows(table: str, methods: list[str]) -> list[str]:
 
 def tables(per_method: dict[str, list[list[tuple[str, TrackingResult]]]]) -> str:
     """Markdown tables laid out like the paper's Tables II, III and IV, with the paper's rows below ours."""
+
     def select(runs, force: str, vxs: tuple[float, ...]) -> list[TrackingResult]:
         """One result per run: the mean over the target velocities ``vxs``."""
         rows = []
         for run in runs:
             chosen = [r for f, r in run if f == force and r.target_vx in vxs]
-            rows.append(TrackingResult(float("nan"), *(float(np.mean([getattr(r, k) for r in chosen]))
-                                                       for k in ("success_rate", "x_rmse", "y_rmse")),
-                                       chosen[0].n_envs, chosen[0].n_steps))
+            rows.append(
+                TrackingResult(
+                    float("nan"),
+                    *(float(np.mean([getattr(r, k) for r in chosen])) for k in ("success_rate", "x_rmse", "y_rmse")),
+                    chosen[0].n_envs,
+                    chosen[0].n_steps,
+                )
+            )
         return rows
 
-    lines = ["Table II: mean over the in-distribution target velocities", "",
-             "| Method | Success Rate ↑ | x_RMSE ↓ | y_RMSE ↓ |", "|---|---|---|---|"]
+    lines = [
+        "Table II: mean over the in-distribution target velocities",
+        "",
+        "| Method | Success Rate ↑ | x_RMSE ↓ | y_RMSE ↓ |",
+        "|---|---|---|---|",
+    ]
     for method, runs in per_method.items():
         agg = mean_std(select(runs, NO_FORCE, IN_DISTRIBUTION_VX))
         lines.append(f"| {method} | {fmt(agg['success_rate'])} | {fmt(agg['x_rmse'])} | {fmt(agg['y_rmse'])} |")
     lines += paper_rows("II", list(per_method))
-    lines += ["", "Table III: out-of-distribution target velocities", "",
-              "| Method | 1 m/s Success ↑ | x_RMSE ↓ | y_RMSE ↓ | -1 m/s Success ↑ | x_RMSE ↓ | y_RMSE ↓ |",
-              "|---|---|---|---|---|---|---|"]
+    lines += [
+        "",
+        "Table III: out-of-distribution target velocities",
+        "",
+        "| Method | 1 m/s Success ↑ | x_RMSE ↓ | y_RMSE ↓ | -1 m/s Success ↑ | x_RMSE ↓ | y_RMSE ↓ |",
+        "|---|---|---|---|---|---|---|",
+    ]
     for method, runs in per_method.items():
         cells = []
         for vx in (1.0, -1.0):
@@ -111,16 +134,22 @@ def tables(per_method: dict[str, list[list[tuple[str, TrackingResult]]]]) -> str
             cells += [fmt(agg["success_rate"]), fmt(agg["x_rmse"]), fmt(agg["y_rmse"])]
         lines.append(f"| {method} | " + " | ".join(cells) + " |")
     lines += paper_rows("III", list(per_method))
-    lines += ["", f"Table IV: {abs(FOREARM_TEST_FORCE[2]):.0f} N down on each forearm at {FOREARM_TEST_VX} m/s", "",
-              "| Method | Success Rate ↑ | Success Rate Drop ↓ | x_RMSE ↓ | y_RMSE ↓ |", "|---|---|---|---|---|"]
+    lines += [
+        "",
+        f"Table IV: {abs(FOREARM_TEST_FORCE[2]):.0f} N down on each forearm at {FOREARM_TEST_VX} m/s",
+        "",
+        "| Method | Success Rate ↑ | Success Rate Drop ↓ | x_RMSE ↓ | y_RMSE ↓ |",
+        "|---|---|---|---|---|",
+    ]
     for method, runs in per_method.items():
         forced = mean_std(select(runs, FOREARM, (FOREARM_TEST_VX,)))
         free = mean_std(select(runs, NO_FORCE, (FOREARM_TEST_VX,)))
         # the paper's drop: relative to the success rate at the same speed without the force
         free_success = free["success_rate"][0]
         drop = 100.0 * (1.0 - forced["success_rate"][0] / free_success) if free_success else float("nan")
-        lines.append(f"| {method} | {fmt(forced['success_rate'])} | {fmt(drop)} "
-                     f"| {fmt(forced['x_rmse'])} | {fmt(forced['y_rmse'])} |")
+        lines.append(
+            f"| {method} | {fmt(forced['success_rate'])} | {fmt(drop)} | {fmt(forced['x_rmse'])} | {fmt(forced['y_rmse'])} |"
+        )
     lines += paper_rows("IV", list(per_method))
     return "\n".join(lines) + "\n"
 
@@ -135,7 +164,7 @@ def plot_fig5(per_method: dict[str, list[list[tuple[str, TrackingResult]]]], pat
                 if force == NO_FORCE:
                     by_vx[result.target_vx].append(result)
         vxs = sorted(by_vx)
-        for ax, key in zip(axes, ("success_rate", "x_rmse")):
+        for ax, key in zip(axes, ("success_rate", "x_rmse"), strict=True):
             stats = [mean_std(by_vx[vx])[key] for vx in vxs]
             mean, std = np.array([s[0] for s in stats]), np.array([s[1] for s in stats])
             ax.plot(vxs, mean, marker="o", label=method)
@@ -152,20 +181,31 @@ def plot_fig5(per_method: dict[str, list[list[tuple[str, TrackingResult]]]], pat
     plt.close(fig)
 
 
-def evaluate_scenario(name: str, methods: dict[str, list[str]], n_episodes: int, n_steps: int, seed: int,
-                      out: Path) -> None:
+def evaluate_scenario(name: str, methods: dict[str, list[str]], n_episodes: int, n_steps: int, seed: int, out: Path) -> None:
     """Scenario metrics of every run, mean +- std per method, as a markdown table and JSON."""
     per_method = {}
     for method, paths in methods.items():
         runs = []
         for path in paths:
             trained = load_trained(path)
-            runs.append(run_scenario_episodes(SCENARIOS[name], trained.act, n_episodes, seed=seed,
-                                              max_episode_steps=n_steps, **trained_env_kwargs(trained.env_kwargs)))
+            runs.append(
+                run_scenario_episodes(
+                    SCENARIOS[name],
+                    trained.act,
+                    n_episodes,
+                    seed=seed,
+                    max_episode_steps=n_steps,
+                    **trained_env_kwargs(trained.env_kwargs),
+                )
+            )
         per_method[method] = runs
     keys = [k for k in per_method[next(iter(per_method))][0] if k != "episodes"]
-    lines = [f"Scenario {name} ({SCENARIOS[name]}), {n_episodes} episodes of up to {n_steps} steps per model", "",
-             "| Method | " + " | ".join(keys) + " |", "|---" * (len(keys) + 1) + "|"]
+    lines = [
+        f"Scenario {name} ({SCENARIOS[name]}), {n_episodes} episodes of up to {n_steps} steps per model",
+        "",
+        "| Method | " + " | ".join(keys) + " |",
+        "|---" * (len(keys) + 1) + "|",
+    ]
     for method, runs in per_method.items():
         cells = [fmt((float(np.mean([r[k] for r in runs])), float(np.std([r[k] for r in runs])))) for k in keys]
         lines.append(f"| {method} | " + " | ".join(cells) + " |")
@@ -215,8 +255,12 @@ def main(argv: list[str] | None = None) -> None:
                 if bar.disable:
                     print(f"evaluated {method} = {path}", file=sys.stderr, flush=True)
     args.out.mkdir(parents=True, exist_ok=True)
-    rows = [{"method": method, "model": path, "force": force, **result.as_dict()}
-            for method, runs in per_method.items() for path, run in zip(methods[method], runs) for force, result in run]
+    rows = [
+        {"method": method, "model": path, "force": force, **result.as_dict()}
+        for method, runs in per_method.items()
+        for path, run in zip(methods[method], runs, strict=True)
+        for force, result in run
+    ]
     with open(args.out / "results.csv", "w", newline="") as f:
         writer = csv.DictWriter(f, fieldnames=list(rows[0]))
         writer.writeheader()

@@ -28,10 +28,10 @@ def main(argv: list[str] | None = None) -> None:
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument("model", type=Path, help="zoo run folder or model zip (PPO or DPPO)")
     parser.add_argument("--out-dir", type=Path, default=Path("exported"), help="output folder (default: exported/)")
-    parser.add_argument("--vecnormalize", type=Path, default=None,
-                        help="VecNormalize statistics (.pkl) to fold in instead of the run's")
-    parser.add_argument("--algo", choices=("auto", *ALGORITHMS), default="auto",
-                        help="algorithm of the model (default: auto)")
+    parser.add_argument(
+        "--vecnormalize", type=Path, default=None, help="VecNormalize statistics (.pkl) to fold in instead of the run's"
+    )
+    parser.add_argument("--algo", choices=("auto", *ALGORITHMS), default="auto", help="algorithm of the model (default: auto)")
     parser.add_argument("--name", default="policy", help="file stem of the exported files (default: policy)")
     args = parser.parse_args(argv)
     trained = load_trained(args.model, algo=None if args.algo == "auto" else args.algo, vecnormalize=args.vecnormalize)
@@ -40,8 +40,10 @@ def main(argv: list[str] | None = None) -> None:
         print(f"wrote {path}")
     source = f"observation[{actor.obs_key!r}]" if actor.obs_key else "observation"
     normalization = "VecNormalize folded in" if trained.obs_normalization is not None else "no normalization"
-    print(f"input 'obs': the raw {source} ({actor.obs_dim},), {normalization}; output 'action' "
-          f"{tuple(trained.model.policy.action_space.shape)}")
+    print(
+        f"input 'obs': the raw {source} ({actor.obs_dim},), {normalization}; output 'action' "
+        f"{tuple(trained.model.policy.action_space.shape)}"
+    )
 
 
 if __name__ == "__main__":

@@ -19,9 +19,9 @@ from pathlib import Path
 import matplotlib
 
 matplotlib.use("Agg")
-import matplotlib.pyplot as plt  # noqa: E402
-import numpy as np  # noqa: E402
-from tensorboard.backend.event_processing.event_accumulator import EventAccumulator  # noqa: E402
+import matplotlib.pyplot as plt
+import numpy as np
+from tensorboard.backend.event_processing.event_accumulator import EventAccumulator
 
 #: (tag, panel title, sign): the entropy is logged as a loss, its negative.
 PANELS = (
@@ -65,7 +65,7 @@ def main(argv: list[str] | None = None) -> None:
     for spec in args.runs:
         method, _, paths = spec.partition("=")
         run_dirs = expand(paths)
-        for ax, (tag, title, sign) in zip(axes, PANELS):
+        for ax, (tag, title, sign) in zip(axes, PANELS, strict=True):
             curves = [c for c in (read_scalars(d, tag) for d in run_dirs) if c is not None]
             if not curves:
                 continue

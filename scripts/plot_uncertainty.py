@@ -18,18 +18,18 @@ from pathlib import Path
 import matplotlib
 
 matplotlib.use("Agg")
-import matplotlib.pyplot as plt  # noqa: E402
-import numpy as np  # noqa: E402
-import torch as th  # noqa: E402
-from tqdm import trange  # noqa: E402
+import matplotlib.pyplot as plt
+import numpy as np
+import torch as th
+from tqdm import trange
 
-from go2_biped_env.config import PerturbationConfig  # noqa: E402
-from go2_biped_env.core import TaskSettings  # noqa: E402
-from go2_biped_env.evaluation import trained_env_kwargs  # noqa: E402
-from go2_biped_env.vec_env import make_go2_vec_env  # noqa: E402
-from sb3_dppo import DPPO  # noqa: E402
-from sb3_dppo.common.utils import coefficient_of_variation  # noqa: E402
-from sb3_dppo.zoo import load_trained  # noqa: E402
+from go2_biped_env.config import PerturbationConfig
+from go2_biped_env.core import TaskSettings
+from go2_biped_env.evaluation import trained_env_kwargs
+from go2_biped_env.vec_env import make_go2_vec_env
+from sb3_dppo import DPPO
+from sb3_dppo.common.utils import coefficient_of_variation
+from sb3_dppo.zoo import load_trained
 
 
 def main(argv: list[str] | None = None) -> None:
@@ -50,9 +50,13 @@ def main(argv: list[str] | None = None) -> None:
     # Schedule: pushes start one period in; quiet ones (0 N) fill the settling time.
     n_quiet = max(0, round(args.settle_s / period) - 1)
     forces = (0.0,) * n_quiet + tuple(args.forces)
-    env_kwargs = {**trained_env_kwargs(trained.env_kwargs), "command": (0.0, 0.0, 0.0),
-                  "perturbations": dict(scheduled_push_forces=forces, scheduled_push_period_s=period,
-                                        scheduled_push_duration_s=duration)}
+    env_kwargs = {
+        **trained_env_kwargs(trained.env_kwargs),
+        "command": (0.0, 0.0, 0.0),
+        "perturbations": dict(
+            scheduled_push_forces=forces, scheduled_push_period_s=period, scheduled_push_duration_s=duration
+        ),
+    }
     control_dt = TaskSettings.from_kwargs(**env_kwargs).control_dt  # the run's
     n_steps = round((len(forces) + 1) * period / control_dt)
     env = make_go2_vec_env(args.n_envs, seed=args.seed, max_episode_steps=n_steps, **env_kwargs)
@@ -70,11 +74,13 @@ def main(argv: list[str] | None = None) -> None:
         alive &= ~dones  # a fallen env leaves the average
     env.close()
     time = np.arange(n_steps) * control_dt
-    curves = {name: np.nanmean(values, axis=1) for name, values in
-              (("cv", cv), ("velocity_deviation", deviation), ("push_force", push))}
+    curves = {
+        name: np.nanmean(values, axis=1)
+        for name, values in (("cv", cv), ("velocity_deviation", deviation), ("push_force", push))
+    }
     fig, axes = plt.subplots(3, 1, figsize=(9, 7), sharex=True)
-    for ax, (name, label) in zip(axes, (("cv", "critic CV  σ/|μ|"), ("velocity_deviation", "|v_xy - v^c| [m/s]"),
-                                        ("push_force", "push [N]"))):
+    labels = (("cv", "critic CV  σ/|μ|"), ("velocity_deviation", "|v_xy - v^c| [m/s]"), ("push_force", "push [N]"))
+    for ax, (name, label) in zip(axes, labels, strict=True):
         ax.plot(time, curves[name])
         ax.set_ylabel(label)
         ax.grid(alpha=0.3)
@@ -83,8 +89,13 @@ def main(argv: list[str] | None = None) -> None:
     fig.tight_layout()
     args.out.parent.mkdir(parents=True, exist_ok=True)
     fig.savefig(args.out, dpi=120)
-    np.savetxt(args.out.with_suffix(".csv"), np.column_stack([time, *curves.values()]), delimiter=",",
-               header="time," + ",".join(curves), comments="")
+    np.savetxt(
+        args.out.with_suffix(".csv"),
+        np.column_stack([time, *curves.values()]),
+        delimiter=",",
+        header="time," + ",".join(curves),
+        comments="",
+    )
     print(f"wrote {args.out} and {args.out.with_suffix('.csv')}")
 
 

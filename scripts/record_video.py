@@ -17,13 +17,13 @@ from pathlib import Path
 
 os.environ.setdefault("MUJOCO_GL", "egl")
 
-import gymnasium as gym  # noqa: E402
-import imageio  # noqa: E402
-from stable_baselines3.common.vec_env import DummyVecEnv  # noqa: E402
+import gymnasium as gym
+import imageio
+from stable_baselines3.common.vec_env import DummyVecEnv
 
-import go2_biped_env  # noqa: E402, F401
-from go2_biped_env.evaluation import evaluation_env_kwargs  # noqa: E402
-from sb3_dppo.zoo import load_trained  # noqa: E402
+import go2_biped_env  # noqa: F401
+from go2_biped_env.evaluation import evaluation_env_kwargs
+from sb3_dppo.zoo import load_trained
 
 DEFAULT_PROGRAM = ((0.0, 0.0, 0.0, 4.0), (0.5, 0.0, 0.0, 4.0), (-0.5, 0.0, 0.0, 4.0), (0.0, 0.0, 0.8, 4.0))
 
@@ -48,8 +48,13 @@ def main(argv: list[str] | None = None) -> None:
     program = args.segment or DEFAULT_PROGRAM
     trained = load_trained(args.model)
     env_kwargs = evaluation_env_kwargs(trained.env_kwargs, command=program[0][:3])  # four legs, no pushes
-    venv = DummyVecEnv([lambda: gym.make(args.env, render_mode="rgb_array", width=args.width, height=args.height,
-                                         max_episode_steps=10**9, **env_kwargs)])
+    venv = DummyVecEnv(
+        [
+            lambda: gym.make(
+                args.env, render_mode="rgb_array", width=args.width, height=args.height, max_episode_steps=10**9, **env_kwargs
+            )
+        ]
+    )
     env = venv.envs[0].unwrapped
     venv.seed(args.seed)
     obs = venv.reset()

@@ -41,8 +41,9 @@ def main(argv: list[str] | None = None) -> None:
     env_kwargs = evaluation_env_kwargs(trained.env_kwargs, upright_start_fraction=1.0 if args.upright_start else 0.0)
     control_dt = TaskSettings.from_kwargs(**env_kwargs).control_dt
     n_steps, settle = round(args.seconds / control_dt), round(SETTLE_S / control_dt)
-    env = make_go2_vec_env(args.n_envs, seed=args.seed, max_episode_steps=n_steps + 1, command=(args.vx, 0.0, 0.0),
-                           **env_kwargs)
+    env = make_go2_vec_env(
+        args.n_envs, seed=args.seed, max_episode_steps=n_steps + 1, command=(args.vx, 0.0, 0.0), **env_kwargs
+    )
     obs = env.reset()
     alive = np.ones(args.n_envs, dtype=bool)
     live = np.zeros((n_steps, args.n_envs), dtype=bool)  # before the env's first crash
@@ -73,14 +74,21 @@ def main(argv: list[str] | None = None) -> None:
         print(f"every episode crashed within the first {SETTLE_S:g} s")
         return
     front_feet = f"{forearms[live & upright].mean():.2f}" if (live & upright).any() else "- (never upright)"
-    print(f"after the first {SETTLE_S:g} s: upright in {upright[live].mean():.2f} of the live steps, "
-          f"front feet on the floor {front_feet} per upright step, mean vx {speed[live].mean():.3f} m/s")
+    print(
+        f"after the first {SETTLE_S:g} s: upright in {upright[live].mean():.2f} of the live steps, "
+        f"front feet on the floor {front_feet} per upright step, mean vx {speed[live].mean():.3f} m/s"
+    )
     stance = live & upright
     if stance.any():
-        height = (f", base height - z^c {np.nanmean(height_error[stance]):+.3f} m"
-                  if not np.isnan(height_error[stance]).all() else "")
-        print(f"upright steps: mean pitch {pitch[stance].mean():.0f} deg{height}, both rear-thigh actions at +1 "
-              f"in {saturated[stance].mean():.2f}")
+        height = (
+            f", base height - z^c {np.nanmean(height_error[stance]):+.3f} m"
+            if not np.isnan(height_error[stance]).all()
+            else ""
+        )
+        print(
+            f"upright steps: mean pitch {pitch[stance].mean():.0f} deg{height}, both rear-thigh actions at +1 "
+            f"in {saturated[stance].mean():.2f}"
+        )
 
 
 if __name__ == "__main__":

@@ -5,9 +5,10 @@ Usage::
     python scripts/teleop.py exported/policy.onnx [--robot primitive|menagerie|PATH]
 
 The control loop is ``scripts/deploy_sim.py``'s, :class:`go2_biped_env.deploy.Deployment` (sensor-only
-observation, ONNX policy, PD at 50 Hz), paced in real time, with MuJoCo's passive viewer (``mujoco.viewer.launch_passive``) and its key
-callback changing the command. MuJoCo's viewer binds almost every letter key (rendering toggles),
-so the command uses the arrow and navigation keys; the key map is printed at start and by ``--help``.
+observation, ONNX policy, PD at 50 Hz), paced in real time, with MuJoCo's passive viewer
+(``mujoco.viewer.launch_passive``) and its key callback changing the command. MuJoCo's viewer binds almost every
+letter key (rendering toggles), so the command uses the arrow and navigation keys; the key map is printed at
+start and by ``--help``.
 Commands stay within Go2Biped-v0's training ranges. It needs a display: without one (no DISPLAY
 on Linux, or a viewer that fails to open) it exits with a message and status 1; use
 ``scripts/deploy_sim.py`` for a headless run.
@@ -32,9 +33,12 @@ KEY_PAGE_UP, KEY_PAGE_DOWN, KEY_HOME, KEY_END = 266, 267, 268, 269
 VELOCITY_STEP = 0.1
 #: key -> (command component: 0 vx, 1 vy, 2 wyaw; change)
 VELOCITY_KEYS = {
-    KEY_UP: (0, VELOCITY_STEP), KEY_DOWN: (0, -VELOCITY_STEP),
-    KEY_PAGE_UP: (1, VELOCITY_STEP), KEY_PAGE_DOWN: (1, -VELOCITY_STEP),
-    KEY_LEFT: (2, VELOCITY_STEP), KEY_RIGHT: (2, -VELOCITY_STEP),
+    KEY_UP: (0, VELOCITY_STEP),
+    KEY_DOWN: (0, -VELOCITY_STEP),
+    KEY_PAGE_UP: (1, VELOCITY_STEP),
+    KEY_PAGE_DOWN: (1, -VELOCITY_STEP),
+    KEY_LEFT: (2, VELOCITY_STEP),
+    KEY_RIGHT: (2, -VELOCITY_STEP),
 }
 KEY_HELP = """keys:
   Up / Down          vx   +/- 0.1 m/s   (forward / backward)
@@ -76,11 +80,13 @@ class KeyboardCommand:
 
 
 def main(argv: list[str] | None = None) -> None:
-    parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter,
-                                     epilog=KEY_HELP)
+    parser = argparse.ArgumentParser(
+        description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter, epilog=KEY_HELP
+    )
     parser.add_argument("policy", help="exported ONNX policy (scripts/export_policy.py)")
-    parser.add_argument("--robot", default="primitive",
-                        help="'primitive' (ours), 'menagerie' (official; set MENAGERIE_ROOT) or an MJCF path")
+    parser.add_argument(
+        "--robot", default="primitive", help="'primitive' (ours), 'menagerie' (official; set MENAGERIE_ROOT) or an MJCF path"
+    )
     args = parser.parse_args(argv)
     if not display_available():
         sys.exit("teleop.py needs a display, and DISPLAY is not set; for a headless run use scripts/deploy_sim.py")

@@ -50,8 +50,21 @@ def main(argv: list[str]) -> None:
     if options.keep_checkpoints < 0:
         raise SystemExit(f"--keep-checkpoints {options.keep_checkpoints} must be >= 0 (0 keeps all)")
     if options.resume is not None:
-        fixed = sorted({"-n", "--n-timesteps", "-i", "--trained-agent", "-f", "--log-folder", "--env-kwargs",
-                        "--eval-env-kwargs", "-params", "--hyperparams"} & set(argv))
+        fixed = sorted(
+            {
+                "-n",
+                "--n-timesteps",
+                "-i",
+                "--trained-agent",
+                "-f",
+                "--log-folder",
+                "--env-kwargs",
+                "--eval-env-kwargs",
+                "-params",
+                "--hyperparams",
+            }
+            & set(argv)
+        )
         if fixed:  # (rl_zoo3 would replace a recorded dict whole, not merge into it)
             raise SystemExit(f"--resume sets {fixed} itself, from the run's folder")
         resumed = zoo.resume_arguments(options.resume)
@@ -60,8 +73,7 @@ def main(argv: list[str]) -> None:
             return
         argv = resumed + argv  # later arguments override the recorded ones (e.g. --num-threads on a new machine)
         print(f"Resuming {options.resume}: rl_zoo3 train {' '.join(argv)}")
-    zoo.train(argv, Go2ExperimentManager, keep_checkpoints=options.keep_checkpoints or None,
-              resume_dir=options.resume)
+    zoo.train(argv, Go2ExperimentManager, keep_checkpoints=options.keep_checkpoints or None, resume_dir=options.resume)
 
 
 if __name__ == "__main__":

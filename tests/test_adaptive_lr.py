@@ -8,16 +8,21 @@ from pathlib import Path
 import numpy as np
 import pytest
 import torch as th
+from stable_baselines3.common.distributions import (
+    CategoricalDistribution,
+    DiagGaussianDistribution,
+    MultiCategoricalDistribution,
+)
 from stable_baselines3.common.logger import configure
-from stable_baselines3.common.distributions import (CategoricalDistribution, DiagGaussianDistribution,
-                                                    MultiCategoricalDistribution)
 
 from sb3_dppo import DPPO, PPO
 from sb3_dppo.common.adaptive_lr import adapted_learning_rate, mean_kl
 
 
-@pytest.mark.parametrize("kl, expected", [(0.03, 1e-3 / 1.5), (0.021, 1e-3 / 1.5), (0.02, 1e-3), (0.01, 1e-3),
-                                          (0.005, 1e-3), (0.004, 1.5e-3), (0.0, 1.5e-3)])
+@pytest.mark.parametrize(
+    "kl, expected",
+    [(0.03, 1e-3 / 1.5), (0.021, 1e-3 / 1.5), (0.02, 1e-3), (0.01, 1e-3), (0.005, 1e-3), (0.004, 1.5e-3), (0.0, 1.5e-3)],
+)
 def test_rule_on_a_synthetic_kl(kl: float, expected: float) -> None:
     assert adapted_learning_rate(1e-3, kl, desired_kl=0.01) == pytest.approx(expected)
 
@@ -35,12 +40,14 @@ def test_kl_is_analytic() -> None:
     assert mean_kl(old, new) == pytest.approx(math.log(2) + 1.25 / 8 - 0.5, rel=1e-6)
     p, q = th.tensor([[0.5, 0.5]]), th.tensor([[0.9, 0.1]])
     expected = 0.5 * math.log(0.5 / 0.9) + 0.5 * math.log(0.5 / 0.1)
-    assert mean_kl(CategoricalDistribution(2).proba_distribution(th.log(p)),
-                   CategoricalDistribution(2).proba_distribution(th.log(q))) == pytest.approx(expected, rel=1e-6)
+    assert mean_kl(
+        CategoricalDistribution(2).proba_distribution(th.log(p)), CategoricalDistribution(2).proba_distribution(th.log(q))
+    ) == pytest.approx(expected, rel=1e-6)
     multi = MultiCategoricalDistribution([2, 2])
-    assert mean_kl(multi.proba_distribution(th.log(th.cat([p, p], 1))),
-                   MultiCategoricalDistribution([2, 2]).proba_distribution(th.log(th.cat([q, q], 1)))
-                   ) == pytest.approx(2 * expected, rel=1e-6)
+    assert mean_kl(
+        multi.proba_distribution(th.log(th.cat([p, p], 1))),
+        MultiCategoricalDistribution([2, 2]).proba_distribution(th.log(th.cat([q, q], 1))),
+    ) == pytest.approx(2 * expected, rel=1e-6)
 
 
 @pytest.mark.parametrize("algo", [DPPO, PPO])
@@ -51,8 +58,9 @@ def test_rate_adapts_is_logged_saved_and_resumes(algo: type, tmp_path: Path) -> 
     rising = algo("MlpPolicy", "Pendulum-v1", learning_rate=1e-5, desired_kl=1.0, **kwargs).learn(128)
     assert falling.current_learning_rate < 1e-2 and rising.current_learning_rate > 1e-5
     assert falling.policy.optimizer.param_groups[0]["lr"] == falling.current_learning_rate
-    assert falling.logger.name_to_value.get("train/learning_rate", falling.current_learning_rate) == \
-        falling.current_learning_rate
+    assert (
+        falling.logger.name_to_value.get("train/learning_rate", falling.current_learning_rate) == falling.current_learning_rate
+    )
     falling.save(tmp_path / "model.zip")
     loaded = algo.load(tmp_path / "model.zip", env=falling.get_env(), device="cpu")
     assert loaded.current_learning_rate == falling.current_learning_rate and loaded.desired_kl == 1e-4
@@ -67,8 +75,16 @@ def test_rate_adapts_is_logged_saved_and_resumes(algo: type, tmp_path: Path) -> 
 
 
 def test_without_desired_kl_the_schedule_rules() -> None:
-    model = PPO("MlpPolicy", "Pendulum-v1", learning_rate=lambda progress: 1e-3 * progress, n_steps=64,
-                batch_size=32, n_epochs=1, device="cpu", policy_kwargs=dict(net_arch=[8]))
+    model = PPO(
+        "MlpPolicy",
+        "Pendulum-v1",
+        learning_rate=lambda progress: 1e-3 * progress,
+        n_steps=64,
+        batch_size=32,
+        n_epochs=1,
+        device="cpu",
+        policy_kwargs=dict(net_arch=[8]),
+    )
     model.learn(64)
     assert model.current_learning_rate is None and model.policy.optimizer.param_groups[0]["lr"] < 1e-3
 
@@ -82,8 +98,10 @@ def test_a_schedule_gives_the_initial_rate() -> None:
         assert model.current_learning_rate == 2e-3
 
 
-@pytest.mark.parametrize("kwargs, bad", [(dict(desired_kl=0.0), "desired_kl=0.0"),
-                                         (dict(desired_kl=0.01, learning_rate=lambda p: -1.0), "learning_rate=")])
+@pytest.mark.parametrize(
+    "kwargs, bad",
+    [(dict(desired_kl=0.0), "desired_kl=0.0"), (dict(desired_kl=0.01, learning_rate=lambda p: -1.0), "learning_rate=")],
+)
 def test_bad_arguments_are_named(kwargs: dict, bad: str) -> None:
     for algo in (DPPO, PPO):
         with pytest.raises(ValueError, match=bad):
@@ -93,8 +111,18 @@ def test_bad_arguments_are_named(kwargs: dict, bad: str) -> None:
 def test_dppo_rate_follows_the_kl_of_its_own_updates() -> None:
     """Each minibatch's adaptation uses the KL from the rollout policy: with 10 epochs at a high rate the rate
     keeps falling within one update."""
-    model = DPPO("MlpPolicy", "Pendulum-v1", learning_rate=5e-3, desired_kl=1e-3, n_steps=128, batch_size=32,
-                 n_epochs=10, seed=1, device="cpu", policy_kwargs=dict(net_arch=[16]))
+    model = DPPO(
+        "MlpPolicy",
+        "Pendulum-v1",
+        learning_rate=5e-3,
+        desired_kl=1e-3,
+        n_steps=128,
+        batch_size=32,
+        n_epochs=10,
+        seed=1,
+        device="cpu",
+        policy_kwargs=dict(net_arch=[16]),
+    )
     seen = []
     adapt = model._adapt_learning_rate
     model._adapt_learning_rate = lambda obs: seen.append(adapt(obs)) or seen[-1]
@@ -107,13 +135,27 @@ def test_dppo_rate_follows_the_kl_of_its_own_updates() -> None:
 @pytest.mark.parametrize("algo", [DPPO, PPO])
 def test_critic_keeps_its_own_rate(algo: type, tmp_path: Path) -> None:
     """With critic_learning_rate the KL rule moves the actor's group alone; the split survives save/load."""
-    model = algo("MlpPolicy", "Pendulum-v1", learning_rate=1e-2, desired_kl=1e-4, critic_learning_rate=3e-4,
-                 n_steps=64, batch_size=32, n_epochs=4, seed=0, device="cpu", policy_kwargs=dict(net_arch=[16]))
+    model = algo(
+        "MlpPolicy",
+        "Pendulum-v1",
+        learning_rate=1e-2,
+        desired_kl=1e-4,
+        critic_learning_rate=3e-4,
+        n_steps=64,
+        batch_size=32,
+        n_epochs=4,
+        seed=0,
+        device="cpu",
+        policy_kwargs=dict(net_arch=[16]),
+    )
     actor_group, critic_group = model.policy.optimizer.param_groups
-    critic_names = {name for name, p in model.policy.named_parameters()
-                    if any(p is q for q in critic_group["params"])}
-    assert critic_names == {"value_net.weight", "value_net.bias", "mlp_extractor.value_net.0.weight",
-                            "mlp_extractor.value_net.0.bias"}
+    critic_names = {name for name, p in model.policy.named_parameters() if any(p is q for q in critic_group["params"])}
+    assert critic_names == {
+        "value_net.weight",
+        "value_net.bias",
+        "mlp_extractor.value_net.0.weight",
+        "mlp_extractor.value_net.0.bias",
+    }
     assert len(actor_group["params"]) + len(critic_group["params"]) == len(list(model.policy.parameters()))
     model.learn(128)
     assert model.current_learning_rate < 1e-2 and actor_group["lr"] == model.current_learning_rate
@@ -124,5 +166,5 @@ def test_critic_keeps_its_own_rate(algo: type, tmp_path: Path) -> None:
 
 
 def test_critic_rate_needs_desired_kl() -> None:
-    with pytest.raises(ValueError, match="critic_learning_rate=0.001 needs desired_kl"):
+    with pytest.raises(ValueError, match=r"critic_learning_rate=0.001 needs desired_kl"):
         DPPO("MlpPolicy", "Pendulum-v1", critic_learning_rate=1e-3)

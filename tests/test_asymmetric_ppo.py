@@ -19,8 +19,7 @@ class DictObsEnv:
 
 def test_ppo_actor_reads_only_policy_key() -> None:
     th.manual_seed(0)
-    policy = AsymmetricActorCriticPolicy(DictObsEnv.observation_space, DictObsEnv.action_space, lambda _: 1e-3,
-                                         net_arch=[16])
+    policy = AsymmetricActorCriticPolicy(DictObsEnv.observation_space, DictObsEnv.action_space, lambda _: 1e-3, net_arch=[16])
     obs = {"policy": th.rand(4, 3), "critic": th.rand(4, 2)}
     shifted = {"policy": obs["policy"], "critic": obs["critic"] + 1.0}
     with th.no_grad():
@@ -34,8 +33,14 @@ def test_ppo_learns_with_it_and_reloads(tmp_path) -> None:
     from stable_baselines3.common.envs import SimpleMultiObsEnv
 
     env = make_vec_env(lambda: SimpleMultiObsEnv(), n_envs=2)
-    model = PPO(AsymmetricActorCriticPolicy, env, n_steps=16, batch_size=32, seed=0,
-                policy_kwargs=dict(actor_obs_key="vec", net_arch=[16]))
+    model = PPO(
+        AsymmetricActorCriticPolicy,
+        env,
+        n_steps=16,
+        batch_size=32,
+        seed=0,
+        policy_kwargs=dict(actor_obs_key="vec", net_arch=[16]),
+    )
     model.learn(64)
     model.save(tmp_path / "m")
     loaded = PPO.load(tmp_path / "m", env=env)

@@ -19,15 +19,35 @@ import yaml
 from tensorboard.backend.event_processing.event_accumulator import EventAccumulator
 
 from sb3_dppo import DPPO
-from sb3_dppo.common.checkpoints import (AtomicCheckpointCallback, atomic_write, checkpoints,
-                                         newest_complete_checkpoint, saved_timesteps)
+from sb3_dppo.common.checkpoints import (
+    AtomicCheckpointCallback,
+    atomic_write,
+    checkpoints,
+    newest_complete_checkpoint,
+    saved_timesteps,
+)
 from sb3_dppo.zoo import resume_arguments
 
 ROOT = Path(__file__).resolve().parent.parent
 # 4 envs x 24 steps a rollout, a checkpoint every rollout, small nets.
-TINY = ["--algo", "dppo", "--env", "Go2Biped-v0", "--conf-file", str(ROOT / "zoo_hyperparams/dppo_adaptive.yml"),
-        "--seed", "0", "--eval-freq", "-1", "--save-freq", "96", "--hyperparams", "n_envs:4", "batch_size:48",
-        "policy_kwargs:dict(net_arch=[32])"]
+TINY = [
+    "--algo",
+    "dppo",
+    "--env",
+    "Go2Biped-v0",
+    "--conf-file",
+    str(ROOT / "zoo_hyperparams/dppo_adaptive.yml"),
+    "--seed",
+    "0",
+    "--eval-freq",
+    "-1",
+    "--save-freq",
+    "96",
+    "--hyperparams",
+    "n_envs:4",
+    "batch_size:48",
+    "policy_kwargs:dict(net_arch=[32])",
+]
 
 
 def _fake_checkpoint(folder: Path, steps: int, stats: bool = True) -> None:
@@ -69,7 +89,8 @@ def test_callback_writes_complete_pairs_and_keeps_the_newest_k(tmp_path: Path) -
     kept = checkpoints(tmp_path)
     assert [c.steps for c in kept] == [128, 160] and all(c.vecnormalize is not None for c in kept)
     assert sorted(p.name for p in tmp_path.iterdir()) == sorted(
-        [c.model.name for c in kept] + [c.vecnormalize.name for c in kept])
+        [c.model.name for c in kept] + [c.vecnormalize.name for c in kept]
+    )
     # the model of a pair whose statistics went missing is not complete
     kept[-1].vecnormalize.unlink()
     assert newest_complete_checkpoint(tmp_path, with_vecnormalize=True).steps == 128
@@ -118,8 +139,13 @@ def test_sigkill_during_a_save_keeps_the_previous_checkpoint(tmp_path: Path) -> 
 
 
 def _train(*args: str) -> subprocess.Popen:
-    return subprocess.Popen([sys.executable, str(ROOT / "scripts" / "train.py"), *args], cwd=ROOT,
-                            stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
+    return subprocess.Popen(
+        [sys.executable, str(ROOT / "scripts" / "train.py"), *args],
+        cwd=ROOT,
+        stdout=subprocess.PIPE,
+        stderr=subprocess.STDOUT,
+        text=True,
+    )
 
 
 def _wait_for_checkpoints(run_dir: Path, count: int, process: subprocess.Popen, timeout: float = 120.0) -> None:
@@ -139,8 +165,18 @@ def _finish(process: subprocess.Popen) -> str:
 def test_sigterm_saves_and_resume_continues_the_run(tmp_path: Path) -> None:
     logs = tmp_path / "logs"
     # --env-kwargs without task_version: the run records the version it trains on all the same
-    process = _train(*TINY, "-n", "960", "-f", str(logs), "--tensorboard-log", str(logs / "tb"),
-                     "--env-kwargs", "privileged_obs:True", "upright_start_fraction:0.5")
+    process = _train(
+        *TINY,
+        "-n",
+        "960",
+        "-f",
+        str(logs),
+        "--tensorboard-log",
+        str(logs / "tb"),
+        "--env-kwargs",
+        "privileged_obs:True",
+        "upright_start_fraction:0.5",
+    )
     run_dir = logs / "dppo" / "Go2Biped-v0_1"
     _wait_for_checkpoints(run_dir, 2, process)
     start = time.monotonic()
@@ -160,7 +196,9 @@ def test_sigterm_saves_and_resume_continues_the_run(tmp_path: Path) -> None:
     assert f"-n {960 - stopped.num_timesteps}" in (run_dir / "Go2Biped-v0" / "command.txt").read_text()
     assert f"rl_model_{stopped.num_timesteps}_steps.zip" in output  # it continued from the newest complete pair
     finished = DPPO.load(run_dir / "Go2Biped-v0.zip")
-    assert 960 <= finished.num_timesteps < 960 + 96  # T, rounded up to a whole rollout of 4 x 24 (a SIGTERM may stop mid-rollout)
+    assert (
+        960 <= finished.num_timesteps < 960 + 96
+    )  # T, rounded up to a whole rollout of 4 x 24 (a SIGTERM may stop mid-rollout)
     assert len(checkpoints(run_dir)) == 3  # the disk stays bounded
     assert yaml.unsafe_load((run_dir / "Go2Biped-v0" / "args.yml").read_text())["n_timesteps"] == 960
     assert sorted(p.name for p in run_dir.glob("*.monitor.csv")) == ["0.monitor.csv", "1.monitor.csv"]
@@ -185,10 +223,9 @@ def test_sigkill_at_random_moments_loses_at_most_one_checkpoint_interval(tmp_pat
     logs = tmp_path / "logs"
     run_dir = logs / "dppo" / "Go2Biped-v0_1"
     rng = np.random.default_rng(0)
-    process = _train(*TINY, "-n", "4800", "-f", str(logs), "--tensorboard-log", str(logs / "tb"),
-                     "--keep-checkpoints", "0")
+    process = _train(*TINY, "-n", "4800", "-f", str(logs), "--tensorboard-log", str(logs / "tb"), "--keep-checkpoints", "0")
     newest = 0
-    for kill in range(3):
+    for _ in range(3):
         _wait_for_checkpoints(run_dir, len(checkpoints(run_dir)) + 1, process)
         time.sleep(rng.uniform(0.0, 1.0))  # mid-rollout, mid-update or mid-save
         complete_before = newest_complete_checkpoint(run_dir, with_vecnormalize=True).steps
@@ -210,8 +247,11 @@ def test_sigkill_at_random_moments_loses_at_most_one_checkpoint_interval(tmp_pat
 def _fake_run(folder: Path, n_timesteps: int, trained_agent: str = "", record: dict | None = None) -> Path:
     params = folder / "Go2Biped-v0"
     params.mkdir(parents=True)
-    (params / "args.yml").write_text(yaml.dump({"algo": "dppo", "env": "Go2Biped-v0", "n_timesteps": n_timesteps,
-                                                "trained_agent": trained_agent, "seed": 1}))
+    (params / "args.yml").write_text(
+        yaml.dump(
+            {"algo": "dppo", "env": "Go2Biped-v0", "n_timesteps": n_timesteps, "trained_agent": trained_agent, "seed": 1}
+        )
+    )
     (params / "config.yml").write_text(yaml.dump({"n_timesteps": 960.0, "normalize": True}))
     if record is not None:
         (params / "run.json").write_text(json.dumps(record))

@@ -21,20 +21,22 @@ from sb3_dppo.export import DeterministicActor, export
 pytest.importorskip("onnxruntime")
 ROOT = Path(__file__).resolve().parents[1]
 MENAGERIE = os.environ.get("MENAGERIE_ROOT")
-needs_menagerie = pytest.mark.skipif(not (MENAGERIE and (Path(MENAGERIE) / "unitree_go2").is_dir()),
-                                     reason="set MENAGERIE_ROOT to a folder with unitree_go2/ (../shared/menagerie)")
+needs_menagerie = pytest.mark.skipif(
+    not (MENAGERIE and (Path(MENAGERIE) / "unitree_go2").is_dir()),
+    reason="set MENAGERIE_ROOT to a folder with unitree_go2/ (../shared/menagerie)",
+)
 
 
 def deploy_sim(*args: str) -> subprocess.CompletedProcess:
-    return subprocess.run([sys.executable, str(ROOT / "scripts" / "deploy_sim.py"), *args], capture_output=True,
-                          text=True, timeout=120, cwd=ROOT)
+    return subprocess.run(
+        [sys.executable, str(ROOT / "scripts" / "deploy_sim.py"), *args], capture_output=True, text=True, timeout=120, cwd=ROOT
+    )
 
 
 @pytest.fixture(scope="module")
 def tiny_policy(tmp_path_factory: pytest.TempPathFactory) -> str:
     """An untrained tiny PPO actor exported to ONNX."""
-    model = PPO("MlpPolicy", Go2BipedEnv(), n_steps=16, batch_size=16, policy_kwargs=dict(net_arch=[16]), seed=0,
-                device="cpu")
+    model = PPO("MlpPolicy", Go2BipedEnv(), n_steps=16, batch_size=16, policy_kwargs=dict(net_arch=[16]), seed=0, device="cpu")
     onnx_path, _ = export(DeterministicActor(model.policy), tmp_path_factory.mktemp("p"))
     return str(onnx_path)
 
@@ -51,8 +53,7 @@ def test_deploy_loop_runs_headless_and_reports(tiny_policy: str) -> None:
 @pytest.mark.parametrize("settings", [{}, {"imu_gyro": True}, {"task_version": 1}])
 def test_deploy_loop_reproduces_the_env_step_for_step(tmp_path: Path, settings: dict) -> None:
     command = (0.3, 0.1, 0.2, 0.5, 2.5)
-    env = Go2BipedEnv(randomization={"enabled": False}, perturbations={"push_force_max": 0.0}, command=command,
-                      **settings)
+    env = Go2BipedEnv(randomization={"enabled": False}, perturbations={"push_force_max": 0.0}, command=command, **settings)
     obs, _ = env.reset(seed=3)
     model = PPO("MlpPolicy", env, n_steps=16, batch_size=16, policy_kwargs=dict(net_arch=[4]), device="cpu")
     onnx_path, _ = export(DeterministicActor(model.policy), tmp_path)
@@ -95,7 +96,7 @@ def test_missing_or_wrong_size_policy_is_rejected(tmp_path: Path) -> None:
     onnx_path, _ = export(DeterministicActor(model.policy), tmp_path)
     with pytest.raises(ValueError, match="takes 3 inputs"):
         Deployment(str(onnx_path))
-    with pytest.raises(FileNotFoundError, match="nope.onnx"):
+    with pytest.raises(FileNotFoundError, match=r"nope.onnx"):
         Deployment(str(tmp_path / "nope.onnx"))
 
 
@@ -106,8 +107,14 @@ def test_deploy_loop_runs_the_official_model(tiny_policy: str) -> None:
 
 def test_teleop_without_a_display_exits_with_a_message(tiny_policy: str) -> None:
     env = {k: v for k, v in os.environ.items() if k not in ("DISPLAY", "WAYLAND_DISPLAY")}
-    result = subprocess.run([sys.executable, str(ROOT / "scripts" / "teleop.py"), tiny_policy], env=env,
-                            capture_output=True, text=True, timeout=60, cwd=ROOT)
+    result = subprocess.run(
+        [sys.executable, str(ROOT / "scripts" / "teleop.py"), tiny_policy],
+        env=env,
+        capture_output=True,
+        text=True,
+        timeout=60,
+        cwd=ROOT,
+    )
     assert result.returncode != 0
     assert "needs a display" in result.stderr
 
@@ -115,8 +122,12 @@ def test_teleop_without_a_display_exits_with_a_message(tiny_policy: str) -> None
 def test_deployment_ends_where_the_env_would(tiny_policy: str) -> None:
     """Deployment's fall detection is the task's own termination rule: sitting down from the hind-leg stance
     ends both at the same step, for the same cause."""
-    env = Go2BipedEnv(randomization={"enabled": False}, perturbations={"push_force_max": 0.0},
-                      upright_start_fraction=1.0, command=(0.0, 0.0, 0.0))
+    env = Go2BipedEnv(
+        randomization={"enabled": False},
+        perturbations={"push_force_max": 0.0},
+        upright_start_fraction=1.0,
+        command=(0.0, 0.0, 0.0),
+    )
     env.reset(seed=0)
     deployment = Deployment(tiny_policy, command=(0.0, 0.0, 0.0))
     deployment.data.qpos[:], deployment.data.ctrl[:] = env.data.qpos, env.data.ctrl

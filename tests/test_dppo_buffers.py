@@ -27,7 +27,7 @@ def fill_buffer(truncated_at_step_1: bool, gae_lambda: float = 0.5, target_mode:
         n_quantiles=2,
         target_mode=target_mode,
     )
-    for step, (quantiles, reward) in enumerate(zip(QUANTILES, REWARDS)):
+    for step, (quantiles, reward) in enumerate(zip(QUANTILES, REWARDS, strict=True)):
         quantiles = th.tensor([quantiles])
         bootstrap = np.zeros((1, 2), dtype=np.float32)
         if truncated_at_step_1 and step == 1:
@@ -94,7 +94,7 @@ def test_sr_lambda_mixes_samples():
     np.random.seed(0)
     buffer = fill_buffer(truncated_at_step_1=False, gae_lambda=0.5, target_mode="sr_lambda")
     # Each sample of step 1 continues with step 2's target (5 or 6) or bootstraps on theta(s_2) (2 or 4)
-    for target, (continued, bootstrapped) in zip(buffer.quantile_targets[1, 0], [(5.0, 2.0), (6.0, 4.0)]):
+    for target, (continued, bootstrapped) in zip(buffer.quantile_targets[1, 0], [(5.0, 2.0), (6.0, 4.0)], strict=True):
         assert target in (2 + 0.5 * continued, 2 + 0.5 * bootstrapped)
 
 

@@ -24,8 +24,9 @@ class TwoKeyEnv(gym.Env):
 
     def reset(self, *, seed=None, options=None):
         super().reset(seed=seed)
-        self._obs = {k: self.np_random.uniform(-1, 1, s.shape).astype(np.float32)
-                     for k, s in self.observation_space.spaces.items()}
+        self._obs = {
+            k: self.np_random.uniform(-1, 1, s.shape).astype(np.float32) for k, s in self.observation_space.spaces.items()
+        }
         return self._obs, {}
 
     def step(self, action):
@@ -37,8 +38,9 @@ def _roundtrip(model: DPPO, obs, tmp_path: Path) -> None:
     model.learn(64)
     model.save(tmp_path / "model.zip")
     loaded = DPPO.load(tmp_path / "model.zip", device="cpu")
-    np.testing.assert_allclose(loaded.predict(obs, deterministic=True)[0], model.predict(obs, deterministic=True)[0],
-                               rtol=1e-5, atol=1e-6)
+    np.testing.assert_allclose(
+        loaded.predict(obs, deterministic=True)[0], model.predict(obs, deterministic=True)[0], rtol=1e-5, atol=1e-6
+    )
 
 
 def test_multi_input_policy_on_a_plain_dict_env_reads_every_key(tmp_path: Path) -> None:
@@ -56,17 +58,23 @@ def test_the_go2_layout_picks_the_asymmetric_actor() -> None:
 
 def test_cnn_policy_on_images(tmp_path: Path) -> None:
     env = FakeImageEnv(screen_height=36, screen_width=36, n_channels=1, discrete=False)
-    model = DPPO("CnnPolicy", env, policy_kwargs=dict(net_arch=[16], features_extractor_kwargs=dict(features_dim=16)),
-                 **TINY)
+    model = DPPO("CnnPolicy", env, policy_kwargs=dict(net_arch=[16], features_extractor_kwargs=dict(features_dim=16)), **TINY)
     assert type(model.policy.features_extractor).__name__ == "NatureCNN"
     obs, _ = env.reset(seed=0)
     _roundtrip(model, obs, tmp_path)
 
 
-@pytest.mark.parametrize("kwargs, bad", [(dict(n_quantiles=0), "n_quantiles=0"), (dict(n_quantiles=2.5), "n_quantiles=2.5"),
-                                         (dict(huber_kappa=0.0), "huber_kappa=0.0"), (dict(n_epochs=0), "n_epochs=0"),
-                                         (dict(target_kl=-0.1), "target_kl=-0.1"),
-                                         (dict(quantile_loss="l2"), "'l2'")])
+@pytest.mark.parametrize(
+    "kwargs, bad",
+    [
+        (dict(n_quantiles=0), "n_quantiles=0"),
+        (dict(n_quantiles=2.5), "n_quantiles=2.5"),
+        (dict(huber_kappa=0.0), "huber_kappa=0.0"),
+        (dict(n_epochs=0), "n_epochs=0"),
+        (dict(target_kl=-0.1), "target_kl=-0.1"),
+        (dict(quantile_loss="l2"), "'l2'"),
+    ],
+)
 def test_bad_arguments_are_named(kwargs: dict, bad: str) -> None:
     with pytest.raises(ValueError, match=bad):
         DPPO("MlpPolicy", "Pendulum-v1", **kwargs)
@@ -79,8 +87,7 @@ def test_wrong_action_shape_is_named() -> None:
         env.step(np.zeros(11))
 
 
-@pytest.mark.parametrize("env_class", ["IdentityEnv", "IdentityEnvBox", "IdentityEnvMultiDiscrete",
-                                       "IdentityEnvMultiBinary"])
+@pytest.mark.parametrize("env_class", ["IdentityEnv", "IdentityEnvBox", "IdentityEnvMultiDiscrete", "IdentityEnvMultiBinary"])
 def test_every_action_space_learns_saves_loads_and_predicts_alike(env_class: str, tmp_path: Path) -> None:
     from stable_baselines3.common import envs
 

@@ -98,7 +98,8 @@ def test_bad_risk_parameter_fails_at_construction():
 def test_risk_adaptive_callback_needs_wang():
     from sb3_dppo import RiskAdaptiveCallback
 
-    model = DPPO("MlpPolicy", "CartPole-v1", risk_measure="cvar", alpha=0.5, n_steps=8, batch_size=8,
-                 policy_kwargs=dict(net_arch=[8]))
+    model = DPPO(
+        "MlpPolicy", "CartPole-v1", risk_measure="cvar", alpha=0.5, n_steps=8, batch_size=8, policy_kwargs=dict(net_arch=[8])
+    )
     with pytest.raises(TypeError, match="Wang"):
         model.learn(8, callback=RiskAdaptiveCallback())

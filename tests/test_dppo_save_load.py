@@ -33,9 +33,7 @@ class ConstantObsEnv(gym.Env):
 class PrivilegedObsEnv(gym.Env):
     """Dict observations: the actor's "policy" key and the critic's privileged "critic" key."""
 
-    observation_space = spaces.Dict(
-        {"policy": spaces.Box(-1.0, 1.0, shape=(3,)), "critic": spaces.Box(-1.0, 1.0, shape=(2,))}
-    )
+    observation_space = spaces.Dict({"policy": spaces.Box(-1.0, 1.0, shape=(3,)), "critic": spaces.Box(-1.0, 1.0, shape=(2,))})
     action_space = spaces.Discrete(3)
 
     def reset(self, *, seed=None, options=None):
@@ -114,9 +112,7 @@ def test_resume_continues_alpha_schedule(tmp_path):
 
 def test_asymmetric_actor_critic(tmp_path):
     env = make_vec_env(PrivilegedObsEnv, n_envs=2, seed=0)
-    model = DPPO(
-        "MultiInputPolicy", env, n_steps=32, batch_size=32, n_quantiles=8, policy_kwargs=dict(net_arch=[16]), seed=0
-    )
+    model = DPPO("MultiInputPolicy", env, n_steps=32, batch_size=32, n_quantiles=8, policy_kwargs=dict(net_arch=[16]), seed=0)
     assert isinstance(model.policy, MultiInputQuantileActorCriticPolicy)
     model.learn(128)
 

@@ -18,8 +18,10 @@ from go2_biped_env import Go2BipedEnv
 from go2_biped_env.robot import JOINT_NAMES, NOMINAL_JOINT_POS, SensorLayout, compile_go2
 
 MENAGERIE = os.environ.get("MENAGERIE_ROOT")
-needs_menagerie = pytest.mark.skipif(not (MENAGERIE and (Path(MENAGERIE) / "unitree_go2").is_dir()),
-                                     reason="set MENAGERIE_ROOT to a folder with unitree_go2/ (../shared/menagerie)")
+needs_menagerie = pytest.mark.skipif(
+    not (MENAGERIE and (Path(MENAGERIE) / "unitree_go2").is_dir()),
+    reason="set MENAGERIE_ROOT to a folder with unitree_go2/ (../shared/menagerie)",
+)
 QUIET = dict(randomization={"enabled": False}, perturbations={"push_force_max": 0.0})
 
 
@@ -71,7 +73,7 @@ def test_menagerie_model_runs_in_env() -> None:
 
 def test_missing_model_file_names_it(tmp_path: Path) -> None:
     missing = tmp_path / "nope.xml"
-    with pytest.raises(FileNotFoundError, match="nope.xml"):
+    with pytest.raises(FileNotFoundError, match=r"nope.xml"):
         Go2BipedEnv(robot_model=str(missing))
 
 
@@ -97,8 +99,9 @@ def test_pd_holds_the_robot_up_for_5_s() -> None:
     # The PD law in the actuators: tau = kp (q* - q) - kd qdot, clipped.
     d, layout = env.data, env.task.layout
     q, qd = d.qpos[layout.joint_qpos], d.qvel[layout.joint_qvel]
-    expected = np.clip(25.0 * (NOMINAL_JOINT_POS - q) - 0.6 * qd, -env.model.actuator_forcerange[:, 1],
-                       env.model.actuator_forcerange[:, 1])
+    expected = np.clip(
+        25.0 * (NOMINAL_JOINT_POS - q) - 0.6 * qd, -env.model.actuator_forcerange[:, 1], env.model.actuator_forcerange[:, 1]
+    )
     mujoco.mj_forward(env.model, d)
     np.testing.assert_allclose(d.actuator_force, expected, atol=1e-9)
 
@@ -134,8 +137,16 @@ def test_same_seed_same_rollout() -> None:
 
 
 def test_randomization_writes_model_and_privileged_obs() -> None:
-    ranges = dict(friction=(0.3, 0.3), restitution=(0.2, 0.2), added_base_mass=(2.0, 2.0), com_shift=(0.05, 0.05),
-                  motor_strength=(0.9, 0.9), kp_factor=(1.2, 1.2), kd_factor=(0.5, 0.5), gravity_offset=(0.5, 0.5))
+    ranges = dict(
+        friction=(0.3, 0.3),
+        restitution=(0.2, 0.2),
+        added_base_mass=(2.0, 2.0),
+        com_shift=(0.05, 0.05),
+        motor_strength=(0.9, 0.9),
+        kp_factor=(1.2, 1.2),
+        kd_factor=(0.5, 0.5),
+        gravity_offset=(0.5, 0.5),
+    )
     env = Go2BipedEnv(privileged_obs=True, randomization=ranges)
     obs, _ = env.reset(seed=0)
     m, base = env.model, env.task.layout.base_body
@@ -148,8 +159,7 @@ def test_randomization_writes_model_and_privileged_obs() -> None:
     # restitution 0.2 -> damping ratio with exp(-pi z / sqrt(1 - z^2)) = 0.2
     zeta = m.geom_solref[0, 1]
     assert math.exp(-math.pi * zeta / math.sqrt(1 - zeta**2)) == pytest.approx(0.2)
-    np.testing.assert_allclose(obs["critic"][:12], [0.3, 0.2, 2.0, 0.05, 0.05, 0.05, 0.9, 1.2, 0.5, 0.5, 0.5, 0.5],
-                               rtol=1e-6)
+    np.testing.assert_allclose(obs["critic"][:12], [0.3, 0.2, 2.0, 0.05, 0.05, 0.05, 0.9, 1.2, 0.5, 0.5, 0.5, 0.5], rtol=1e-6)
 
 
 def test_randomization_off_keeps_nominal_model() -> None:
@@ -162,9 +172,10 @@ def test_randomization_off_keeps_nominal_model() -> None:
 
 def test_push_changes_base_velocity() -> None:
     def base_velocity(push: float) -> np.ndarray:
-        env = Go2BipedEnv(randomization={"enabled": False},
-                          perturbations=dict(scheduled_push_forces=(push,), scheduled_push_period_s=0.2,
-                                             scheduled_push_duration_s=0.1))
+        env = Go2BipedEnv(
+            randomization={"enabled": False},
+            perturbations=dict(scheduled_push_forces=(push,), scheduled_push_period_s=0.2, scheduled_push_duration_s=0.1),
+        )
         env.reset(seed=0)
         for _ in range(14):  # the push starts at step 10 and lasts 5 steps: 10-14 (0-based)
             _, _, _, _, info = env.step(np.zeros(12))
@@ -194,15 +205,18 @@ def test_nan_action_raises() -> None:
         env.step(action)
 
 
-@pytest.mark.parametrize("kwargs, error", [
-    (dict(bogus=1), TypeError),
-    (dict(sim_dt=-0.01), ValueError),
-    (dict(reward_scales={"no_such_term": 1.0}), ValueError),
-    (dict(commands={"lin_vel_x": (1.0, -1.0)}), ValueError),
-    (dict(randomization={"frictoin": (0.1, 1.0)}), ValueError),
-    (dict(command=(0.5, 0.0)), ValueError),
-    (dict(render_mode="window"), ValueError),
-])
+@pytest.mark.parametrize(
+    "kwargs, error",
+    [
+        (dict(bogus=1), TypeError),
+        (dict(sim_dt=-0.01), ValueError),
+        (dict(reward_scales={"no_such_term": 1.0}), ValueError),
+        (dict(commands={"lin_vel_x": (1.0, -1.0)}), ValueError),
+        (dict(randomization={"frictoin": (0.1, 1.0)}), ValueError),
+        (dict(command=(0.5, 0.0)), ValueError),
+        (dict(render_mode="window"), ValueError),
+    ],
+)
 def test_bad_kwargs_name_the_value(kwargs: dict, error: type) -> None:
     name = next(iter(kwargs))
     value = kwargs[name]
@@ -293,7 +307,7 @@ def test_quat_to_mat_matches_mujoco() -> None:
     quats = np.random.default_rng(0).normal(size=(6, 4))
     quats /= np.linalg.norm(quats, axis=1, keepdims=True)
     expected = np.zeros((6, 9))
-    for quat, out in zip(quats, expected):
+    for quat, out in zip(quats, expected, strict=True):
         mujoco.mju_quat2Mat(out, quat)
     np.testing.assert_allclose(quat_to_mat(quats).reshape(6, 9), expected, atol=1e-12)
 
@@ -415,8 +429,13 @@ def test_the_stand_deadline_ends_episodes_not_standing_by_then() -> None:
     upright.reset(seed=0)
     _, _, terminated, _, info = upright.step(np.zeros(12))
     assert info["is_upright"] and not terminated  # standing at the deadline: goes on
-    strict = Go2BipedEnv(stand_deadline_s=0.0, stand_min_height_fraction=1.0, upright_start_fraction=1.0,
-                         command=(0.0, 0.0, 0.0, 0.9, 2.0), **QUIET)
+    strict = Go2BipedEnv(
+        stand_deadline_s=0.0,
+        stand_min_height_fraction=1.0,
+        upright_start_fraction=1.0,
+        command=(0.0, 0.0, 0.0, 0.9, 2.0),
+        **QUIET,
+    )
     strict.reset(seed=0)
     assert strict.step(np.zeros(12))[4]["termination"] == "not_standing"  # upright, but below 0.9 m
     with pytest.raises(ValueError, match="stand_deadline_s=-1"):

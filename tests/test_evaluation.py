@@ -8,8 +8,15 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from go2_biped_env.evaluation import (TrackingResult, evaluation_env_kwargs, mean_std, paper_tables, run_protocol,
-                                      trained_env_kwargs, tracking_metrics)
+from go2_biped_env.evaluation import (
+    TrackingResult,
+    evaluation_env_kwargs,
+    mean_std,
+    paper_tables,
+    run_protocol,
+    tracking_metrics,
+    trained_env_kwargs,
+)
 from go2_biped_env.vec_env import make_go2_vec_env
 
 
@@ -51,18 +58,30 @@ def test_protocol_on_the_env_with_a_still_policy() -> None:
     """Zero actions: the command does not change the motion v_t, so with errors v_t - target,
     RMSE(a)^2 + RMSE(-a)^2 = 2 RMSE(0)^2 + 2 a^2 exactly, and nothing crashes."""
     quiet = dict(randomization={"enabled": False}, perturbations={"push_force_max": 0}, init_joint_noise=0.0)
-    results = {vx: run_protocol(lambda obs: np.zeros((len(obs), 12), np.float32), make_go2_vec_env, target_vx=vx,
-                                n_envs=3, n_steps=40, **quiet) for vx in (-0.5, 0.0, 0.5)}
+    results = {
+        vx: run_protocol(
+            lambda obs: np.zeros((len(obs), 12), np.float32), make_go2_vec_env, target_vx=vx, n_envs=3, n_steps=40, **quiet
+        )
+        for vx in (-0.5, 0.0, 0.5)
+    }
     assert all(r.success_rate == 1.0 for r in results.values())
     assert results[0.5].x_rmse ** 2 + results[-0.5].x_rmse ** 2 == pytest.approx(2 * results[0.0].x_rmse ** 2 + 0.5)
     assert results[0.0].y_rmse < 0.01
 
 
 def test_the_evaluation_env_preset() -> None:
-    recorded = {"privileged_obs": True, "task_version": 2, "upright_start_fraction": 0.5,
-                "perturbations": {"forearm_force": (0.0, 0.0, -5.0)}}
-    assert evaluation_env_kwargs(recorded) == {"privileged_obs": True, "task_version": 2, "upright_start_fraction": 0.0,
-                                               "perturbations": {"push_force_max": 0.0}}
+    recorded = {
+        "privileged_obs": True,
+        "task_version": 2,
+        "upright_start_fraction": 0.5,
+        "perturbations": {"forearm_force": (0.0, 0.0, -5.0)},
+    }
+    assert evaluation_env_kwargs(recorded) == {
+        "privileged_obs": True,
+        "task_version": 2,
+        "upright_start_fraction": 0.0,
+        "perturbations": {"push_force_max": 0.0},
+    }
     assert evaluation_env_kwargs(recorded, upright_start_fraction=1.0)["upright_start_fraction"] == 1.0
     assert evaluation_env_kwargs({"privileged_obs": True})["task_version"] == 1  # recorded before versions existed
     assert trained_env_kwargs(None) == {"task_version": 1}

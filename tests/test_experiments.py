@@ -23,13 +23,26 @@ ROOT = Path(__file__).resolve().parent.parent
 SCRIPTS = ROOT / "scripts"
 CONFIGS = sorted((ROOT / "zoo_hyperparams").glob("*.yml"))
 # Two rollouts of 4 envs x 24 steps, small nets: the pipeline, not the learning.
-TINY = ["-n", "192", "--eval-freq", "96", "--eval-episodes", "1", "--seed", "0", "--hyperparams", "n_envs:4",
-        "batch_size:48", "policy_kwargs:dict(net_arch=[32])"]
+TINY = [
+    "-n",
+    "192",
+    "--eval-freq",
+    "96",
+    "--eval-episodes",
+    "1",
+    "--seed",
+    "0",
+    "--hyperparams",
+    "n_envs:4",
+    "batch_size:48",
+    "policy_kwargs:dict(net_arch=[32])",
+]
 
 
 def run(script: str, *args: str, cwd: Path) -> str:
-    result = subprocess.run([sys.executable, str(SCRIPTS / script), *args], cwd=cwd, capture_output=True, text=True,
-                            timeout=600)
+    result = subprocess.run(
+        [sys.executable, str(SCRIPTS / script), *args], cwd=cwd, capture_output=True, text=True, timeout=600
+    )
     assert result.returncode == 0, result.stdout[-3000:] + result.stderr[-3000:]
     return result.stdout + result.stderr
 
@@ -40,8 +53,15 @@ def load(path: Path) -> dict:
 
 def test_methods_share_every_hyperparameter_that_applies() -> None:
     configs = {path.stem: load(path) for path in CONFIGS}
-    assert set(configs) == {"dppo_adaptive", "dppo_neutral", "dppo_averse", "dppo_seeking", "ppo",
-                            "dppo_adaptive_wo_support", "dppo_adaptive_wo_balance"}
+    assert set(configs) == {
+        "dppo_adaptive",
+        "dppo_neutral",
+        "dppo_averse",
+        "dppo_seeking",
+        "ppo",
+        "dppo_adaptive_wo_support",
+        "dppo_adaptive_wo_balance",
+    }
     reference = configs["dppo_adaptive"]
     method_specific = {"alpha", "callback", "policy", "env_kwargs"}
     for name, config in configs.items():
@@ -51,11 +71,16 @@ def test_methods_share_every_hyperparameter_that_applies() -> None:
     assert {c["alpha"] for n, c in configs.items() if n != "ppo"} == {0.0, 0.2, -0.2}
     curriculum = [c for c in reference["callback"] if isinstance(c, dict) and "go2_biped_env.sb3.CommandCurriculum" in c]
     for name, config in configs.items():  # every method trains under the same command curriculum
-        assert [c for c in config["callback"] if isinstance(c, dict) and "go2_biped_env.sb3.CommandCurriculum" in c
-                ] == curriculum != [], name
+        assert (
+            [c for c in config["callback"] if isinstance(c, dict) and "go2_biped_env.sb3.CommandCurriculum" in c]
+            == curriculum
+            != []
+        ), name
         for callback in config["callback"]:  # each names an importable class, as rl_zoo3 resolves it
-            assert isinstance(get_class_by_name(next(iter(callback)) if isinstance(callback, dict) else callback),
-                              type), (name, callback)
+            assert isinstance(get_class_by_name(next(iter(callback)) if isinstance(callback, dict) else callback), type), (
+                name,
+                callback,
+            )
     assert configs["dppo_adaptive_wo_support"]["env_kwargs"]["reward_scales"] == {"support_polygon": 0.0}
     assert configs["dppo_adaptive_wo_balance"]["env_kwargs"]["reward_scales"] == {"upright_balance": 0.0}
 
@@ -65,8 +90,21 @@ def trained(tmp_path_factory: pytest.TempPathFactory) -> Path:
     """Logs of two tiny zoo runs: DPPO_adaptive and PPO."""
     logs = tmp_path_factory.mktemp("logs")
     for algo, method in (("dppo", "dppo_adaptive"), ("ppo", "ppo")):
-        run("train.py", "--algo", algo, "--env", "Go2Biped-v0", "--conf-file", str(ROOT / f"zoo_hyperparams/{method}.yml"),
-            "-f", str(logs), "--tensorboard-log", str(logs / "tb"), *TINY, cwd=ROOT)
+        run(
+            "train.py",
+            "--algo",
+            algo,
+            "--env",
+            "Go2Biped-v0",
+            "--conf-file",
+            str(ROOT / f"zoo_hyperparams/{method}.yml"),
+            "-f",
+            str(logs),
+            "--tensorboard-log",
+            str(logs / "tb"),
+            *TINY,
+            cwd=ROOT,
+        )
     return logs
 
 
@@ -82,9 +120,17 @@ def test_zoo_training_writes_models_and_tensorboard(trained: Path) -> None:
         assert (trained / algo / "Go2Biped-v0_1" / "evaluations.npz").is_file()  # the eval env matched the model
         assert (trained / algo / "Go2Biped-v0_1" / "Go2Biped-v0" / "vecnormalize.pkl").is_file()
     dppo_tags = _scalar_tags(trained / "tb" / "Go2Biped-v0" / "DPPO_1")
-    assert {"train/alpha", "train/cv", "train/cv_raw", "train/quantile_loss", "go2/reward/linear_tracking",
-            "go2/termination_rate", "go2/upright_fraction", "go2/tracking_error_x",
-            "go2/command_velocity_scale"} <= dppo_tags
+    assert {
+        "train/alpha",
+        "train/cv",
+        "train/cv_raw",
+        "train/quantile_loss",
+        "go2/reward/linear_tracking",
+        "go2/termination_rate",
+        "go2/upright_fraction",
+        "go2/tracking_error_x",
+        "go2/command_velocity_scale",
+    } <= dppo_tags
     ppo_tags = _scalar_tags(trained / "tb" / "Go2Biped-v0" / "PPO_1")
     assert "go2/reward/support_polygon" in ppo_tags and "train/alpha" not in ppo_tags
 
@@ -93,9 +139,28 @@ def test_continuing_a_run_resumes_it(trained: Path, tmp_path: Path) -> None:
     from sb3_dppo import DPPO
 
     first = trained / "dppo" / "Go2Biped-v0_1" / "Go2Biped-v0.zip"
-    run("train.py", "--algo", "dppo", "--env", "Go2Biped-v0", "--conf-file", str(ROOT / "zoo_hyperparams/dppo_adaptive.yml"),
-        "-i", str(first), "-f", str(tmp_path), *TINY[:2], "--eval-freq", "-1", "--save-freq", "96",
-        "--tensorboard-log", str(tmp_path / "tb"), *TINY[6:], cwd=ROOT)
+    run(
+        "train.py",
+        "--algo",
+        "dppo",
+        "--env",
+        "Go2Biped-v0",
+        "--conf-file",
+        str(ROOT / "zoo_hyperparams/dppo_adaptive.yml"),
+        "-i",
+        str(first),
+        "-f",
+        str(tmp_path),
+        *TINY[:2],
+        "--eval-freq",
+        "-1",
+        "--save-freq",
+        "96",
+        "--tensorboard-log",
+        str(tmp_path / "tb"),
+        *TINY[6:],
+        cwd=ROOT,
+    )
     before, after = DPPO.load(first), DPPO.load(tmp_path / "dppo" / "Go2Biped-v0_1" / "Go2Biped-v0.zip")
     assert after.num_timesteps == before.num_timesteps + 192  # the step count went on
     assert after._total_timesteps == before.num_timesteps + 192
@@ -106,29 +171,76 @@ def test_continuing_a_run_resumes_it(trained: Path, tmp_path: Path) -> None:
     stats = checkpoint.with_name(f"rl_model_vecnormalize_{before.num_timesteps + 96}_steps.pkl")
     final_stats = tmp_path / "dppo" / "Go2Biped-v0_1" / "Go2Biped-v0" / "vecnormalize.pkl"
     trained = load_trained(checkpoint)
-    assert stats.is_file() and trained.obs_normalization.obs_rms["policy"].count < pickle.loads(
-        final_stats.read_bytes()).obs_rms["policy"].count
+    assert (
+        stats.is_file()
+        and trained.obs_normalization.obs_rms["policy"].count < pickle.loads(final_stats.read_bytes()).obs_rms["policy"].count
+    )
 
     # continuing from that checkpoint starts from its statistics, not the run's final ones (rl_zoo3's choice)
-    out = run("train.py", "--algo", "dppo", "--env", "Go2Biped-v0", "--conf-file",
-              str(ROOT / "zoo_hyperparams/dppo_adaptive.yml"), "-i", str(checkpoint), "-f", str(tmp_path / "again"),
-              "-n", "96", "--eval-freq", "-1", *TINY[6:], cwd=ROOT)
+    out = run(
+        "train.py",
+        "--algo",
+        "dppo",
+        "--env",
+        "Go2Biped-v0",
+        "--conf-file",
+        str(ROOT / "zoo_hyperparams/dppo_adaptive.yml"),
+        "-i",
+        str(checkpoint),
+        "-f",
+        str(tmp_path / "again"),
+        "-n",
+        "96",
+        "--eval-freq",
+        "-1",
+        *TINY[6:],
+        cwd=ROOT,
+    )
     assert "VecNormalize stats of the checkpoint" in out
-    again = pickle.loads((tmp_path / "again" / "dppo" / "Go2Biped-v0_1" / "Go2Biped-v0" / "vecnormalize.pkl"
-                          ).read_bytes()).obs_rms["policy"].count
+    again = (
+        pickle.loads((tmp_path / "again" / "dppo" / "Go2Biped-v0_1" / "Go2Biped-v0" / "vecnormalize.pkl").read_bytes())
+        .obs_rms["policy"]
+        .count
+    )
     assert again == pytest.approx(trained.obs_normalization.obs_rms["policy"].count + 96, abs=8)
 
 
 def test_enjoy_loads_the_model(trained: Path) -> None:
-    out = run("train.py", "enjoy", "--algo", "dppo", "--env", "Go2Biped-v0", "-f", str(trained), "--exp-id", "1",
-              "-n", "30", "--no-render", "--deterministic", cwd=ROOT)
+    out = run(
+        "train.py",
+        "enjoy",
+        "--algo",
+        "dppo",
+        "--env",
+        "Go2Biped-v0",
+        "-f",
+        str(trained),
+        "--exp-id",
+        "1",
+        "-n",
+        "30",
+        "--no-render",
+        "--deterministic",
+        cwd=ROOT,
+    )
     assert "Loading" in out
 
 
 def test_evaluate_writes_paper_tables(trained: Path, tmp_path: Path) -> None:
-    out = run("evaluate.py", "--model", f"DPPO_adaptive={trained / 'dppo' / 'Go2Biped-v0_1'}",
-              "--model", f"PPO={trained / 'ppo' / 'Go2Biped-v0_1'}", "--n-envs", "2", "--n-steps", "20",
-              "--out", str(tmp_path), cwd=ROOT)
+    out = run(
+        "evaluate.py",
+        "--model",
+        f"DPPO_adaptive={trained / 'dppo' / 'Go2Biped-v0_1'}",
+        "--model",
+        f"PPO={trained / 'ppo' / 'Go2Biped-v0_1'}",
+        "--n-envs",
+        "2",
+        "--n-steps",
+        "20",
+        "--out",
+        str(tmp_path),
+        cwd=ROOT,
+    )
     tables = (tmp_path / "tables.md").read_text()
     assert "| Method | Success Rate ↑ | x_RMSE ↓ | y_RMSE ↓ |" in tables and "| PPO |" in tables
     assert "evaluated PPO = " in out and "\r" not in out  # a log gets lines, not a redrawn progress bar
@@ -144,8 +256,20 @@ def test_evaluate_writes_paper_tables(trained: Path, tmp_path: Path) -> None:
 
 @pytest.mark.parametrize("scenario", ["cart", "probe", "payload"])
 def test_evaluate_scenario(trained: Path, tmp_path: Path, scenario: str) -> None:
-    out = run("evaluate.py", "--scenario", scenario, "--model", f"DPPO_adaptive={trained / 'dppo' / 'Go2Biped-v0_1'}",
-              "--n-episodes", "2", "--n-steps", "20", "--out", str(tmp_path), cwd=ROOT)
+    out = run(
+        "evaluate.py",
+        "--scenario",
+        scenario,
+        "--model",
+        f"DPPO_adaptive={trained / 'dppo' / 'Go2Biped-v0_1'}",
+        "--n-episodes",
+        "2",
+        "--n-steps",
+        "20",
+        "--out",
+        str(tmp_path),
+        cwd=ROOT,
+    )
     table = (tmp_path / f"scenario_{scenario}.md").read_text()
     assert "| DPPO_adaptive |" in table and "success_rate" in table and table in out
     assert "(paper)" not in table  # the paper gives no figures for the scenarios
@@ -155,25 +279,61 @@ def test_evaluate_scenario(trained: Path, tmp_path: Path, scenario: str) -> None
 
 def test_plots_write_pngs(trained: Path, tmp_path: Path) -> None:
     curves, fig7 = tmp_path / "curves.png", tmp_path / "fig7.png"
-    run("plot_learning_curves.py", "--runs", f"DPPO={trained / 'tb' / 'Go2Biped-v0' / 'DPPO_*'}",
-        "--runs", f"PPO={trained / 'tb' / 'Go2Biped-v0' / 'PPO_1'}", "--out", str(curves), cwd=ROOT)
-    run("plot_uncertainty.py", "--model", str(trained / "dppo" / "Go2Biped-v0_1"), "--forces", "20", "100",
-        "--settle-s", "0", "--n-envs", "2", "--out", str(fig7), cwd=ROOT)
+    run(
+        "plot_learning_curves.py",
+        "--runs",
+        f"DPPO={trained / 'tb' / 'Go2Biped-v0' / 'DPPO_*'}",
+        "--runs",
+        f"PPO={trained / 'tb' / 'Go2Biped-v0' / 'PPO_1'}",
+        "--out",
+        str(curves),
+        cwd=ROOT,
+    )
+    run(
+        "plot_uncertainty.py",
+        "--model",
+        str(trained / "dppo" / "Go2Biped-v0_1"),
+        "--forces",
+        "20",
+        "100",
+        "--settle-s",
+        "0",
+        "--n-envs",
+        "2",
+        "--out",
+        str(fig7),
+        cwd=ROOT,
+    )
     assert curves.stat().st_size > 10_000 and fig7.stat().st_size > 10_000
     # header + (2 pushes + 1) periods of 2 s at 50 Hz
     assert len((tmp_path / "fig7.csv").read_text().splitlines()) == 1 + 300
 
 
 def test_stance_report(trained: Path) -> None:
-    out = run("stance_report.py", "--model", str(trained / "dppo" / "Go2Biped-v0_1"), "--n-envs", "2",
-              "--seconds", "2.5", cwd=ROOT)
+    out = run(
+        "stance_report.py", "--model", str(trained / "dppo" / "Go2Biped-v0_1"), "--n-envs", "2", "--seconds", "2.5", cwd=ROOT
+    )
     assert "episodes of 2.5 s at vx = 0.5 m/s" in out and "per upright step" in out
 
 
 def test_record_video_writes_mp4(trained: Path, tmp_path: Path) -> None:
     video = tmp_path / "go2.mp4"
-    out = run("record_video.py", "--model", str(trained / "dppo" / "Go2Biped-v0_1"), "--segment", "0.5,0,0,0.2",
-              "--segment", "0,0,0.8,0.2", "--width", "160", "--height", "120", "--out", str(video), cwd=ROOT)
+    out = run(
+        "record_video.py",
+        "--model",
+        str(trained / "dppo" / "Go2Biped-v0_1"),
+        "--segment",
+        "0.5,0,0,0.2",
+        "--segment",
+        "0,0,0.8,0.2",
+        "--width",
+        "160",
+        "--height",
+        "120",
+        "--out",
+        str(video),
+        cwd=ROOT,
+    )
     assert "20 frames, 2 segments" in out and video.stat().st_size > 1000
 
 
@@ -224,8 +384,11 @@ def test_runs_recorded_before_task_versions_evaluate_as_version_1(trained: Path,
     create("Go2Biped-v0", env_kwargs={"privileged_obs": True})
     create("Go2BipedCart-v0", env_kwargs={"task_version": 2})
     create("CartPole-v1")
-    assert seen == [("Go2Biped-v0", {"task_version": 1, "privileged_obs": True}),
-                    ("Go2BipedCart-v0", {"task_version": 2}), ("CartPole-v1", None)]
+    assert seen == [
+        ("Go2Biped-v0", {"task_version": 1, "privileged_obs": True}),
+        ("Go2BipedCart-v0", {"task_version": 2}),
+        ("CartPole-v1", None),
+    ]
     # a run records its version (the YAMLs set it); one without it is version 1
     run_dir = trained / "dppo" / "Go2Biped-v0_1"
     assert load_trained(run_dir).env_kwargs["task_version"] == 2
@@ -242,14 +405,23 @@ def test_runs_recorded_before_task_versions_evaluate_as_version_1(trained: Path,
 
 def test_old_callback_names_map_to_the_moved_callbacks() -> None:
     assert {name: get_class_by_name(path) for name, path in LEGACY_CALLBACKS.items()} == {
-        "go2_zoo.Go2TrainingCallback": Go2TrainingCallback, "go2_zoo.CommandCurriculum": CommandCurriculum}
+        "go2_zoo.Go2TrainingCallback": Go2TrainingCallback,
+        "go2_zoo.CommandCurriculum": CommandCurriculum,
+    }
     # every form of rl_zoo3's callback hyperparameter; other names stay as they are
     assert upgrade_callbacks("go2_zoo.Go2TrainingCallback") == "go2_biped_env.sb3.Go2TrainingCallback"
     assert upgrade_callbacks(None) is None
-    assert upgrade_callbacks([{"sb3_dppo.RiskAdaptiveCallback": {"alpha_T": -0.2}}, "go2_zoo.Go2TrainingCallback",
-                              {"go2_zoo.CommandCurriculum": {"start_scale": 0.25}}]) == [
-        {"sb3_dppo.RiskAdaptiveCallback": {"alpha_T": -0.2}}, "go2_biped_env.sb3.Go2TrainingCallback",
-        {"go2_biped_env.sb3.CommandCurriculum": {"start_scale": 0.25}}]
+    assert upgrade_callbacks(
+        [
+            {"sb3_dppo.RiskAdaptiveCallback": {"alpha_T": -0.2}},
+            "go2_zoo.Go2TrainingCallback",
+            {"go2_zoo.CommandCurriculum": {"start_scale": 0.25}},
+        ]
+    ) == [
+        {"sb3_dppo.RiskAdaptiveCallback": {"alpha_T": -0.2}},
+        "go2_biped_env.sb3.Go2TrainingCallback",
+        {"go2_biped_env.sb3.CommandCurriculum": {"start_scale": 0.25}},
+    ]
     # the shipped run recorded the old names
     shipped = yaml.unsafe_load((ROOT / "models" / "dppo_adaptive" / "Go2Biped-v0" / "config.yml").read_text())
     assert "go2_zoo.Go2TrainingCallback" in shipped["callback"]
@@ -259,8 +431,7 @@ def test_old_callback_names_map_to_the_moved_callbacks() -> None:
 def test_a_run_recorded_with_the_old_callback_names_resumes(trained: Path, tmp_path: Path) -> None:
     """A run of a YAML that named ``go2_zoo.*`` (before the callbacks moved) continues with ``--resume``."""
     old_yaml = tmp_path / "dppo_adaptive_old.yml"
-    old_yaml.write_text((ROOT / "zoo_hyperparams" / "dppo_adaptive.yml").read_text().replace("go2_biped_env.sb3.",
-                                                                                               "go2_zoo."))
+    old_yaml.write_text((ROOT / "zoo_hyperparams" / "dppo_adaptive.yml").read_text().replace("go2_biped_env.sb3.", "go2_zoo."))
     run_dir = tmp_path / "dppo" / "Go2Biped-v0_1"
     shutil.copytree(trained / "dppo" / "Go2Biped-v0_1", run_dir)
     params = run_dir / "Go2Biped-v0"
@@ -268,8 +439,9 @@ def test_a_run_recorded_with_the_old_callback_names_resumes(trained: Path, tmp_p
     args["conf_file"], args["log_folder"], args["tensorboard_log"] = str(old_yaml), str(tmp_path), str(tmp_path / "tb")
     (params / "args.yml").write_text(yaml.dump(args))
     record = json.loads((params / "run.json").read_text())
-    (params / "run.json").write_text(json.dumps({"total_timesteps": record["total_timesteps"] + 96,
-                                                 "tensorboard": str(tmp_path / "tb" / "DPPO_1")}))
+    (params / "run.json").write_text(
+        json.dumps({"total_timesteps": record["total_timesteps"] + 96, "tensorboard": str(tmp_path / "tb" / "DPPO_1")})
+    )
     out = run("train.py", "--resume", str(run_dir), "--eval-freq", "-1", cwd=ROOT)
     assert "go2_zoo.CommandCurriculum" in out  # rl_zoo3 read the old names from the YAML
     assert load_trained(run_dir).model.num_timesteps == record["total_timesteps"] + 96
@@ -282,8 +454,21 @@ def test_plot_uncertainty_runs_at_the_run_control_rate(trained: Path, tmp_path: 
     config = yaml.unsafe_load((run_dir / "Go2Biped-v0" / "config.yml").read_text())
     config["env_kwargs"] = {**config["env_kwargs"], "n_substeps": 8}  # 25 Hz
     (run_dir / "Go2Biped-v0" / "config.yml").write_text(yaml.dump(config))
-    run("plot_uncertainty.py", "--model", str(run_dir), "--forces", "20", "100", "--settle-s", "0", "--n-envs", "1",
-        "--out", str(tmp_path / "fig7.png"), cwd=ROOT)
+    run(
+        "plot_uncertainty.py",
+        "--model",
+        str(run_dir),
+        "--forces",
+        "20",
+        "100",
+        "--settle-s",
+        "0",
+        "--n-envs",
+        "1",
+        "--out",
+        str(tmp_path / "fig7.png"),
+        cwd=ROOT,
+    )
     lines = (tmp_path / "fig7.csv").read_text().splitlines()
     assert len(lines) == 1 + 150  # (2 pushes + 1) periods of 2 s at 25 Hz
     assert float(lines[2].split(",")[0]) == pytest.approx(0.04)

@@ -30,8 +30,9 @@ def _tiny_model(algo: str, privileged: bool, **kwargs: Any) -> PPO | DPPO:
     env = Go2BipedEnv(privileged_obs=privileged)
     net = dict(net_arch=dict(pi=[16, 16], vf=[8]))
     if algo == "dppo":
-        model = DPPO("MultiInputPolicy" if privileged else "MlpPolicy", env, n_quantiles=4, policy_kwargs=net, **TINY,
-                     **kwargs)
+        model = DPPO(
+            "MultiInputPolicy" if privileged else "MlpPolicy", env, n_quantiles=4, policy_kwargs=net, **TINY, **kwargs
+        )
     else:
         policy = AsymmetricActorCriticPolicy if privileged else "MlpPolicy"
         model = PPO(policy, env, policy_kwargs={**net, **kwargs.pop("policy_kwargs", {})}, **TINY, **kwargs)
@@ -44,7 +45,7 @@ def _vec_normalize(model: PPO | DPPO, rng: np.random.Generator, path: Path) -> V
     env = model.get_env()
     vec_normalize = VecNormalize(DummyVecEnv([lambda: env.envs[0]]), clip_obs=3.0)
     stats = vec_normalize.obs_rms
-    for rms in (stats.values() if isinstance(stats, dict) else [stats]):
+    for rms in stats.values() if isinstance(stats, dict) else [stats]:
         rms.mean = rng.normal(size=rms.mean.shape)
         rms.var = rng.uniform(0.2, 4.0, size=rms.var.shape)
     vec_normalize.save(str(path))
@@ -52,16 +53,20 @@ def _vec_normalize(model: PPO | DPPO, rng: np.random.Generator, path: Path) -> V
 
 
 @pytest.mark.filterwarnings("ignore:`torch.jit.load` is deprecated:DeprecationWarning")
-@pytest.mark.parametrize("algo, privileged, normalized, kwargs", [
-    ("ppo", False, False, {}),
-    ("ppo", False, True, {}),
-    ("ppo", False, True, dict(use_sde=True, policy_kwargs=dict(squash_output=True))),
-    ("ppo", True, True, {}),
-    ("dppo", False, False, {}),
-    ("dppo", True, True, {}),
-])
-def test_exported_actions_equal_sb3_predict(tmp_path: Path, algo: str, privileged: bool, normalized: bool,
-                                            kwargs: dict) -> None:
+@pytest.mark.parametrize(
+    "algo, privileged, normalized, kwargs",
+    [
+        ("ppo", False, False, {}),
+        ("ppo", False, True, {}),
+        ("ppo", False, True, dict(use_sde=True, policy_kwargs=dict(squash_output=True))),
+        ("ppo", True, True, {}),
+        ("dppo", False, False, {}),
+        ("dppo", True, True, {}),
+    ],
+)
+def test_exported_actions_equal_sb3_predict(
+    tmp_path: Path, algo: str, privileged: bool, normalized: bool, kwargs: dict
+) -> None:
     rng = np.random.default_rng(0)
     model = _tiny_model(algo, privileged, **kwargs)
     model.save(tmp_path / "model.zip")
@@ -103,14 +108,14 @@ def test_actor_reading_every_dict_key_is_rejected() -> None:
 
 
 def test_missing_model_and_bad_algo_fail_clearly(tmp_path: Path) -> None:
-    with pytest.raises(FileNotFoundError, match="nope.zip"):
+    with pytest.raises(FileNotFoundError, match=r"nope.zip"):
         load_trained(tmp_path / "nope.zip")
-    with pytest.raises(FileNotFoundError, match="neither a model .zip nor a zoo run folder"):
+    with pytest.raises(FileNotFoundError, match=r"neither a model .zip nor a zoo run folder"):
         load_trained(tmp_path)
     _tiny_model("ppo", False).save(tmp_path / "model.zip")
     with pytest.raises(ValueError, match="algo='sac'"):
         load_trained(tmp_path / "model.zip", algo="sac")
-    with pytest.raises(FileNotFoundError, match="nope.pkl"):
+    with pytest.raises(FileNotFoundError, match=r"nope.pkl"):
         load_trained(tmp_path / "model.zip", vecnormalize=tmp_path / "nope.pkl")
 
 

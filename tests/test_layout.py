@@ -15,26 +15,32 @@ def _imported_modules(path: Path) -> set[str]:
 
 
 def test_go2_biped_env_imports_nothing_from_sb3_dppo() -> None:
-    offending = {str(path.relative_to(ROOT)): sorted(m for m in _imported_modules(path) if m.split(".")[0] == "sb3_dppo")
-                 for path in (ROOT / "go2_biped_env").rglob("*.py")}
+    offending = {
+        str(path.relative_to(ROOT)): sorted(m for m in _imported_modules(path) if m.split(".")[0] == "sb3_dppo")
+        for path in (ROOT / "go2_biped_env").rglob("*.py")
+    }
     assert {path: modules for path, modules in offending.items() if modules} == {}
 
 
 def test_sb3_dppo_knows_no_robot() -> None:
-    offending = {str(path.relative_to(ROOT)): sorted(m for m in _imported_modules(path)
-                                                     if m.split(".")[0] == "go2_biped_env")
-                 for path in (ROOT / "sb3_dppo").rglob("*.py")}
+    offending = {
+        str(path.relative_to(ROOT)): sorted(m for m in _imported_modules(path) if m.split(".")[0] == "go2_biped_env")
+        for path in (ROOT / "sb3_dppo").rglob("*.py")
+    }
     assert {path: modules for path, modules in offending.items() if modules} == {}
 
 
 def _touches_the_import_path(path: Path) -> bool:
-    return any(isinstance(node, ast.Attribute) and node.attr == "path" and isinstance(node.value, ast.Name)
-               and node.value.id == "sys" for node in ast.walk(ast.parse(path.read_text())))
+    return any(
+        isinstance(node, ast.Attribute) and node.attr == "path" and isinstance(node.value, ast.Name) and node.value.id == "sys"
+        for node in ast.walk(ast.parse(path.read_text()))
+    )
 
 
 def test_scripts_import_packages_not_each_other_or_the_import_path() -> None:
     scripts = {path.stem for path in (ROOT / "scripts").glob("*.py")}
-    assert [path for path in [*(ROOT / "scripts").glob("*.py"), *(ROOT / "tests").glob("*.py")]
-            if _touches_the_import_path(path)] == []
+    assert [
+        path for path in [*(ROOT / "scripts").glob("*.py"), *(ROOT / "tests").glob("*.py")] if _touches_the_import_path(path)
+    ] == []
     for path in (ROOT / "scripts").glob("*.py"):
         assert not _imported_modules(path) & scripts, path  # what two scripts share belongs in a package

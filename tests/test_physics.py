@@ -23,15 +23,25 @@ def test_presets_and_overrides_reach_the_model() -> None:
     assert (fast.cone, fast.impratio, fast.iterations, fast.ls_iterations) == (mujoco.mjtCone.mjCONE_PYRAMIDAL, 1.0, 10, 5)
     assert fast.integrator == mujoco.mjtIntegrator.mjINT_IMPLICITFAST
     accurate = Go2BipedEnv().model.opt
-    assert (accurate.cone, accurate.impratio, accurate.solver) == (mujoco.mjtCone.mjCONE_ELLIPTIC, 100.0,
-                                                                   mujoco.mjtSolver.mjSOL_NEWTON)
+    assert (accurate.cone, accurate.impratio, accurate.solver) == (
+        mujoco.mjtCone.mjCONE_ELLIPTIC,
+        100.0,
+        mujoco.mjtSolver.mjSOL_NEWTON,
+    )
     assert Go2BipedEnv(physics={"solver": "cg", "iterations": 30}).model.opt.solver == mujoco.mjtSolver.mjSOL_CG
     assert Go2BipedEnv(physics=PhysicsConfig(cone="pyramidal")).model.opt.impratio == 100.0
 
 
-@pytest.mark.parametrize("physics, bad", [("quick", "physics='quick'"), ({"cone": "round"}, "cone='round'"),
-                                          ({"iterations": 0}, "iterations=0"), ({"impratio": 0.5}, "impratio=0.5"),
-                                          ({"warp": 1}, "warp")])
+@pytest.mark.parametrize(
+    "physics, bad",
+    [
+        ("quick", "physics='quick'"),
+        ({"cone": "round"}, "cone='round'"),
+        ({"iterations": 0}, "iterations=0"),
+        ({"impratio": 0.5}, "impratio=0.5"),
+        ({"warp": 1}, "warp"),
+    ],
+)
 def test_bad_physics_is_named(physics, bad: str) -> None:
     with pytest.raises(ValueError, match=bad):
         Go2BipedEnv(physics=physics)
@@ -69,9 +79,12 @@ def _held_stance(physics: str) -> tuple[float, float]:
 
 def _slip(physics: str) -> float:
     """Mean foot displacement [m] on friction 0.3 after a 60 N push of 0.2 s on the standing robot."""
-    env = Go2BipedEnv(physics=physics, perturbations={"push_force_max": 0.0}, init_joint_noise=0.0,
-                      randomization={"friction": (0.3, 0.3), "added_base_mass": (0, 0), "motor_strength": (1, 1),
-                                     "gravity_offset": (0, 0)})
+    env = Go2BipedEnv(
+        physics=physics,
+        perturbations={"push_force_max": 0.0},
+        init_joint_noise=0.0,
+        randomization={"friction": (0.3, 0.3), "added_base_mass": (0, 0), "motor_strength": (1, 1), "gravity_offset": (0, 0)},
+    )
     env.reset(seed=0)
     feet = env.task.layout.foot_pos
     start = env.data.sensordata[feet][:, :2].copy()

@@ -19,23 +19,44 @@ def upright_state(**overrides) -> RobotState:
     # Rear feet 0.45 m below the base (body -x) and exactly under it (body z = 0).
     foot_pos_base = np.array([[[0.1, 0.14, -0.2], [0.1, -0.14, -0.2], [-0.45, 0.14, 0.0], [-0.45, -0.14, 0.0]]])
     state = RobotState(
-        base_height=np.array([0.5]), rotation=rotation, projected_gravity=-rotation[:, 2, :],
-        heading=np.array([[1.0, 0.0]]), lin_vel=np.zeros((1, 3)), yaw_rate=np.zeros(1), ang_vel=np.zeros((1, 3)),
-        pitch=np.array([math.pi / 2]), pitch_rate=np.zeros(1), is_upright=np.array([True]),
-        joint_pos=np.zeros((1, 12)), joint_vel=np.zeros((1, 12)), torques=np.zeros((1, 12)),
-        foot_pos=np.zeros((1, 4, 3)), foot_vel=np.zeros((1, 4, 3)), foot_pos_base=foot_pos_base,
-        foot_contact=np.array([[False, False, True, True]]), base_contact=np.array([False]),
-        thigh_contact=np.zeros((1, 4), bool), calf_contact=np.zeros((1, 4), bool),
+        base_height=np.array([0.5]),
+        rotation=rotation,
+        projected_gravity=-rotation[:, 2, :],
+        heading=np.array([[1.0, 0.0]]),
+        lin_vel=np.zeros((1, 3)),
+        yaw_rate=np.zeros(1),
+        ang_vel=np.zeros((1, 3)),
+        pitch=np.array([math.pi / 2]),
+        pitch_rate=np.zeros(1),
+        is_upright=np.array([True]),
+        joint_pos=np.zeros((1, 12)),
+        joint_vel=np.zeros((1, 12)),
+        torques=np.zeros((1, 12)),
+        foot_pos=np.zeros((1, 4, 3)),
+        foot_vel=np.zeros((1, 4, 3)),
+        foot_pos_base=foot_pos_base,
+        foot_contact=np.array([[False, False, True, True]]),
+        base_contact=np.array([False]),
+        thigh_contact=np.zeros((1, 4), bool),
+        calf_contact=np.zeros((1, 4), bool),
     )
     return replace(state, **overrides)
 
 
 def inputs(state: RobotState | None = None, command=(0.5, 0.0, 0.0, 0.5, 2.5), **overrides) -> rewards.RewardInputs:
-    fields = dict(state=state or upright_state(), command=np.array([command], dtype=float),
-                  action=np.zeros((1, 12)), last_action=np.zeros((1, 12)), last_last_action=np.zeros((1, 12)),
-                  last_joint_vel=np.zeros((1, 12)), gait_phase=np.array([0.25]),
-                  joint_limits=np.tile([-1.0, 1.0], (12, 1)), dt=0.02, config=RewardConfig(),
-                  target_pitch=math.pi / 2)
+    fields = dict(
+        state=state or upright_state(),
+        command=np.array([command], dtype=float),
+        action=np.zeros((1, 12)),
+        last_action=np.zeros((1, 12)),
+        last_last_action=np.zeros((1, 12)),
+        last_joint_vel=np.zeros((1, 12)),
+        gait_phase=np.array([0.25]),
+        joint_limits=np.tile([-1.0, 1.0], (12, 1)),
+        dt=0.02,
+        config=RewardConfig(),
+        target_pitch=math.pi / 2,
+    )
     fields.update(overrides)
     return rewards.RewardInputs(**fields)
 
@@ -95,12 +116,21 @@ def test_support_polygon_zero_when_com_leads_negative_when_it_lags() -> None:
 
 def test_auxiliary_terms() -> None:
     state = upright_state(
-        foot_contact=np.array([[True, False, True, False]]), thigh_contact=np.array([[True, False, False, False]]),
-        calf_contact=np.array([[False, False, True, True]]), torques=np.full((1, 12), 2.0),
-        joint_vel=np.full((1, 12), 1.0), joint_pos=np.array([[1.5] + [0.0] * 10 + [-1.25]]),
-        foot_vel=np.tile([0.3, 0.4, 1.0], (1, 4, 1)))
-    x = inputs(state, action=np.full((1, 12), 0.5), last_action=np.full((1, 12), 0.2),
-               last_last_action=np.full((1, 12), 0.1), last_joint_vel=np.full((1, 12), 0.5))
+        foot_contact=np.array([[True, False, True, False]]),
+        thigh_contact=np.array([[True, False, False, False]]),
+        calf_contact=np.array([[False, False, True, True]]),
+        torques=np.full((1, 12), 2.0),
+        joint_vel=np.full((1, 12), 1.0),
+        joint_pos=np.array([[1.5] + [0.0] * 10 + [-1.25]]),
+        foot_vel=np.tile([0.3, 0.4, 1.0], (1, 4, 1)),
+    )
+    x = inputs(
+        state,
+        action=np.full((1, 12), 0.5),
+        last_action=np.full((1, 12), 0.2),
+        last_last_action=np.full((1, 12), 0.1),
+        last_joint_vel=np.full((1, 12), 0.5),
+    )
     assert rewards.front_feet_contact(x)[0] == 1
     assert rewards.gait(x)[0] == 1.0  # phase 0.25: RL in stance, RR in swing, as the clock wants
     assert rewards.action_rate(x)[0] == pytest.approx(12 * 0.09)
@@ -150,11 +180,14 @@ def test_default_weights_rank_biped_over_exploits_and_walking_over_standing() ->
       tracking weights.
     """
     tripod = upright_state(pitch=np.array([math.radians(55)]), foot_contact=np.array([[True, False, True, True]]))
-    sitter = upright_state(pitch=np.array([math.radians(45)]), is_upright=np.array([False]),
-                           foot_contact=np.array([[True, True, True, True]]))
+    sitter = upright_state(
+        pitch=np.array([math.radians(45)]), is_upright=np.array([False]), foot_contact=np.array([[True, True, True, True]])
+    )
     walking = upright_state(lin_vel=np.array([[0.5, 0.0, 0.0]]))
-    total = {name: rewards.compute_reward(inputs(state))[0][0]
-             for name, state in (("tripod", tripod), ("sitter", sitter), ("still", upright_state()), ("walking", walking))}
+    total = {
+        name: rewards.compute_reward(inputs(state))[0][0]
+        for name, state in (("tripod", tripod), ("sitter", sitter), ("still", upright_state()), ("walking", walking))
+    }
     assert total["tripod"] < 0.2 * total["still"]
     assert total["sitter"] < 0.05 * total["still"]
     assert total["still"] < 0.75 * total["walking"]
@@ -199,8 +232,9 @@ def test_termination_term_is_added_after_the_combination() -> None:
     fold[[8, 11]] = -1.0  # an upright start that sits down: a thigh contact ends it
 
     def rollout(**settings) -> tuple[list[float], list[dict]]:
-        env = Go2BipedEnv(upright_start_fraction=1.0, randomization={"enabled": False},
-                          perturbations={"push_force_max": 0.0}, **settings)
+        env = Go2BipedEnv(
+            upright_start_fraction=1.0, randomization={"enabled": False}, perturbations={"push_force_max": 0.0}, **settings
+        )
         env.reset(seed=0)
         steps = [env.step(fold) for _ in range(20)]
         return [step[1] for step in steps], [step[4] for step in steps]
@@ -212,5 +246,5 @@ def test_termination_term_is_added_after_the_combination() -> None:
     assert "termination" not in infos[0]["reward_terms"] or infos[0]["reward_terms"]["termination"] == 0.0
     assert costly[crash] == pytest.approx(plain[crash] - 10.0 * 0.02) and costly[crash] < 0
     assert infos[crash]["reward_terms"]["termination"] == pytest.approx(-0.2)
-    with pytest.raises(ValueError, match="termination=1.0"):
+    with pytest.raises(ValueError, match=r"termination=1.0"):
         RewardConfig(scales={"termination": 1.0})

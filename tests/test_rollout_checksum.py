@@ -6,8 +6,9 @@ anew in the same commit and say why; a refactor must leave them as they are.
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from pathlib import Path
-from typing import Any, Callable
+from typing import Any
 
 import numpy as np
 import pytest
@@ -19,8 +20,9 @@ from sb3_dppo.zoo import load_trained
 SHIPPED = Path(__file__).resolve().parents[1] / "models" / "dppo_adaptive"
 
 
-def _rollout(n_envs: int, n_steps: int, act: Callable[[int, Any], np.ndarray], **env_kwargs: Any
-             ) -> tuple[float, float, float, float, int]:
+def _rollout(
+    n_envs: int, n_steps: int, act: Callable[[int, Any], np.ndarray], **env_kwargs: Any
+) -> tuple[float, float, float, float, int]:
     """Sums over a rollout: rewards, observations, |observations|, actions, and the number of dones."""
     env = make_go2_vec_env(n_envs, seed=11, **env_kwargs)
     obs = env.reset()
@@ -42,8 +44,9 @@ def _rollout(n_envs: int, n_steps: int, act: Callable[[int, Any], np.ndarray], *
 def test_training_env_rollout_is_unchanged() -> None:
     """4 batched envs, 120 steps of fixed random actions, sensor noise, privileged obs, half the envs upright."""
     actions = np.random.default_rng(5).uniform(-1.0, 1.0, (120, 4, 12))
-    rewards, obs_sum, obs_abs, _, dones = _rollout(4, 120, lambda t, obs: actions[t], privileged_obs=True,
-                                                   noise={"enabled": True}, upright_start_fraction=0.5)
+    rewards, obs_sum, obs_abs, _, dones = _rollout(
+        4, 120, lambda t, obs: actions[t], privileged_obs=True, noise={"enabled": True}, upright_start_fraction=0.5
+    )
     assert dones == 17
     assert rewards == pytest.approx(0.11775697066870522, rel=1e-9)
     assert obs_sum == pytest.approx(3174.0489003349358, rel=1e-9)
@@ -54,10 +57,15 @@ def test_shipped_policy_rollout_in_the_evaluation_env_is_unchanged() -> None:
     """The shipped model, loaded from its run folder (task version 1, its statistics), in the evaluation env."""
     trained = load_trained(SHIPPED)
     env_kwargs = evaluation_env_kwargs(trained.env_kwargs)
-    assert env_kwargs == {"privileged_obs": True, "task_version": 1, "upright_start_fraction": 0.0,
-                          "perturbations": {"push_force_max": 0.0}}
-    rewards, obs_sum, obs_abs, actions, dones = _rollout(2, 60, lambda t, obs: trained.act(obs),
-                                                         command=(0.5, 0.0, 0.0), **env_kwargs)
+    assert env_kwargs == {
+        "privileged_obs": True,
+        "task_version": 1,
+        "upright_start_fraction": 0.0,
+        "perturbations": {"push_force_max": 0.0},
+    }
+    rewards, obs_sum, obs_abs, actions, dones = _rollout(
+        2, 60, lambda t, obs: trained.act(obs), command=(0.5, 0.0, 0.0), **env_kwargs
+    )
     assert dones == 2
     # rel 1e-6: torch's matmuls may round apart on another CPU; here they are exact
     assert rewards == pytest.approx(0.3160451817102512, rel=1e-6)

@@ -81,7 +81,7 @@ def test_probe_reports_the_force_of_the_robot_on_the_wall() -> None:
     m, d = env.model, env.data
     wall = m.geom("obstacle").id
     expected = np.zeros(3)
-    for i, contact in enumerate(d.contact[:d.ncon]):
+    for i, contact in enumerate(d.contact[: d.ncon]):
         if wall in (contact.geom1, contact.geom2):
             force = np.zeros(6)
             mujoco.mj_contactForce(m, d, i, force)  # contact frame, on geom2 from geom1
@@ -99,7 +99,7 @@ def test_payload_adds_exactly_its_mass_and_shifts_the_com() -> None:
     env = PayloadEnv(payload_mass=2.5, payload_pos=(-0.1, 0.0, 0.08))
     assert env.model.body_mass.sum() - plain.body_mass.sum() == pytest.approx(2.5, abs=1e-12)
     com = [mujoco.MjData(model) for model in (plain, env.model)]
-    for model, data in zip((plain, env.model), com):
+    for model, data in zip((plain, env.model), com, strict=True):
         data.qpos[3] = 1.0
         mujoco.mj_forward(model, data)
     base = env.task.layout.base_body
@@ -107,21 +107,27 @@ def test_payload_adds_exactly_its_mass_and_shifts_the_com() -> None:
     assert shift[0] < -0.005 and shift[2] > 0.005
 
 
-@pytest.mark.parametrize("kwargs, bad", [
-    (dict(payload_mass=5.0), "payload_mass=5.0"),
-    (dict(payload_mass=0.1), "payload_mass=0.1"),
-    (dict(payload_pos=(0, 0)), "payload_pos=(0, 0)"),
-])
+@pytest.mark.parametrize(
+    "kwargs, bad",
+    [
+        (dict(payload_mass=5.0), "payload_mass=5.0"),
+        (dict(payload_mass=0.1), "payload_mass=0.1"),
+        (dict(payload_pos=(0, 0)), "payload_pos=(0, 0)"),
+    ],
+)
 def test_payload_rejects_bad_settings(kwargs: dict, bad: str) -> None:
     with pytest.raises(ValueError, match=bad.replace("(", r"\(").replace(")", r"\)")):
         PayloadEnv(**kwargs)
 
 
-@pytest.mark.parametrize("env_id, kwargs, bad", [
-    ("Go2BipedCart-v0", dict(cart_mass=0.5), "cart_mass=0.5"),
-    ("Go2BipedCart-v0", dict(handle_height=0.05), "handle_height=0.05"),
-    ("Go2BipedProbe-v0", dict(obstacle_distance=-1.0), "obstacle_distance=-1.0"),
-])
+@pytest.mark.parametrize(
+    "env_id, kwargs, bad",
+    [
+        ("Go2BipedCart-v0", dict(cart_mass=0.5), "cart_mass=0.5"),
+        ("Go2BipedCart-v0", dict(handle_height=0.05), "handle_height=0.05"),
+        ("Go2BipedProbe-v0", dict(obstacle_distance=-1.0), "obstacle_distance=-1.0"),
+    ],
+)
 def test_scenarios_reject_bad_settings(env_id: str, kwargs: dict, bad: str) -> None:
     with pytest.raises(ValueError, match=bad):
         gym.make(env_id, **kwargs)
@@ -132,15 +138,18 @@ def test_run_scenario_episodes_reports_success_and_metrics() -> None:
         return np.zeros(12, dtype=np.float32)
 
     # The PD law alone holds the four-legged start: every episode lasts to the time limit.
-    held = run_scenario_episodes("Go2BipedCart-v0", zero, n_episodes=2, upright_start_fraction=0.0,
-                                 max_episode_steps=20)
+    held = run_scenario_episodes("Go2BipedCart-v0", zero, n_episodes=2, upright_start_fraction=0.0, max_episode_steps=20)
     assert held["success_rate"] == 1.0 and held["mean_length"] == 20
     assert [set(e) for e in held["episodes"]] == [{"success", "length", "cart_displacement"}] * 2
     # Zero actions give the same motion whatever the command, so the mean squared x errors (vx - c)^2
     # of c = +-0.3 m/s sum to twice that of c = 0 plus 2 x 0.3^2.
-    squared = {vx: run_scenario_episodes("Go2BipedCart-v0", zero, n_episodes=1, upright_start_fraction=0.0,
-                                         max_episode_steps=20, command=(vx, 0.0, 0.0))["x_rmse"] ** 2
-               for vx in (-0.3, 0.0, 0.3)}
+    squared = {
+        vx: run_scenario_episodes(
+            "Go2BipedCart-v0", zero, n_episodes=1, upright_start_fraction=0.0, max_episode_steps=20, command=(vx, 0.0, 0.0)
+        )["x_rmse"]
+        ** 2
+        for vx in (-0.3, 0.0, 0.3)
+    }
     assert squared[0.3] + squared[-0.3] == pytest.approx(2 * squared[0.0] + 2 * 0.09, rel=1e-9)
     # Upright, with the rear knees folded, the robot sits down on its thighs: no success.
     fold = np.zeros(12, dtype=np.float32)
@@ -148,8 +157,7 @@ def test_run_scenario_episodes_reports_success_and_metrics() -> None:
     fallen = run_scenario_episodes("Go2BipedProbe-v0", lambda obs: fold, n_episodes=2, max_episode_steps=50)
     assert fallen["success_rate"] == 0.0 and all(e["length"] < 50 for e in fallen["episodes"])
     assert {"mean_max_obstacle_force", "mean_obstacle_contact_fraction", "x_rmse", "y_rmse"} <= set(fallen)
-    mixed = run_scenario_episodes("Go2BipedPayload-v0", zero, n_episodes=4, upright_start_fraction=0.5,
-                                  max_episode_steps=30)
+    mixed = run_scenario_episodes("Go2BipedPayload-v0", zero, n_episodes=4, upright_start_fraction=0.5, max_episode_steps=30)
     assert 0 < mixed["success_rate"] == np.mean([e["success"] for e in mixed["episodes"]]) < 1
     with pytest.raises(ValueError, match="n_episodes=0"):
         run_scenario_episodes("Go2BipedPayload-v0", zero, n_episodes=0)

@@ -14,8 +14,9 @@ HEIGHTS = np.linspace(*CommandConfig().base_height, 5)
 
 
 def stance_actions(settings: TaskSettings, base_height: float) -> np.ndarray:
-    model = compile_go2(settings.robot_model, kp=settings.kp, kd=settings.kd, sim_dt=settings.sim_dt,
-                        joint_dynamics=settings.joint_dynamics)
+    model = compile_go2(
+        settings.robot_model, kp=settings.kp, kd=settings.kd, sim_dt=settings.sim_dt, joint_dynamics=settings.joint_dynamics
+    )
     stance = balanced_stance(model, base_height, settings.kp)
     return (stance.joint_targets - NOMINAL_JOINT_POS) / action_scales(settings)
 
@@ -58,5 +59,5 @@ def test_stance_is_balanced_and_its_targets_hold_it_in_the_simulator() -> None:
 
 
 def test_unreachable_height_is_named() -> None:
-    with pytest.raises(ValueError, match="base_height=0.9"):
+    with pytest.raises(ValueError, match=r"base_height=0.9"):
         balanced_stance(compile_go2(), 0.9, 25.0)

@@ -8,14 +8,20 @@ import pytest
 
 from go2_biped_env import Go2BipedEnv
 from go2_biped_env.core import TaskSettings
-from go2_biped_env.symmetry import (mirror_action, mirror_actor_observation, mirror_batch, mirror_command,
-                                    mirror_joints, mirror_privileged_observation, mirror_state)
+from go2_biped_env.symmetry import (
+    mirror_action,
+    mirror_actor_observation,
+    mirror_batch,
+    mirror_command,
+    mirror_joints,
+    mirror_privileged_observation,
+    mirror_state,
+)
 
 QUIET = dict(randomization={"enabled": False}, perturbations={"push_force_max": 0.0})
 
 
-@pytest.mark.parametrize("settings", [{}, {"imu_gyro": True}, {"gait_clock": False, "imu_gyro": True},
-                                      {"gait_clock": False}])
+@pytest.mark.parametrize("settings", [{}, {"imu_gyro": True}, {"gait_clock": False, "imu_gyro": True}, {"gait_clock": False}])
 def test_mirroring_twice_is_the_identity(settings: dict) -> None:
     s = TaskSettings.from_kwargs(**settings)
     obs = np.random.default_rng(0).normal(size=(5, s.actor_obs_dim))

@@ -46,8 +46,9 @@ def test_each_minibatch_carries_its_mirror_image(algo: type) -> None:
     model = algo("MlpPolicy", env, symmetry_augmentation=negate, **KWARGS)
     seen = []
     evaluate = model.policy.evaluate_actions
-    model.policy.evaluate_actions = lambda obs, actions: (seen.append((obs.clone(), actions.clone())),
-                                                          evaluate(obs, actions))[1]
+    model.policy.evaluate_actions = lambda obs, actions: (seen.append((obs.clone(), actions.clone())), evaluate(obs, actions))[
+        1
+    ]
     model.learn(128)
     assert len(seen) == 2 * (2 * 64 // 32)  # two updates of 2 epochs x 4 minibatches: no extra gradient steps
     normalizer = model.get_env()
@@ -61,9 +62,14 @@ def test_each_minibatch_carries_its_mirror_image(algo: type) -> None:
 
 
 def test_dict_observations_are_mirrored_key_by_key() -> None:
-    env = make_vec_env(lambda: gym.wrappers.TransformObservation(
-        GoToZero(), lambda obs: {"a": obs, "b": 2 * obs}, spaces.Dict(a=GoToZero.observation_space,
-                                                                     b=spaces.Box(-20, 20, (1,), np.float32))), 2)
+    env = make_vec_env(
+        lambda: gym.wrappers.TransformObservation(
+            GoToZero(),
+            lambda obs: {"a": obs, "b": 2 * obs},
+            spaces.Dict(a=GoToZero.observation_space, b=spaces.Box(-20, 20, (1,), np.float32)),
+        ),
+        2,
+    )
 
     def mirror(obs: dict, actions: np.ndarray) -> tuple[dict, np.ndarray]:
         return {"a": -obs["a"], "b": -obs["b"]}, -actions
@@ -88,31 +94,42 @@ def test_the_mirror_teaches_the_states_it_never_visits(algo: type) -> None:
     kwargs = dict(KWARGS, n_steps=128, n_epochs=10, learning_rate=3e-3, policy_kwargs=dict(net_arch=[32]))
 
     def action_at_minus_one_and_a_half(augment: bool) -> float:
-        model = algo("MlpPolicy", make_vec_env(GoToZero, n_envs=4, seed=0),
-                     symmetry_augmentation=negate if augment else None, **kwargs).learn(6_000)
+        model = algo(
+            "MlpPolicy", make_vec_env(GoToZero, n_envs=4, seed=0), symmetry_augmentation=negate if augment else None, **kwargs
+        ).learn(6_000)
         return float(model.predict(np.array([[-1.5]], np.float32), deterministic=True)[0][0, 0])
 
-    at_positive = algo("MlpPolicy", make_vec_env(GoToZero, n_envs=4, seed=0), symmetry_augmentation=negate,
-                       **kwargs).learn(6_000).predict(np.array([[1.5]], np.float32), deterministic=True)[0][0, 0]
+    at_positive = (
+        algo("MlpPolicy", make_vec_env(GoToZero, n_envs=4, seed=0), symmetry_augmentation=negate, **kwargs)
+        .learn(6_000)
+        .predict(np.array([[1.5]], np.float32), deterministic=True)[0][0, 0]
+    )
     assert at_positive < -0.5  # it learned the task where it trains
     assert action_at_minus_one_and_a_half(augment=True) > 0.5
     assert action_at_minus_one_and_a_half(augment=False) < 0.0
 
 
 def test_the_import_path_is_saved_and_resolved_again(tmp_path: Path) -> None:
-    model = DPPO("MlpPolicy", make_vec_env(GoToZero, n_envs=2), symmetry_augmentation="tests.test_symmetry_augmentation.negate",
-                 **KWARGS)
+    model = DPPO(
+        "MlpPolicy",
+        make_vec_env(GoToZero, n_envs=2),
+        symmetry_augmentation="tests.test_symmetry_augmentation.negate",
+        **KWARGS,
+    )
     model.save(tmp_path / "model.zip")
     loaded = DPPO.load(tmp_path / "model.zip", device="cpu")
     assert loaded.symmetry_augmentation == "tests.test_symmetry_augmentation.negate"
     assert loaded._mirror(np.ones((1, 1)), np.ones((1, 1)))[0][0, 0] == -1.0
 
 
-@pytest.mark.parametrize("mirror, message", [
-    ("no_such_module.mirror", "names no importable function"),
-    (lambda obs, actions: (2 * obs, -actions), "applied twice does not give back the observations"),
-    (lambda obs, actions: (obs[:, :0], actions), "turns observations of shape"),
-])
+@pytest.mark.parametrize(
+    "mirror, message",
+    [
+        ("no_such_module.mirror", "names no importable function"),
+        (lambda obs, actions: (2 * obs, -actions), "applied twice does not give back the observations"),
+        (lambda obs, actions: (obs[:, :0], actions), "turns observations of shape"),
+    ],
+)
 def test_a_bad_mirror_is_named(mirror, message: str) -> None:
     with pytest.raises(ValueError, match=message):
         DPPO("MlpPolicy", make_vec_env(GoToZero, n_envs=2), symmetry_augmentation=mirror, **KWARGS)
@@ -122,7 +139,15 @@ def test_go2_mirror_batch_passes_the_check_on_the_privileged_layout() -> None:
     from go2_biped_env.vec_env import make_go2_vec_env
 
     env = make_go2_vec_env(2, privileged_obs=True)
-    model = DPPO("MultiInputPolicy", env, symmetry_augmentation="go2_biped_env.symmetry.mirror_batch",
-                 n_steps=8, batch_size=8, n_epochs=1, device="cpu", policy_kwargs=dict(net_arch=[16]))
+    model = DPPO(
+        "MultiInputPolicy",
+        env,
+        symmetry_augmentation="go2_biped_env.symmetry.mirror_batch",
+        n_steps=8,
+        batch_size=8,
+        n_epochs=1,
+        device="cpu",
+        policy_kwargs=dict(net_arch=[16]),
+    )
     model.learn(16)
     assert th.isfinite(next(model.policy.parameters())).all()

@@ -11,10 +11,12 @@ import go2_biped_env  # noqa: F401
 from go2_biped_env.vec_env import Go2BipedVecEnv, make_go2_vec_env
 
 # Pushes every 0.4 s, randomization on (default), short episodes: resets, truncations and pushes all happen.
-SETTINGS = dict(perturbations=dict(push_interval_s=0.4, push_duration_s=0.1, push_force_max=120.0,
-                                   forearm_force=(0.0, 0.0, -10.0)),
-                commands=dict(resample_interval_s=0.5), upright_start_fraction=0.3,
-                randomization=dict(com_shift=(-0.03, 0.03), kp_factor=(0.8, 1.3), gravity_resample_interval_s=0.3))
+SETTINGS = dict(
+    perturbations=dict(push_interval_s=0.4, push_duration_s=0.1, push_force_max=120.0, forearm_force=(0.0, 0.0, -10.0)),
+    commands=dict(resample_interval_s=0.5),
+    upright_start_fraction=0.3,
+    randomization=dict(com_shift=(-0.03, 0.03), kp_factor=(0.8, 1.3), gravity_resample_interval_s=0.3),
+)
 
 
 def _flat(obs):
@@ -46,19 +48,25 @@ def test_batched_env_equals_independent_envs(privileged: bool) -> None:
         np.testing.assert_allclose(_flat(obs_b), _flat(obs_r), atol=1e-5)
         np.testing.assert_allclose(rew_b, rew_r, rtol=1e-5, atol=1e-7)
         np.testing.assert_array_equal(done_b, done_r)
-        for ib, ir in zip(info_b, info_r):
+        for ib, ir in zip(info_b, info_r, strict=True):
             assert ib["termination"] == ir["termination"] and ib["is_upright"] == ir["is_upright"]
             assert ib["reward_terms"].keys() == ir["reward_terms"].keys()
-            np.testing.assert_allclose(list(ib["reward_terms"].values()), list(ir["reward_terms"].values()),
-                                       rtol=1e-5, atol=1e-7)
+            np.testing.assert_allclose(
+                list(ib["reward_terms"].values()), list(ir["reward_terms"].values()), rtol=1e-5, atol=1e-7
+            )
             np.testing.assert_allclose(ib["tracking_error"], ir["tracking_error"], atol=1e-6)
             np.testing.assert_allclose(ib["push_force"], ir["push_force"])
             pushes_seen += bool(np.any(ib["push_force"]))
             if "terminal_observation" in ir:
-                np.testing.assert_allclose(_flat({k: v[None] for k, v in ib["terminal_observation"].items()})
-                                           if privileged else ib["terminal_observation"],
-                                           _flat({k: v[None] for k, v in ir["terminal_observation"].items()})
-                                           if privileged else ir["terminal_observation"], atol=1e-5)
+                np.testing.assert_allclose(
+                    _flat({k: v[None] for k, v in ib["terminal_observation"].items()})
+                    if privileged
+                    else ib["terminal_observation"],
+                    _flat({k: v[None] for k, v in ir["terminal_observation"].items()})
+                    if privileged
+                    else ir["terminal_observation"],
+                    atol=1e-5,
+                )
                 assert ib["TimeLimit.truncated"] == ir["TimeLimit.truncated"]
                 truncations_seen += ir["TimeLimit.truncated"]
         dones_seen += done_r.sum()
@@ -72,7 +80,7 @@ def test_vec_env_contract() -> None:
     first = env.reset()
     assert first["policy"].shape == (3, 46) and first["critic"].shape == (3, 29)
     assert env.observation_space.contains({k: v[0] for k, v in first.items()})
-    obs, rewards, dones, infos = env.step(np.zeros((3, 12), np.float32))
+    _obs, rewards, dones, infos = env.step(np.zeros((3, 12), np.float32))
     assert rewards.shape == (3,) and dones.shape == (3,) and len(infos) == 3
     env.seed(1)
     np.testing.assert_array_equal(env.reset()["policy"], first["policy"])  # seeding reproduces
@@ -105,7 +113,7 @@ def test_command_velocity_scale_shrinks_sampled_velocities_only() -> None:
     env.env_method("set_command_velocity_scale", 0.25)
     env.reset()
     assert np.all(np.abs(task.command[:, :3]) <= [0.2, 0.1, 0.25]) and np.all(task.command[:, :3] != 0.0)
-    with pytest.raises(ValueError, match="1.5"):
+    with pytest.raises(ValueError, match=r"1.5"):
         env.env_method("set_command_velocity_scale", 1.5)
     with pytest.raises(AttributeError, match="'set_command'"):
         env.env_method("set_command", (0.5, 0.0, 0.0))

@@ -32,7 +32,7 @@ class Go2TrainingCallback(BaseCallback):
         self._upright: list[bool] = []
 
     def _on_step(self) -> bool:
-        for info, done in zip(self.locals["infos"], self.locals["dones"]):
+        for info, done in zip(self.locals["infos"], self.locals["dones"], strict=True):
             if "reward_terms" not in info:
                 continue
             for name, value in info["reward_terms"].items():
@@ -72,8 +72,9 @@ class CommandCurriculum(BaseCallback):
     EvalCallback samples the full ranges.
     """
 
-    def __init__(self, start_scale: float = 0.25, ramp_fraction: float = 0.5, total_timesteps: int | None = None,
-                 verbose: int = 0) -> None:
+    def __init__(
+        self, start_scale: float = 0.25, ramp_fraction: float = 0.5, total_timesteps: int | None = None, verbose: int = 0
+    ) -> None:
         super().__init__(verbose)
         if not 0.0 < ramp_fraction <= 1.0:
             raise ValueError(f"ramp_fraction={ramp_fraction!r} must be in (0, 1]")

@@ -11,8 +11,9 @@ from __future__ import annotations
 
 import functools
 import os
+from collections.abc import Callable
 from pathlib import Path
-from typing import Any, Callable
+from typing import Any
 
 import rl_zoo3
 import rl_zoo3.utils
@@ -69,9 +70,15 @@ class Go2ExperimentManager(ExperimentManager):
     def create_envs(self, n_envs: int, eval_env: bool = False, no_log: bool = False) -> VecEnv:
         if self.env_name.gym_id not in BATCHED_ENV_IDS:
             return super().create_envs(n_envs, eval_env, no_log)
-        unsupported = {name: value for name, value in (("env_wrapper", self.env_wrapper),
-                                                       ("frame_stack", self.frame_stack),
-                                                       ("monitor_kwargs", self.monitor_kwargs)) if value}
+        unsupported = {
+            name: value
+            for name, value in (
+                ("env_wrapper", self.env_wrapper),
+                ("frame_stack", self.frame_stack),
+                ("monitor_kwargs", self.monitor_kwargs),
+            )
+            if value
+        }
         if unsupported:
             raise ValueError(f"the batched {self.env_name.gym_id} does not support {unsupported}")
         log_dir = None if eval_env or no_log else self.save_path

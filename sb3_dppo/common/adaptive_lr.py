@@ -24,8 +24,9 @@ from stable_baselines3.common.utils import update_learning_rate
 from torch.distributions import kl_divergence
 
 
-def adapted_learning_rate(learning_rate: float, kl: float, desired_kl: float, factor: float = 1.5,
-                          min_lr: float = 1e-5, max_lr: float = 1e-2) -> float:
+def adapted_learning_rate(
+    learning_rate: float, kl: float, desired_kl: float, factor: float = 1.5, min_lr: float = 1e-5, max_lr: float = 1e-2
+) -> float:
     """The learning rate after a minibatch whose KL from the rollout policy was ``kl`` (rsl_rl's rule)."""
     if kl > 2.0 * desired_kl:
         return max(min_lr, learning_rate / factor)
@@ -38,7 +39,7 @@ def mean_kl(old: Distribution, new: Distribution) -> float:
     """Mean over the batch of KL(old || new), summed over action dimensions; analytic for SB3's distributions."""
     old_d, new_d = old.distribution, new.distribution
     if isinstance(old_d, list):  # MultiCategorical: one Categorical per action dimension
-        per_sample = sum(kl_divergence(o, n) for o, n in zip(old_d, new_d))
+        per_sample = sum(kl_divergence(o, n) for o, n in zip(old_d, new_d, strict=True))
     else:
         per_sample = kl_divergence(old_d, new_d)
         if per_sample.dim() > 1:  # Normal and Bernoulli: one value per action dimension
@@ -58,8 +59,10 @@ def actor_and_critic_parameters(policy: th.nn.Module) -> tuple[list[th.nn.Parame
     for name, parameter in policy.named_parameters():
         (critic if name.startswith(CRITIC_MODULES) else actor).append(parameter)
     if not critic:
-        raise ValueError(f"{type(policy).__name__} has no parameters under {CRITIC_MODULES}: "
-                         "critic_learning_rate needs SB3's actor-critic layout")
+        raise ValueError(
+            f"{type(policy).__name__} has no parameters under {CRITIC_MODULES}: "
+            "critic_learning_rate needs SB3's actor-critic layout"
+        )
     return actor, critic
 
 
@@ -67,8 +70,9 @@ class KLAdaptiveLearningRate:
     """Mixin for an SB3 on-policy algorithm: with ``desired_kl`` set, the learning rate adapts (rsl_rl's rule).
 
     The algorithm calls :meth:`_adapt_learning_rate` with each minibatch's observations before its gradient
-    step. The rate starts at ``learning_rate`` (a number, or a schedule's value at progress 1), is logged as ``train/learning_rate``, and is saved
-    with the model as ``current_learning_rate``, so a loaded model resumes with it.
+    step. The rate starts at ``learning_rate`` (a number, or a schedule's value at progress 1), is logged as
+    ``train/learning_rate``, and is saved with the model as ``current_learning_rate``, so a loaded model resumes
+    with it.
     """
 
     desired_kl: float | None
@@ -76,15 +80,18 @@ class KLAdaptiveLearningRate:
     critic_learning_rate: float | None
     _rollout_policy: Any
 
-    def _check_desired_kl(self, desired_kl: float | None, learning_rate: Any,
-                          critic_learning_rate: float | None = None) -> None:
+    def _check_desired_kl(
+        self, desired_kl: float | None, learning_rate: Any, critic_learning_rate: float | None = None
+    ) -> None:
         self.desired_kl = desired_kl
         self.current_learning_rate = None
         self.critic_learning_rate = critic_learning_rate
         if critic_learning_rate is not None:
             if desired_kl is None:
-                raise ValueError(f"critic_learning_rate={critic_learning_rate!r} needs desired_kl: without it "
-                                 "learning_rate (a number or a schedule) sets one rate for all parameters")
+                raise ValueError(
+                    f"critic_learning_rate={critic_learning_rate!r} needs desired_kl: without it "
+                    "learning_rate (a number or a schedule) sets one rate for all parameters"
+                )
             if not (isinstance(critic_learning_rate, (int, float)) and critic_learning_rate > 0):
                 raise ValueError(f"critic_learning_rate={critic_learning_rate!r} must be a positive number")
         if desired_kl is not None:
@@ -108,7 +115,9 @@ class KLAdaptiveLearningRate:
             actor, critic = actor_and_critic_parameters(policy)
             policy.optimizer = policy.optimizer_class(
                 [{"params": actor}, {"params": critic, "lr": self.critic_learning_rate}],
-                lr=self.current_learning_rate, **policy.optimizer_kwargs)
+                lr=self.current_learning_rate,
+                **policy.optimizer_kwargs,
+            )
 
     def _excluded_save_params(self) -> list[str]:
         return [*super()._excluded_save_params(), "_rollout_policy"]  # type: ignore[misc]
@@ -134,7 +143,6 @@ class KLAdaptiveLearningRate:
     def _adapt_learning_rate(self, observations: Any) -> float:
         """Adapts the rate to the KL between the rollout policy and the current one on ``observations``."""
         with th.no_grad():
-            kl = mean_kl(self._rollout_policy.get_distribution(observations),
-                         self.policy.get_distribution(observations))  # type: ignore[attr-defined]
+            kl = mean_kl(self._rollout_policy.get_distribution(observations), self.policy.get_distribution(observations))  # type: ignore[attr-defined]
         self._set_learning_rate(adapted_learning_rate(self.current_learning_rate, kl, self.desired_kl))
         return kl

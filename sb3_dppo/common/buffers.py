@@ -156,9 +156,7 @@ class QuantileRolloutBuffer(RolloutBuffer):
             next_non_terminal = next_non_terminal[:, None]
             quantile_rewards = self.rewards[step][:, None] + sorted_bootstrap_quantiles[step]
             if self.target_mode == "td_lambda":
-                quantile_delta = (
-                    quantile_rewards + self.gamma * next_non_terminal * next_quantiles - sorted_quantiles[step]
-                )
+                quantile_delta = quantile_rewards + self.gamma * next_non_terminal * next_quantiles - sorted_quantiles[step]
                 last_quantile_gae_lam = (
                     quantile_delta + self.gamma * self.gae_lambda * next_non_terminal * last_quantile_gae_lam
                 )

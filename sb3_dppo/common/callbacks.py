@@ -84,8 +84,10 @@ class RiskAdaptiveCallback(BaseCallback):
 
     def _init_callback(self) -> None:
         if not isinstance(getattr(self.model, "risk_measure", None), WangRiskMeasure):
-            raise TypeError("RiskAdaptiveCallback schedules Wang's alpha (eq. 8); the model's risk_measure is "
-                            f"{getattr(self.model, 'risk_measure', None)!r}")
+            raise TypeError(
+                "RiskAdaptiveCallback schedules Wang's alpha (eq. 8); the model's risk_measure is "
+                f"{getattr(self.model, 'risk_measure', None)!r}"
+            )
 
     def _on_training_start(self) -> None:
         if self.model.num_timesteps == 0:

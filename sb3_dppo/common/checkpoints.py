@@ -15,10 +15,10 @@ import pickle
 import re
 import signal
 import zipfile
+from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
 from types import FrameType
-from typing import Callable
 
 from stable_baselines3.common.base_class import BaseAlgorithm
 from stable_baselines3.common.callbacks import CheckpointCallback
@@ -112,8 +112,15 @@ class AtomicCheckpointCallback(CheckpointCallback):
     :param keep_last: number of checkpoints to keep, >= 1, or None for all
     """
 
-    def __init__(self, save_freq: int, save_path: str, name_prefix: str = "rl_model", save_vecnormalize: bool = False,
-                 keep_last: int | None = None, verbose: int = 0) -> None:
+    def __init__(
+        self,
+        save_freq: int,
+        save_path: str,
+        name_prefix: str = "rl_model",
+        save_vecnormalize: bool = False,
+        keep_last: int | None = None,
+        verbose: int = 0,
+    ) -> None:
         if keep_last is not None and keep_last < 1:
             raise ValueError(f"keep_last={keep_last!r} must be >= 1 or None")
         if name_prefix != "rl_model":
@@ -166,8 +173,11 @@ def prune_checkpoints(folder: str | Path, keep_last: int) -> None:
             old.vecnormalize.unlink(missing_ok=True)
     for stats in Path(folder).glob("rl_model_vecnormalize_*_steps.pkl"):  # a kill between the two writes
         match = re.fullmatch(r"rl_model_vecnormalize_(\d+)_steps\.pkl", stats.name)
-        if match and int(match.group(1)) < oldest_kept and not stats.with_name(
-                f"rl_model_{match.group(1)}_steps.zip").exists():
+        if (
+            match
+            and int(match.group(1)) < oldest_kept
+            and not stats.with_name(f"rl_model_{match.group(1)}_steps.zip").exists()
+        ):
             stats.unlink(missing_ok=True)
 
 

@@ -120,8 +120,7 @@ def get_risk_measure(risk_measure: str | DistortionRiskMeasure) -> DistortionRis
     if isinstance(risk_measure, str) and risk_measure.lower() in RISK_MEASURES:
         return RISK_MEASURES[risk_measure.lower()]()
     raise ValueError(
-        f"Unknown risk measure {risk_measure!r}, expected one of {sorted(RISK_MEASURES)} "
-        "or a DistortionRiskMeasure instance"
+        f"Unknown risk measure {risk_measure!r}, expected one of {sorted(RISK_MEASURES)} or a DistortionRiskMeasure instance"
     )
 
 

@@ -48,8 +48,7 @@ def check_mirror(mirror: Mirror, observation_space: spaces.Space, action_space: 
     actions = np.stack([action_space.sample() for _ in range(4)]).astype(np.float32).reshape(4, -1)
     mirrored_obs, mirrored_actions = mirror(observations, actions)
     twice_obs, twice_actions = mirror(mirrored_obs, mirrored_actions)
-    for name, given, once, twice in _leaves(observations, mirrored_obs, twice_obs, actions, mirrored_actions,
-                                            twice_actions):
+    for name, given, once, twice in _leaves(observations, mirrored_obs, twice_obs, actions, mirrored_actions, twice_actions):
         if np.shape(once) != np.shape(given):
             raise ValueError(f"the symmetry mirror turns {name} of shape {np.shape(given)} into {np.shape(once)}")
         if not np.allclose(twice, given, atol=1e-5):
@@ -63,8 +62,14 @@ def _batch(space: spaces.Space) -> Observations:
     return np.stack(samples).astype(np.float32)
 
 
-def _leaves(obs: Observations, once: Observations, twice: Observations, actions: np.ndarray,
-            once_actions: np.ndarray, twice_actions: np.ndarray) -> list[tuple[str, Any, Any, Any]]:
+def _leaves(
+    obs: Observations,
+    once: Observations,
+    twice: Observations,
+    actions: np.ndarray,
+    once_actions: np.ndarray,
+    twice_actions: np.ndarray,
+) -> list[tuple[str, Any, Any, Any]]:
     if isinstance(obs, dict):
         if not isinstance(once, dict) or set(once) != set(obs) or set(twice) != set(obs):
             raise ValueError(f"the symmetry mirror must return observations with the keys {sorted(obs)}")
@@ -110,11 +115,15 @@ class SymmetryAugmentation:
         for name, value in samples._asdict().items():
             if name == "observations":
                 mirrored = _to_tensor(mirrored_obs, device)
-                fields[name] = ({key: th.cat([value[key], mirrored[key]]) for key in value}
-                                if isinstance(value, dict) else th.cat([value, mirrored]))
+                fields[name] = (
+                    {key: th.cat([value[key], mirrored[key]]) for key in value}
+                    if isinstance(value, dict)
+                    else th.cat([value, mirrored])
+                )
             elif name == "actions":
-                fields[name] = th.cat([value, th.as_tensor(mirrored_actions, dtype=value.dtype, device=device)
-                                       .reshape(value.shape)])
+                fields[name] = th.cat(
+                    [value, th.as_tensor(mirrored_actions, dtype=value.dtype, device=device).reshape(value.shape)]
+                )
             else:
                 fields[name] = th.cat([value, value])
         return type(samples)(**fields)
@@ -128,6 +137,5 @@ def _to_numpy(observations: th.Tensor | dict[str, th.Tensor]) -> Observations:
 
 def _to_tensor(observations: Observations, device: th.device) -> th.Tensor | dict[str, th.Tensor]:
     if isinstance(observations, dict):
-        return {key: th.as_tensor(np.asarray(value), dtype=th.float32, device=device)
-                for key, value in observations.items()}
+        return {key: th.as_tensor(np.asarray(value), dtype=th.float32, device=device) for key, value in observations.items()}
     return th.as_tensor(np.asarray(observations), dtype=th.float32, device=device)

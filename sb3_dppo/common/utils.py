@@ -1,8 +1,8 @@
 """Quantile-regression maths shared by the DPPO critic, its buffers and its callbacks."""
 
 import torch as th
-from torch.nn import functional as F
 from sb3_contrib.common.utils import quantile_huber_loss
+from torch.nn import functional as F
 
 
 def quantile_midpoints(n_quantiles: int, device: th.device | str = "cpu") -> th.Tensor:

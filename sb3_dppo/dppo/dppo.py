@@ -13,8 +13,8 @@ from stable_baselines3.common.vec_env import VecEnv
 
 from sb3_dppo.common.adaptive_lr import KLAdaptiveLearningRate
 from sb3_dppo.common.buffers import QuantileDictRolloutBuffer, QuantileRolloutBuffer
-from sb3_dppo.common.symmetry import Mirror, SymmetryAugmentation
 from sb3_dppo.common.risk_measures import DistortionRiskMeasure, distorted_expectation, get_risk_measure
+from sb3_dppo.common.symmetry import Mirror, SymmetryAugmentation
 from sb3_dppo.common.utils import quantile_regression_loss
 from sb3_dppo.dppo.policies import CnnPolicy, MlpPolicy, MultiInputPolicy, QuantileActorCriticPolicy
 
@@ -186,7 +186,8 @@ class DPPO(KLAdaptiveLearningRate, SymmetryAugmentation, OnPolicyAlgorithm):
             if rollout_size % batch_size > 0:
                 warnings.warn(
                     f"The rollout size n_steps * n_envs = {rollout_size} is not a multiple of batch_size={batch_size}: "
-                    f"the last mini-batch of every epoch has {rollout_size % batch_size} samples only."
+                    f"the last mini-batch of every epoch has {rollout_size % batch_size} samples only.",
+                    stacklevel=2,
                 )
         if not (isinstance(n_quantiles, (int, np.integer)) and n_quantiles >= 1):
             raise ValueError(f"n_quantiles={n_quantiles!r} must be an integer >= 1")
@@ -252,11 +253,7 @@ class DPPO(KLAdaptiveLearningRate, SymmetryAugmentation, OnPolicyAlgorithm):
         """
         bootstrap_quantiles = np.zeros((len(dones), self.n_quantiles), dtype=np.float32)
         for idx, done in enumerate(dones):
-            if (
-                done
-                and infos[idx].get("terminal_observation") is not None
-                and infos[idx].get("TimeLimit.truncated", False)
-            ):
+            if done and infos[idx].get("terminal_observation") is not None and infos[idx].get("TimeLimit.truncated", False):
                 terminal_obs = self.policy.obs_to_tensor(infos[idx]["terminal_observation"])[0]
                 with th.no_grad():
                     terminal_quantiles = self.policy.predict_quantiles(terminal_obs)[0]  # type: ignore[arg-type]

@@ -6,8 +6,13 @@ from typing import Any
 import torch as th
 from gymnasium import spaces
 from stable_baselines3.common.policies import ActorCriticPolicy
-from stable_baselines3.common.torch_layers import (BaseFeaturesExtractor, CombinedExtractor, FlattenExtractor,
-                                                   MlpExtractor, NatureCNN)
+from stable_baselines3.common.torch_layers import (
+    BaseFeaturesExtractor,
+    CombinedExtractor,
+    FlattenExtractor,
+    MlpExtractor,
+    NatureCNN,
+)
 from stable_baselines3.common.type_aliases import PyTorchObs, Schedule
 from torch import nn
 
@@ -275,10 +280,17 @@ class AsymmetricActorCriticPolicy(AsymmetricActorMixin, ActorCriticPolicy):
 class QuantileActorCriticCnnPolicy(QuantileActorCriticPolicy):
     """Quantile actor-critic policy for image observations: SB3's NatureCNN features extractor by default."""
 
-    def __init__(self, observation_space: spaces.Space, action_space: spaces.Space, lr_schedule: Schedule,
-                 features_extractor_class: type[BaseFeaturesExtractor] = NatureCNN, **kwargs: Any):
-        super().__init__(observation_space, action_space, lr_schedule,
-                         features_extractor_class=features_extractor_class, **kwargs)
+    def __init__(
+        self,
+        observation_space: spaces.Space,
+        action_space: spaces.Space,
+        lr_schedule: Schedule,
+        features_extractor_class: type[BaseFeaturesExtractor] = NatureCNN,
+        **kwargs: Any,
+    ):
+        super().__init__(
+            observation_space, action_space, lr_schedule, features_extractor_class=features_extractor_class, **kwargs
+        )
 
 
 MlpPolicy = QuantileActorCriticPolicy

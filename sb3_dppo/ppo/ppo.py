@@ -25,10 +25,18 @@ class PPO(KLAdaptiveLearningRate, SymmetryAugmentation, stable_baselines3.PPO):
         is trained with its mirror image, as in DPPO (see ``sb3_dppo.common.symmetry``).
     """
 
-    def __init__(self, policy: str | type, env: GymEnv | str, learning_rate: float | Schedule = 3e-4, *args: Any,
-                 desired_kl: float | None = None, critic_learning_rate: float | None = None,
-                 symmetry_augmentation: Mirror | str | None = None, _init_setup_model: bool = True,
-                 **kwargs: Any) -> None:
+    def __init__(
+        self,
+        policy: str | type,
+        env: GymEnv | str,
+        learning_rate: float | Schedule = 3e-4,
+        *args: Any,
+        desired_kl: float | None = None,
+        critic_learning_rate: float | None = None,
+        symmetry_augmentation: Mirror | str | None = None,
+        _init_setup_model: bool = True,
+        **kwargs: Any,
+    ) -> None:
         super().__init__(policy, env, learning_rate, *args, _init_setup_model=False, **kwargs)
         self._check_desired_kl(desired_kl, learning_rate, critic_learning_rate)
         self.symmetry_augmentation = symmetry_augmentation
