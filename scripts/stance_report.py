@@ -1,5 +1,5 @@
-"""How a trained policy stands: survival, time upright, forearms on the floor, pitch, height, saturated rear
-thighs, and the speed it reaches.
+"""How a trained policy stands: time to stand up, survival, time upright, forearms on the floor, pitch, height,
+saturated rear thighs, and the speed it reaches and its tracking error.
 
     python scripts/stance_report.py --model models/dppo_adaptive --vx 0.5
 
@@ -50,6 +50,7 @@ def main(argv: list[str] | None = None) -> None:
     upright = np.zeros((n_steps, args.n_envs), dtype=bool)
     forearms = np.zeros((n_steps, args.n_envs))
     speed = np.zeros((n_steps, args.n_envs))
+    tracking_error = np.zeros((n_steps, args.n_envs, 2))
     pitch = np.zeros((n_steps, args.n_envs))
     height_error = np.full((n_steps, args.n_envs), np.nan)
     saturated = np.zeros((n_steps, args.n_envs), dtype=bool)
@@ -65,11 +66,17 @@ def main(argv: list[str] | None = None) -> None:
         live[t] = alive
         upright[t] = [info["is_upright"] for info in infos]
         forearms[t] = [info["front_feet_contacts"] for info in infos]
-        speed[t] = [info["command"][0] + info["tracking_error"][0] for info in infos]
+        tracking_error[t] = [info["tracking_error"] for info in infos]
+        speed[t] = args.vx + tracking_error[t, :, 0]
     env.close()
+    stood_up = (upright & live).any(axis=0)
+    stand_up_s = control_dt * (np.argmax(upright & live, axis=0)[stood_up] + 1)
+    tracking_error = tracking_error[settle:]
     live, upright, forearms, speed = live[settle:], upright[settle:], forearms[settle:], speed[settle:]
     pitch, height_error, saturated = pitch[settle:], height_error[settle:], saturated[settle:]
     print(f"survived {alive.mean():.2f} of {args.n_envs} episodes of {args.seconds:g} s at vx = {args.vx:g} m/s")
+    if stood_up.any():
+        print(f"stood up in {stood_up.mean():.2f} of the episodes, after {np.median(stand_up_s):.2f} s (median)")
     if not live.any():
         print(f"every episode crashed within the first {SETTLE_S:g} s")
         return
@@ -78,6 +85,8 @@ def main(argv: list[str] | None = None) -> None:
         f"after the first {SETTLE_S:g} s: upright in {upright[live].mean():.2f} of the live steps, "
         f"front feet on the floor {front_feet} per upright step, mean vx {speed[live].mean():.3f} m/s"
     )
+    x_rmse, y_rmse = np.sqrt(np.mean(np.square(tracking_error[live]), axis=0))
+    print(f"tracking error after the first {SETTLE_S:g} s (live steps): x RMSE {x_rmse:.3f}, y RMSE {y_rmse:.3f} m/s")
     stance = live & upright
     if stance.any():
         height = (
