@@ -313,7 +313,7 @@ def test_stance_report(trained: Path) -> None:
     out = run(
         "stance_report.py", "--model", str(trained / "dppo" / "Go2Biped-v0_1"), "--n-envs", "2", "--seconds", "2.5", cwd=ROOT
     )
-    assert "episodes of 2.5 s at vx = 0.5 m/s" in out and "per upright step" in out
+    assert "episodes of 2.5 s at vx = 0.5 m/s" in out and "per upright step" in out and "x RMSE" in out
 
 
 def test_record_video_writes_mp4(trained: Path, tmp_path: Path) -> None:
