@@ -19,7 +19,7 @@ $(STAMP): setup.cfg pyproject.toml
 	$(PY) -m pip install --quiet --upgrade pip
 	# torch first: 2.13.0 is the CPU build on this disk; any other request pulls CUDA.
 	$(PY) -m pip install --quiet torch==2.13.0
-	$(PY) -m pip install --quiet -e ".[dev,experiments,video,menagerie]"
+	$(PY) -m pip install --quiet -e ".[dev,experiments,video,menagerie,rsl_rl]"
 	touch $(STAMP)
 
 install: $(STAMP)
