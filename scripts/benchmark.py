@@ -14,7 +14,9 @@ Measures (env steps per second):
   (e) SB3 PPO ``learn()`` and (f) DPPO ``learn()`` end to end on (d), with equal settings
       (the paper's nets, n_steps 24, 4 minibatches, 5 epochs);
   (g) the user's anchor: SB3 ``PPO("MlpPolicy")`` with its defaults on a DummyVecEnv of 16
-      ``gymnasium.make("Go2Biped-v0")`` envs, one rollout and update.
+      ``gymnasium.make("Go2Biped-v0")`` envs, one rollout and update;
+  (h) rsl_rl's PPO (``OnPolicyRunner.learn()``) on (d) through :mod:`go2_biped_env.rsl_rl`, with the
+      settings of (e) and (f) and its recipe's adaptive learning rate; a row only where rsl-rl-lib is installed.
 It also splits (f) into where the time goes, per 1000 env steps: physics (``mujoco.rollout``), the
 task's Python (actions, state, rewards, terminations, infos, observations, resets), policy inference
 and the rest of collection (SB3's buffer, callbacks, normalization), and training (``train()``).
@@ -25,6 +27,10 @@ Targets of the speed issue: P2 (d) at 1024 envs >= 4x (d) at 64 envs; P3 (f) >= 
 from __future__ import annotations
 
 import argparse
+import contextlib
+import importlib.util
+import io
+import math
 import os
 import platform
 import time
@@ -125,9 +131,26 @@ def learn_rate(
     return total_steps / wall, wall, dict(timer.seconds)
 
 
+def rsl_rl_learn_rate(n_envs: int, total_steps: int) -> tuple[float, float]:
+    """(env steps per second, wall seconds) of rsl_rl's ``OnPolicyRunner.learn()`` at the shared settings."""
+    from go2_biped_env.rsl_rl import Go2RslRlVecEnv, make_runner, ppo_config
+
+    torch.manual_seed(0)
+    env = Go2RslRlVecEnv(make_go2_vec_env(n_envs, seed=0))
+    with contextlib.redirect_stdout(io.StringIO()):  # it prints its models and observation groups
+        runner = make_runner(env, ppo_config(env), log_dir=None)
+        runner.learn(1)  # warm-up rollout and update
+    iterations = math.ceil(total_steps / (n_envs * 24))
+    start = time.perf_counter()
+    runner.learn(iterations)
+    wall = time.perf_counter() - start
+    env.close()
+    return iterations * n_envs * 24 / wall, wall
+
+
 def _instrument(timer: PhaseTimer, model: BaseAlgorithm, env: Go2BipedVecEnv) -> None:
     timer.wrap(env._pool, "rollout", "physics")
-    for method in ("apply_action", "evaluate", "observe"):
+    for method in ("apply_action", "post_physics_step", "observe"):
         timer.wrap(env.task, method, "task")
     timer.wrap(env, "_reset_env", "task")
     timer.wrap(model, "collect_rollouts", "collection")
@@ -203,6 +226,7 @@ def main() -> None:
     e, e_wall, _ = learn_rate(PPO, n, args.learn_steps)
     f, f_wall, phases = learn_rate(DPPO, n, args.learn_steps, profile=True)
     g = anchor_rate(args.anchor_steps)
+    h = rsl_rl_learn_rate(n, args.learn_steps)[0] if importlib.util.find_spec("rsl_rl") else None
     rows = [
         ("(a) physics only (mj_step x 4)", a, ""),
         ('(a\') as (a), physics "fast"', a_fast, f"(a')/(a) {a_fast / a:.2f}"),
@@ -224,6 +248,7 @@ def main() -> None:
             f"(f)/(e) wall {f_wall / e_wall:.2f} (target <= 1.10)",
         ),
         ("(g) anchor: SB3 PPO defaults, DummyVecEnv x 16", g, f"(f)/(g) {f / g:.1f} (target >= 15)"),
+        *([("(h) rsl_rl PPO learn()", h, f"(h)/(f) {h / f:.2f}; (h)/(e) {h / e:.2f}; (h)/(a) {h / a:.2f}")] if h else []),
     ]
     table = ["| measurement | env steps/s | ratio / target |", "|---|---:|---|"]
     table += [f"| {name} | {value:,.0f} | {note} |" for name, value, note in rows]
@@ -242,7 +267,13 @@ def main() -> None:
             "",
             "learn() settings for (e) and (f): MlpPolicy, nets [512, 256, 128] (ELU) for actor and critic, n_steps 24, "
             f"batch size {n * 24 // 4}, 5 epochs; DPPO with 64 quantiles. (g) is SB3's PPO as a new user would start "
-            "it: [64, 64] tanh nets, n_steps 2048, batch size 64, 10 epochs.",
+            "it: [64, 64] tanh nets, n_steps 2048, batch size 64, 10 epochs. "
+            + (
+                "(h) is rsl_rl's PPO with the same nets, steps, minibatches and epochs, its observation normalization "
+                "and KL-adaptive learning rate (`go2_biped_env.rsl_rl.ppo_config`), no logging."
+                if h
+                else "(h), rsl_rl's PPO, needs the `rsl_rl` extra (`pip install -e '.[rsl_rl]'`)."
+            ),
             "",
             f"Where the time of (f) goes, {args.learn_steps} env steps:",
             "",
