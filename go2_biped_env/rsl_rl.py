@@ -147,7 +147,9 @@ def ppo_config(
     1e-3 (desired KL 0.01), clip 0.2, gamma 0.99, lambda 0.95, value loss coefficient 1 (clipped), entropy
     coefficient 0.01, gradient norm 1; ELU nets; observations normalized (running mean and std), as the zoo
     YAMLs' VecNormalize. The std is learned in log space from ``init_noise_std`` in action units: relative steps,
-    as legged_gym's scalar std from 1.0 (see :data:`INIT_NOISE_STD`).
+    as legged_gym's scalar std from 1.0 (see :data:`INIT_NOISE_STD`). At that std a step of the mean weighs
+    (1 / 0.165)^2 = 37 times more KL than at legged_gym's 1.0: the first minibatches at 1e-3 reach a KL near 3,
+    and from then on the rate, adapted per minibatch, saws between its floor 1e-5 and 7.6e-5 (3e-5 on average).
     """
     if not (init_noise_std > 0 and math.isfinite(init_noise_std)):
         raise ValueError(f"init_noise_std={init_noise_std!r} must be a positive number")
