@@ -127,7 +127,7 @@ def learn_rate(
 
 def _instrument(timer: PhaseTimer, model: BaseAlgorithm, env: Go2BipedVecEnv) -> None:
     timer.wrap(env._pool, "rollout", "physics")
-    for method in ("apply_action", "evaluate", "observe"):
+    for method in ("apply_action", "post_physics_step", "observe"):
         timer.wrap(env.task, method, "task")
     timer.wrap(env, "_reset_env", "task")
     timer.wrap(model, "collect_rollouts", "collection")
