@@ -11,6 +11,10 @@ export MUJOCO_GL ?= egl
 
 # The shipped policy that `make demo` evaluates and films.
 DEMO_MODEL ?= models/dppo_adaptive
+# Options passed on to the demos' scripts, e.g. `make demo-train DEMO_TRAIN_ARGS="--timesteps 500000"`.
+DEMO_EVALUATE_ARGS ?=
+DEMO_VIDEO_ARGS ?=
+DEMO_TRAIN_ARGS ?=
 
 .PHONY: demo demo-train test lint install clean
 
@@ -25,11 +29,11 @@ $(STAMP): setup.cfg pyproject.toml
 install: $(STAMP)
 
 demo: $(STAMP)
-	$(PY) scripts/evaluate.py --model DPPO_adaptive=$(DEMO_MODEL) --out results/demo
-	$(PY) scripts/record_video.py --model $(DEMO_MODEL) --out videos/demo.mp4
+	$(PY) scripts/evaluate.py --model DPPO_adaptive=$(DEMO_MODEL) --out results/demo $(DEMO_EVALUATE_ARGS)
+	$(PY) scripts/record_video.py --model $(DEMO_MODEL) --out videos/demo.mp4 $(DEMO_VIDEO_ARGS)
 
 demo-train: $(STAMP)
-	$(PY) scripts/demo.py
+	$(PY) scripts/demo.py $(DEMO_TRAIN_ARGS)
 
 test: $(STAMP)
 	$(PY) -m pytest -q tests

@@ -39,7 +39,7 @@ def main(argv: list[str]) -> None:
         entry, argv = argv[0], argv[1:]
     if entry != "train":
         zoo.register_algorithms()
-        install_test_envs()  # they build a run's env with the task version it trained on
+        install_test_envs()  # they build a run's env with the settings and task version it trained on
         sys.argv = [f"rl_zoo3 {entry}", *argv]
         runpy.run_module(ENTRY_POINTS[entry], run_name="__main__")
         return

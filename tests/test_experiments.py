@@ -16,7 +16,7 @@ from tensorboard.backend.event_processing.event_accumulator import EventAccumula
 
 from go2_biped_env.evaluation import trained_env_kwargs
 from go2_biped_env.sb3 import CommandCurriculum, Go2TrainingCallback
-from go2_biped_env.sb3.zoo import LEGACY_CALLBACKS, upgrade_callbacks, with_recorded_task_version
+from go2_biped_env.sb3.zoo import LEGACY_CALLBACKS, upgrade_callbacks, with_recorded_env_kwargs
 from sb3_dppo.zoo import load_trained
 
 ROOT = Path(__file__).resolve().parent.parent
@@ -380,7 +380,7 @@ def test_runs_recorded_before_task_versions_evaluate_as_version_1(trained: Path,
     def fake_create_test_env(env_id, n_envs=1, env_kwargs=None):
         seen.append((env_id, env_kwargs))
 
-    create = with_recorded_task_version(fake_create_test_env)
+    create = with_recorded_env_kwargs(fake_create_test_env)
     create("Go2Biped-v0", env_kwargs={"privileged_obs": True})
     create("Go2BipedCart-v0", env_kwargs={"task_version": 2})
     create("CartPole-v1")

@@ -3,7 +3,7 @@
 :class:`Go2ExperimentManager` is rl_zoo3's ExperimentManager building Go2Biped-v0 envs as one batched
 :class:`~go2_biped_env.vec_env.Go2BipedVecEnv` (``--vec-env`` offers only dummy and subproc) and recording
 the task version a run trains on; :func:`install_test_envs` makes the zoo's ``enjoy`` and ``record_video``
-build a run's env with the task version it trained on. ``scripts/train.py`` puts them into rl_zoo3, with
+build a run's env with the settings and task version it trained on. ``scripts/train.py`` puts them into rl_zoo3, with
 sb3_dppo's algorithms and resumable runs (:func:`sb3_dppo.zoo.install`).
 """
 
@@ -99,22 +99,34 @@ class Go2ExperimentManager(ExperimentManager):
         return self._maybe_normalize(env, eval_env)
 
 
-def with_recorded_task_version(create_test_env: Callable[..., VecEnv]) -> Callable[..., VecEnv]:
-    """rl_zoo3's ``create_test_env`` for ``enjoy`` and ``record_video``, building a Go2Biped env of a run recorded
-    without ``task_version`` (before it existed) as the version it trained on (:func:`trained_env_kwargs`)."""
+def with_recorded_env_kwargs(create_test_env: Callable[..., VecEnv]) -> Callable[..., VecEnv]:
+    """rl_zoo3's ``create_test_env`` for ``enjoy`` and ``record_video``, building a run's env with the settings it
+    trained on: the ``env_kwargs`` of its ``config.yml`` (in ``hyperparams``) under the given ones, and for a
+    Go2Biped run recorded without ``task_version`` (before it existed), the version it trained on
+    (:func:`trained_env_kwargs`). (rl_zoo3's ``record_video`` passes only ``args.yml``'s, so it built a privileged
+    observation run's env without the critic's observations, which its VecNormalize statistics then refused.)"""
 
     @functools.wraps(create_test_env)
-    def create(env_id: str, *args: Any, env_kwargs: dict[str, Any] | None = None, **kwargs: Any) -> VecEnv:
+    def create(
+        env_id: str,
+        *args: Any,
+        env_kwargs: dict[str, Any] | None = None,
+        hyperparams: dict[str, Any] | None = None,
+        **kwargs: Any,
+    ) -> VecEnv:
+        recorded = (hyperparams or {}).get("env_kwargs")
+        if recorded:
+            env_kwargs = {**recorded, **(env_kwargs or {})}
         if env_id.startswith("Go2Biped"):
             env_kwargs = trained_env_kwargs(env_kwargs)
-        return create_test_env(env_id, *args, env_kwargs=env_kwargs, **kwargs)
+        return create_test_env(env_id, *args, env_kwargs=env_kwargs, hyperparams=hyperparams, **kwargs)
 
-    create.recorded_task_version = True  # type: ignore[attr-defined]
+    create.recorded_env_kwargs = True  # type: ignore[attr-defined]
     return create
 
 
 def install_test_envs() -> None:
-    """Wraps rl_zoo3's ``create_test_env`` with :func:`with_recorded_task_version` (idempotent)."""
+    """Wraps rl_zoo3's ``create_test_env`` with :func:`with_recorded_env_kwargs` (idempotent)."""
     for module in (rl_zoo3, rl_zoo3.utils):  # enjoy imports it from the package, record_video from utils
-        if not getattr(module.create_test_env, "recorded_task_version", False):
-            module.create_test_env = with_recorded_task_version(module.create_test_env)
+        if not getattr(module.create_test_env, "recorded_env_kwargs", False):
+            module.create_test_env = with_recorded_env_kwargs(module.create_test_env)
