@@ -377,17 +377,21 @@ def test_zoo_registration_and_optuna_sampler() -> None:
 def test_runs_recorded_before_task_versions_evaluate_as_version_1(trained: Path, tmp_path: Path) -> None:
     seen = []
 
-    def fake_create_test_env(env_id, n_envs=1, env_kwargs=None):
+    def fake_create_test_env(env_id, n_envs=1, hyperparams=None, env_kwargs=None):
         seen.append((env_id, env_kwargs))
 
     create = with_recorded_env_kwargs(fake_create_test_env)
     create("Go2Biped-v0", env_kwargs={"privileged_obs": True})
     create("Go2BipedCart-v0", env_kwargs={"task_version": 2})
     create("CartPole-v1")
+    # the run's config.yml settings (which rl_zoo3's record_video leaves out), under the given ones
+    recorded = {"env_kwargs": {"task_version": 2, "privileged_obs": True, "render_mode": "human"}}
+    create("Go2Biped-v0", hyperparams=recorded, env_kwargs={"render_mode": "rgb_array"})
     assert seen == [
         ("Go2Biped-v0", {"task_version": 1, "privileged_obs": True}),
         ("Go2BipedCart-v0", {"task_version": 2}),
         ("CartPole-v1", None),
+        ("Go2Biped-v0", {"task_version": 2, "privileged_obs": True, "render_mode": "rgb_array"}),
     ]
     # a run records its version (the YAMLs set it); one without it is version 1
     run_dir = trained / "dppo" / "Go2Biped-v0_1"
