@@ -24,7 +24,7 @@ Each step then checks the files of its row's ``output`` column (they exist, are 
 The train step stops its run with SIGTERM after the first checkpoint, as a preemption would, so that the resume
 step continues a run that was cut short. Not run: ``make test`` (this suite) and ``make lint`` (CI's own step);
 the grid of methods x seeds runs with ``echo`` for its Python: each of its commands is the train step's command
-with another YAML or seed. A step whose earlier steps failed is skipped.
+with another YAML or seed. A step whose prerequisites (:data:`NEEDS`) did not pass is skipped.
 """
 
 from __future__ import annotations
