@@ -79,6 +79,7 @@ WORKFLOW: dict[str, tuple[str, dict[str, tuple[str, ...]]]] = {
         r"^scripts/benchmark\.py",
         {"--n-envs": ("4",), "--seconds": ("0.2",), "--learn-steps": ("96",), "--anchor-steps": ("32",)},
     ),
+    "rsl_rl": (r"^\.venv/bin/python scripts/train_rsl_rl\.py", {"-n": ("192",), "--n-envs": ("4",)}),
     "demo_train": (r"^make demo-train\b", {"DEMO_TRAIN_ARGS": ("--timesteps", "192", "--n-envs", "4")}),
     "demo": (
         r"^make demo(\s|$)",
@@ -379,6 +380,15 @@ def test_benchmark(work: Workspace) -> None:
     report = (work.folder / "BENCHMARKS.md").read_text()
     assert "| (f) DPPO learn() |" in report and report.strip() in output
     work.passed.add("benchmark")
+
+
+@slow
+def test_rsl_rl(work: Workspace) -> None:
+    pytest.importorskip("rsl_rl")
+    work.run("rsl_rl")
+    run_dir = work.folder / "logs" / "rsl_rl" / "Go2Biped-v0_1"
+    assert sorted(path.name for path in run_dir.glob("model_*.pt")) == ["model_0.pt", "model_1.pt"]  # 2 x 4 x 24 steps
+    work.passed.add("rsl_rl")
 
 
 @slow
