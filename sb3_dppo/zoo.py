@@ -3,8 +3,9 @@
 rl_zoo3 has no plugin hook for algorithms or experiment managers, so :func:`install` adds DPPO to
 ``rl_zoo3.utils.ALGOS`` (and its Optuna sampler to ``HYPERPARAMS_SAMPLER``), makes ``ppo`` sb3_dppo's PPO
 (SB3's, with the ``desired_kl`` option), and swaps in an experiment manager with
-:class:`ResumableExperimentManager`'s atomic checkpoints and in-place resumption on top of the one it is
-given (an env package's, which builds its envs).
+:class:`ResumableExperimentManager`'s atomic checkpoints and in-place resumption, and
+:class:`TunableExperimentManager`'s Optuna additions (the risk schedule in the search, each trial's worker), on
+top of the one it is given (an env package's, which builds its envs).
 
 A *trained model* is a zoo run folder (``logs/dppo/Go2Biped-v0_1``, or ``models/<name>/`` in the same layout:
 ``<env_id>.zip`` beside ``<env_id>/config.yml``) or a model ``.zip``, inside such a folder or not;
@@ -16,6 +17,7 @@ from __future__ import annotations
 import json
 import os
 import pickle
+import socket
 import sys
 import zipfile
 from dataclasses import dataclass
@@ -54,13 +56,35 @@ from sb3_dppo.ppo import PPO
 ALGORITHMS: dict[str, type[BaseAlgorithm]] = {"dppo": DPPO, "ppo": PPO}
 
 
+#: The risk measures the DPPO sampler draws from, each with the trial parameter of its ``alpha`` and its range
+#: (``neutral`` has none): Wang's alpha (> 0 averse), CVaR's and CPW's eta (CPW is monotone from 0.28 on), and the
+#: power distortion's eta (> 0 averse).
+RISK_PARAMETER_RANGES: dict[str, tuple[str, float, float] | None] = {
+    "neutral": None,
+    "wang": ("wang_alpha", -0.5, 0.5),
+    "cvar": ("cvar_eta", 0.1, 1.0),
+    "cpw": ("cpw_eta", 0.3, 1.0),
+    "power": ("power_eta", -0.5, 0.5),
+}
+#: Ranges of :class:`~sb3_dppo.RiskAdaptiveCallback`'s schedule, sampled when a run's callbacks schedule alpha.
+RISK_SCHEDULE_RANGES: dict[str, tuple[float, float]] = {"alpha_0": (-0.25, 0.25), "alpha_T": (-0.5, 0.5)}
+#: The trial's user attribute that tells the sampler that alpha follows a sampled RiskAdaptiveCallback schedule.
+SCHEDULED_ALPHA = "alpha_scheduled_by"
+RISK_ADAPTIVE_CALLBACK = "sb3_dppo.RiskAdaptiveCallback"
+
+
 def sample_dppo_params(trial: optuna.Trial, n_actions: int, n_envs: int, additional_args: dict) -> dict[str, Any]:
-    """Optuna search space for DPPO: PPO's core knobs plus the distributional ones."""
+    """Optuna search space for DPPO: PPO's core knobs, the number of quantiles and the risk.
+
+    The risk is a measure of :data:`RISK_PARAMETER_RANGES` with its parameter (``risk_measure`` and ``alpha``),
+    unless the trial's :data:`SCHEDULED_ALPHA` attribute says that a RiskAdaptiveCallback schedules Wang's alpha,
+    whose ``alpha_0`` and ``alpha_T`` the objective samples (:func:`sample_risk_schedule`).
+    """
     n_steps = trial.suggest_categorical("n_steps", [16, 24, 32, 64, 128])
     batch_size = trial.suggest_categorical("batch_size", [256, 512, 1024, 2048])
     if batch_size > n_steps * n_envs:
         batch_size = n_steps * n_envs
-    return {
+    params = {
         "n_steps": n_steps,
         "batch_size": batch_size,
         "gamma": trial.suggest_categorical("gamma", [0.98, 0.99, 0.995]),
@@ -69,15 +93,59 @@ def sample_dppo_params(trial: optuna.Trial, n_actions: int, n_envs: int, additio
         "ent_coef": trial.suggest_float("ent_coef", 1e-4, 2e-2, log=True),
         "clip_range": trial.suggest_categorical("clip_range", [0.1, 0.2, 0.3]),
         "n_epochs": trial.suggest_categorical("n_epochs", [3, 5, 10]),
-        "alpha": trial.suggest_float("alpha", -0.5, 0.5),
         "n_quantiles": trial.suggest_categorical("n_quantiles", [16, 32, 64]),
     }
+    if SCHEDULED_ALPHA in trial.user_attrs:
+        return params
+    measure = trial.suggest_categorical("risk_measure", list(RISK_PARAMETER_RANGES))
+    parameter = RISK_PARAMETER_RANGES[measure]
+    alpha = 0.0 if parameter is None else trial.suggest_float(*parameter)
+    return {**params, "risk_measure": measure, "alpha": alpha}
+
+
+def convert_dppo_params(params: dict[str, Any]) -> dict[str, Any]:
+    """DPPO's hyperparameters from the parameters of a trial of :func:`sample_dppo_params` (rl_zoo3's ``--trial-id``);
+    a sampled schedule's ``alpha_0`` and ``alpha_T`` are the callback's, not the model's, and are left out."""
+    hyperparams = {key: value for key, value in params.items() if key not in RISK_SCHEDULE_RANGES}
+    measure = hyperparams.get("risk_measure")
+    if measure is not None:
+        parameter = RISK_PARAMETER_RANGES[measure]
+        hyperparams["alpha"] = 0.0 if parameter is None else hyperparams.pop(parameter[0])
+    return hyperparams
+
+
+def sample_risk_schedule(trial: optuna.Trial) -> dict[str, float]:
+    """``alpha_0`` and ``alpha_T`` of RiskAdaptiveCallback's eq. (8), in :data:`RISK_SCHEDULE_RANGES`."""
+    return {name: trial.suggest_float(name, low, high) for name, (low, high) in RISK_SCHEDULE_RANGES.items()}
+
+
+def schedules_alpha(callbacks: Any) -> bool:
+    """Whether rl_zoo3's ``callback`` hyperparameter (a name, a ``{name: kwargs}`` dict or a list of them) holds a
+    RiskAdaptiveCallback."""
+    entries = callbacks if isinstance(callbacks, list) else [] if callbacks is None else [callbacks]
+    return any((next(iter(entry)) if isinstance(entry, dict) else entry) == RISK_ADAPTIVE_CALLBACK for entry in entries)
+
+
+def with_risk_schedule(callbacks: Any, schedule: dict[str, float]) -> list[Any]:
+    """rl_zoo3's ``callback`` hyperparameter as a list, with ``schedule`` merged into its RiskAdaptiveCallback's
+    keyword arguments."""
+    entries = callbacks if isinstance(callbacks, list) else [] if callbacks is None else [callbacks]
+    updated = []
+    for entry in entries:
+        name = next(iter(entry)) if isinstance(entry, dict) else entry
+        if name == RISK_ADAPTIVE_CALLBACK:
+            kwargs = (entry[name] or {}) if isinstance(entry, dict) else {}
+            entry = {name: {**kwargs, **schedule}}
+        updated.append(entry)
+    return updated
 
 
 def register_algorithms() -> None:
-    """Adds :data:`ALGORITHMS` to rl_zoo3's ``ALGOS`` and DPPO's Optuna sampler to its samplers (idempotent)."""
+    """Adds :data:`ALGORITHMS` to rl_zoo3's ``ALGOS``, and DPPO's Optuna sampler and the converter of its trials to
+    rl_zoo3's (idempotent)."""
     rl_zoo3.utils.ALGOS.update(ALGORITHMS)
     rl_zoo3.hyperparams_opt.HYPERPARAMS_SAMPLER["dppo"] = sample_dppo_params
+    rl_zoo3.hyperparams_opt.HYPERPARAMS_CONVERTER["dppo"] = convert_dppo_params
 
 
 # -- trained runs ---------------------------------------------------------------------------------------------------
@@ -325,18 +393,50 @@ class ResumableExperimentManager(ExperimentManager):
         return env
 
 
+class TunableExperimentManager(ExperimentManager):
+    """rl_zoo3's ExperimentManager, with DPPO's risk schedule in its Optuna search and a record of who ran each trial.
+
+    With ``-optimize``, every trial records its worker (``worker``: host and process id) as a user attribute, so a
+    study shared by several workers (``--storage``, ``--study-name``) shows which ran what. When the run's callbacks
+    hold a RiskAdaptiveCallback, which schedules DPPO's alpha, each trial samples its ``alpha_0`` and ``alpha_T``
+    (:func:`sample_risk_schedule`) instead of a fixed measure and alpha, and ``--trial-id`` restores them too.
+    """
+
+    def objective(self, trial: optuna.Trial) -> float:
+        trial.set_user_attr("worker", f"{socket.gethostname()}:{os.getpid()}")
+        specified = self.specified_callbacks
+        if self.algo != "dppo" or not schedules_alpha(specified):
+            return super().objective(trial)
+        trial.set_user_attr(SCHEDULED_ALPHA, RISK_ADAPTIVE_CALLBACK)
+        self.specified_callbacks = with_risk_schedule(specified, sample_risk_schedule(trial))
+        try:
+            return super().objective(trial)
+        finally:
+            self.specified_callbacks = specified
+
+    def read_hyperparameters(self) -> tuple[dict[str, Any], dict[str, Any]]:
+        hyperparams, saved_hyperparams = super().read_hyperparameters()
+        if self.storage and self.study_name and self.trial_id and "callback" in hyperparams:
+            trial = self.load_trial(self.storage, self.study_name, self.trial_id, convert=False)
+            schedule = {name: trial[name] for name in RISK_SCHEDULE_RANGES if name in trial}
+            if schedule and schedules_alpha(hyperparams["callback"]):
+                hyperparams["callback"] = saved_hyperparams["callback"] = with_risk_schedule(hyperparams["callback"], schedule)
+        return hyperparams, saved_hyperparams
+
+
 def install(
     experiment_manager: type[ExperimentManager] = ExperimentManager,
     keep_checkpoints: int | None = None,
     resume_dir: Path | None = None,
 ) -> type[ExperimentManager]:
     """Registers :data:`ALGORITHMS` into rl_zoo3 and makes its ``train`` use ``experiment_manager`` (an env
-    package's subclass of rl_zoo3's, which builds its envs) with :class:`ResumableExperimentManager` on top;
-    returns that class. See :class:`ResumableExperimentManager` for ``keep_checkpoints`` and ``resume_dir``."""
+    package's subclass of rl_zoo3's, which builds its envs) with :class:`ResumableExperimentManager` and
+    :class:`TunableExperimentManager` on top; returns that class. See :class:`ResumableExperimentManager` for
+    ``keep_checkpoints`` and ``resume_dir``."""
     register_algorithms()
     manager = type(
         f"Resumable{experiment_manager.__name__}",
-        (ResumableExperimentManager, experiment_manager),
+        (ResumableExperimentManager, TunableExperimentManager, experiment_manager),
         {"keep_checkpoints": keep_checkpoints, "resume_dir": resume_dir},
     )
     rl_zoo3.train.ExperimentManager = manager

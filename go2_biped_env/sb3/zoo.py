@@ -54,6 +54,8 @@ class Go2ExperimentManager(ExperimentManager):
     A Go2Biped run's ``config.yml`` and ``args.yml`` record the ``task_version`` it trains on, and callback
     names of old YAMLs and runs (:data:`LEGACY_CALLBACKS`) are read as their current paths. Each training env
     writes its own monitor file (``0.monitor.csv``, then ``1.monitor.csv`` for a run continued in its folder).
+    ``--num-threads N`` gives the batched envs N physics threads too (else one per core), so that runs side by side
+    (``scripts/grid.py``) do not each take every core.
     """
 
     def read_hyperparameters(self) -> tuple[dict[str, Any], dict[str, Any]]:
@@ -92,7 +94,9 @@ class Go2ExperimentManager(ExperimentManager):
             env_kwargs = {**self.env_kwargs, **FOUR_LEGGED_START}
         else:
             env_kwargs = self.env_kwargs
-        env = make_go2_vec_env(n_envs, seed=self.seed, **env_kwargs)
+        # --num-threads caps the physics threads as well as torch's (the core count otherwise): runs side by side
+        threads = {"n_threads": self.args.num_threads} if getattr(self.args, "num_threads", -1) > 0 else {}
+        env = make_go2_vec_env(n_envs, seed=self.seed, **{**threads, **env_kwargs})
         env = VecMonitor(env, filename=os.path.join(log_dir, monitor) if log_dir else None)
         if self.vec_env_wrapper is not None:
             env = self.vec_env_wrapper(env)
