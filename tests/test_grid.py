@@ -1,0 +1,161 @@
+"""scripts/grid.py and sb3_dppo.grid: the grid's layout and overrides, and tiny grids on Ray and without it."""
+
+from __future__ import annotations
+
+import importlib.util
+import json
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+
+from sb3_dppo import DPPO
+from sb3_dppo.grid import Grid, Method, merge_overrides
+
+ROOT = Path(__file__).resolve().parent.parent
+CONFS = ROOT / "zoo_hyperparams"
+HAS_RAY = importlib.util.find_spec("ray") is not None
+# 12 rollouts of 4 envs x 24 steps with small nets: a few seconds of training per run.
+TINY = ["-n", "1152", "--eval-freq", "-1", "-params", "n_envs:4", "batch_size:48", "policy_kwargs:dict(net_arch=[32])"]
+# The evaluation at its smallest: 1 env per condition, 10 steps.
+TINY_EVALUATION = ["--eval-n-envs", "1", "--eval-n-steps", "10"]
+
+
+def _load_script() -> object:
+    spec = importlib.util.spec_from_file_location("grid_script", ROOT / "scripts" / "grid.py")
+    module = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(module)
+    return module
+
+
+def test_each_run_has_its_folder_and_the_overrides_merge_key_by_key(tmp_path: Path) -> None:
+    method = Method("dppo_adaptive", CONFS / "dppo_adaptive.yml", "dppo")
+    grid = Grid(
+        [method],
+        [1, 2],
+        "Go2Biped-v0",
+        tmp_path,
+        overrides=["-n", "1000", "-params", "n_envs:4", "batch_size:48", "--env-kwargs", "max_episode_steps:50"],
+        variants={"lr": ["-params", "learning_rate:3e-4", "n_envs:2"]},
+    )
+    runs = grid.runs()
+    assert [(run.group, run.seed) for run in runs] == [("dppo_adaptive+lr", 1), ("dppo_adaptive+lr", 2)]
+    run = runs[1]
+    assert run.folder == tmp_path / "dppo_adaptive+lr" / "seed_2"
+    assert run.run_dir == run.folder / "dppo" / "Go2Biped-v0_1" and run.log == run.folder / "train.log"
+    args = run.train_arguments()
+    assert args[:12] == [
+        "--algo",
+        "dppo",
+        "--env",
+        "Go2Biped-v0",
+        "--conf-file",
+        str(CONFS / "dppo_adaptive.yml"),
+        "--seed",
+        "2",
+        "-f",
+        str(run.folder),
+        "--tensorboard-log",
+        str(run.folder / "tb"),
+    ]
+    params = args[args.index("--hyperparams") + 1 : args.index("--env-kwargs")]
+    assert params == ["n_envs:2", "batch_size:48", "learning_rate:3e-4"]  # the variant's n_envs wins
+    # the env kwargs go into the YAML's, which rl_zoo3 would have dropped
+    env_kwargs = args[args.index("--env-kwargs") + 1 :]
+    assert env_kwargs == ["task_version:2", "privileged_obs:True", "upright_start_fraction:0.5", "max_episode_steps:50"]
+    assert args[12:14] == ["-n", "1000"]
+
+
+def test_bad_grids_are_refused_with_the_bad_value(tmp_path: Path) -> None:
+    method = Method("ppo", CONFS / "ppo.yml", "ppo")
+    with pytest.raises(ValueError, match=r"\['--seed'\]"):
+        merge_overrides(method, "Go2Biped-v0", ["--seed", "3"])
+    with pytest.raises(ValueError, match="-params needs key:value items, got --progress"):
+        merge_overrides(method, "Go2Biped-v0", ["-params", "--progress"])
+    with pytest.raises(ValueError, match="'learning_rate'"):
+        merge_overrides(method, "Go2Biped-v0", ["-params", "learning_rate"])
+    with pytest.raises(ValueError, match=r"distinct seeds, got \[1, 1\]"):
+        Grid([method], [1, 1], "Go2Biped-v0", tmp_path)
+    with pytest.raises(ValueError, match="'a/b'"):
+        Grid([method], [1], "Go2Biped-v0", tmp_path, variants={"a/b": []})
+    script = _load_script()
+    with pytest.raises(SystemExit, match=r"no dppo_fast\.yml in"):
+        script.parse_methods(["dppo_fast"], CONFS)
+    with pytest.raises(SystemExit, match="expected NAME=ARGS"):
+        script.parse_variants(["lr"])
+    assert [(m.name, m.algo) for m in script.parse_methods(["ppo", "dppo_neutral", "dppo_averse:ppo"], CONFS)] == [
+        ("ppo", "ppo"),
+        ("dppo_neutral", "dppo"),
+        ("dppo_averse", "ppo"),
+    ]
+    # names as the paper's tables write them, so that its rows show beside ours
+    assert [script.label(g) for g in ("dppo_adaptive", "ppo+lr", "dppo_adaptive_wo_support+lr_x")] == [
+        "DPPO_adaptive",
+        "PPO+lr",
+        "DPPO_adaptive_wo_support+lr_x",
+    ]
+
+
+def grid(root: Path, *args: str, backend: str) -> subprocess.CompletedProcess:
+    backend_args = ["--num-cpus", "2"] if backend == "ray" else ["--no-ray"]
+    command = [sys.executable, str(ROOT / "scripts" / "grid.py"), "--methods", "dppo_neutral", "ppo", "--seeds", "1"]
+    command += ["--log-folder", str(root), *backend_args, *args]
+    return subprocess.run(command, cwd=root, capture_output=True, text=True, timeout=600)
+
+
+@pytest.mark.parametrize(
+    "backend",
+    [
+        "sequential",
+        pytest.param(
+            "ray",
+            marks=pytest.mark.skipif(
+                not HAS_RAY, reason="Ray is not installed (pip install -e '.[cluster]'); the sequential grid is tested"
+            ),
+        ),
+    ],
+)
+def test_a_grid_finishes_resumes_and_reports_a_failed_run(tmp_path: Path, backend: str) -> None:
+    dppo, ppo = (tmp_path / "dppo_neutral" / "seed_1", tmp_path / "ppo" / "seed_1")
+    evaluation = TINY_EVALUATION if backend == "sequential" else ["--no-evaluate"]  # the same either way: once
+    # PPO takes no alpha: its run fails, DPPO's finishes, and only DPPO's is evaluated
+    first = grid(tmp_path, *evaluation, "--", *TINY, "alpha:0.1", backend=backend)
+    assert first.returncode == 1, first.stdout[-3000:] + first.stderr[-3000:]
+    assert ("on Ray" if backend == "ray" else "one after another") in first.stdout
+    assert "1 of 2 runs finished" in first.stdout
+    assert f"ppo seed 1 failed, exit code 1; log: {ppo / 'train.log'}" in first.stdout
+    assert "unexpected keyword argument 'alpha'" in first.stdout  # the tail of its log
+    if backend == "sequential":
+        tables = (tmp_path / "results" / "tables.md").read_text()
+        assert "| DPPO_neutral |" in tables and "| PPO |" not in tables
+        assert (tmp_path / "results" / "learning_curves.png").stat().st_size > 10_000
+    else:
+        assert not (tmp_path / "results").exists()
+
+    # DPPO's run was cut short (its total grew by a rollout); PPO's, without the bad override, starts again
+    record_path = dppo / "dppo" / "Go2Biped-v0_1" / "Go2Biped-v0" / "run.json"
+    record = json.loads(record_path.read_text())
+    record_path.write_text(json.dumps({**record, "total_timesteps": record["total_timesteps"] + 96}))
+    second = grid(tmp_path, *evaluation, "--", *TINY, backend=backend)
+    assert second.returncode == 0, second.stdout[-3000:] + second.stderr[-3000:]
+    assert "2 of 2 runs finished" in second.stdout
+    last_start = (dppo / "train.log").read_text().split("\n# ")[-1]
+    assert last_start.split("\n")[0].endswith(
+        f"(cut short) {sys.executable} {ROOT / 'scripts' / 'train.py'} --resume {dppo}/dppo/Go2Biped-v0_1"
+    )
+    assert DPPO.load(dppo / "dppo" / "Go2Biped-v0_1" / "Go2Biped-v0.zip").num_timesteps == record["total_timesteps"] + 96
+    assert [p.name for p in (dppo / "dppo").iterdir()] == ["Go2Biped-v0_1"]  # resumed in place
+    assert [p.name for p in (dppo / "tb" / "Go2Biped-v0").iterdir()] == ["DPPO_1"]  # the same TensorBoard run
+    assert "(stale)" in (ppo / "train.log").read_text()
+    assert [p.name for p in (ppo / "tb" / "Go2Biped-v0").iterdir()] == ["PPO_1"]  # the failed start's is gone
+    if backend == "sequential":
+        tables = (tmp_path / "results" / "tables.md").read_text()
+        assert "| DPPO_neutral |" in tables and "| PPO |" in tables
+
+    # nothing left to do: both are skipped, their logs untouched
+    logs = [(folder / "train.log").read_text() for folder in (dppo, ppo)]
+    third = grid(tmp_path, "--no-evaluate", "--", *TINY, backend=backend)
+    assert third.returncode == 0, third.stdout[-3000:] + third.stderr[-3000:]
+    assert third.stdout.count(": skipped") == 2 and "2 of 2 runs finished" in third.stdout
+    assert [(folder / "train.log").read_text() for folder in (dppo, ppo)] == logs
