@@ -19,7 +19,8 @@ $(STAMP): setup.cfg pyproject.toml
 	$(PY) -m pip install --quiet --upgrade pip
 	# torch first: 2.13.0 is the CPU build on this disk; any other request pulls CUDA.
 	$(PY) -m pip install --quiet torch==2.13.0
-	$(PY) -m pip install --quiet -e ".[dev,experiments,video,menagerie]"
+	# cluster (Ray) too: the tests run scripts/grid.py's default path, the grid as Ray tasks, on a local Ray.
+	$(PY) -m pip install --quiet -e ".[dev,experiments,video,menagerie,cluster]"
 	touch $(STAMP)
 
 install: $(STAMP)

@@ -5,6 +5,8 @@
     python scripts/train.py record_video --algo dppo --env Go2Biped-v0 -f logs -n 500
 
     python scripts/train.py --resume logs/dppo/Go2Biped-v0_1
+    python scripts/train.py --algo dppo --env Go2Biped-v0 --conf-file zoo_hyperparams/dppo_adaptive.yml \
+        -optimize --storage logs/optuna/dppo_adaptive.log --study-name dppo_adaptive --n-trials 10
 
 The first word picks rl_zoo3's entry point (``train`` by default, ``enjoy`` or ``record_video``);
 every other argument is rl_zoo3's own (``--help`` lists them), except two of ours for training:
@@ -18,6 +20,10 @@ every other argument is rl_zoo3's own (``--help`` lists them), except two of our
 
 Go2Biped-v0 trains on the batched VecEnv, ``--progress`` shows SB3's progress bar, and Ctrl-C or
 SIGTERM saves the model and exits 0. Checkpoints and the final save are written atomically.
+
+``-optimize`` tunes with Optuna (DPPO's search space: :func:`sb3_dppo.zoo.sample_dppo_params`). With ``--storage``
+(a journal file ending in ``.log``, or an RDB URL) and ``--study-name``, every process started so works on one
+study; each trial records its worker. ``--storage S --study-name N --trial-id K`` trains with trial K's values.
 """
 
 from __future__ import annotations

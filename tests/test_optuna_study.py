@@ -58,7 +58,8 @@ def test_a_scheduled_alpha_samples_the_schedule_instead() -> None:
     assert "alpha" not in params and "risk_measure" not in params and "risk_measure" not in trial.params
     assert params["batch_size"] <= params["n_steps"] * 4
     assert all(low <= schedule[name] <= high for name, (low, high) in RISK_SCHEDULE_RANGES.items())
-    assert convert_dppo_params(trial.params) == params  # the schedule is the callback's, not the model's
+    # the schedule is the callback's, not the model's (and the batch, cut to the rollout here, is the drawn one)
+    assert convert_dppo_params(trial.params) == {**params, "batch_size": trial.params["batch_size"]}
     adaptive = _callbacks("dppo_adaptive")
     assert schedules_alpha(adaptive) and not schedules_alpha(_callbacks("dppo_neutral")) and not schedules_alpha(None)
     updated = with_risk_schedule(adaptive, schedule)
