@@ -130,6 +130,8 @@ def main(argv: list[str] | None = None) -> int:
     train_command = [sys.executable, str(SCRIPTS / "train.py")]
     env = run_environment(args.cpus_per_run, GO2_ENV)
     use_ray = not args.no_ray and importlib.util.find_spec("ray") is not None
+    if args.address and not use_ray:
+        raise SystemExit(f"--address {args.address}: Ray is not installed (pip install -e '.[cluster]')")
     if not args.no_ray and not use_ray:
         print("[grid] Ray is not installed (pip install -e '.[cluster]'): the runs go one after another", flush=True)
     print(f"[grid] {len(runs)} runs under {grid.root.absolute()}, {'on Ray' if use_ray else 'one after another'}")
