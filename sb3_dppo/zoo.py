@@ -71,6 +71,8 @@ RISK_SCHEDULE_RANGES: dict[str, tuple[float, float]] = {"alpha_0": (-0.25, 0.25)
 #: The trial's user attribute that tells the sampler that alpha follows a sampled RiskAdaptiveCallback schedule.
 SCHEDULED_ALPHA = "alpha_scheduled_by"
 RISK_ADAPTIVE_CALLBACK = "sb3_dppo.RiskAdaptiveCallback"
+#: The names by which a YAML's ``callback`` list can give a RiskAdaptiveCallback.
+RISK_ADAPTIVE_CALLBACK_NAMES = (RISK_ADAPTIVE_CALLBACK, "sb3_dppo.common.callbacks.RiskAdaptiveCallback")
 
 
 def sample_dppo_params(trial: optuna.Trial, n_actions: int, n_envs: int, additional_args: dict) -> dict[str, Any]:
@@ -123,7 +125,7 @@ def schedules_alpha(callbacks: Any) -> bool:
     """Whether rl_zoo3's ``callback`` hyperparameter (a name, a ``{name: kwargs}`` dict or a list of them) holds a
     RiskAdaptiveCallback."""
     entries = callbacks if isinstance(callbacks, list) else [] if callbacks is None else [callbacks]
-    return any((next(iter(entry)) if isinstance(entry, dict) else entry) == RISK_ADAPTIVE_CALLBACK for entry in entries)
+    return any((next(iter(entry)) if isinstance(entry, dict) else entry) in RISK_ADAPTIVE_CALLBACK_NAMES for entry in entries)
 
 
 def with_risk_schedule(callbacks: Any, schedule: dict[str, float]) -> list[Any]:
@@ -133,7 +135,7 @@ def with_risk_schedule(callbacks: Any, schedule: dict[str, float]) -> list[Any]:
     updated = []
     for entry in entries:
         name = next(iter(entry)) if isinstance(entry, dict) else entry
-        if name == RISK_ADAPTIVE_CALLBACK:
+        if name in RISK_ADAPTIVE_CALLBACK_NAMES:
             kwargs = (entry[name] or {}) if isinstance(entry, dict) else {}
             entry = {name: {**kwargs, **schedule}}
         updated.append(entry)
