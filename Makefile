@@ -23,7 +23,9 @@ $(STAMP): setup.cfg pyproject.toml
 	$(PY) -m pip install --quiet --upgrade pip
 	# torch first: 2.13.0 is the CPU build on this disk; any other request pulls CUDA.
 	$(PY) -m pip install --quiet torch==2.13.0
-	$(PY) -m pip install --quiet -e ".[dev,experiments,video,menagerie,rsl_rl]"
+	# cluster (Ray) too: the tests run scripts/grid.py's default path, the grid as Ray tasks, on a local Ray;
+	# rsl_rl: the peer trainer's adapter is tested.
+	$(PY) -m pip install --quiet -e ".[dev,experiments,video,menagerie,rsl_rl,cluster]"
 	touch $(STAMP)
 
 install: $(STAMP)

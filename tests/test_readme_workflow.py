@@ -22,9 +22,9 @@ changes to the README's text (:meth:`Workspace.argv`):
 Each step then checks the files of its row's ``output`` column (they exist, are non-empty and of their type;
 ``<name>`` is the scenario run) and what its own command promises (printed tables, an MP4, the resumed steps).
 The train step stops its run with SIGTERM after the first checkpoint, as a preemption would, so that the resume
-step continues a run that was cut short. Not run: ``make test`` (this suite) and ``make lint`` (CI's own step);
-the grid of methods x seeds runs with ``echo`` for its Python: each of its commands is the train step's command
-with another YAML or seed. A step whose prerequisites (:data:`NEEDS`) did not pass is skipped.
+step continues a run that was cut short. Not run (:data:`NOT_RUN`): ``make test`` (this suite), ``make lint`` (CI's
+own step), and the grid and the Optuna workers, which tests/test_grid.py and tests/test_optuna_study.py run end to
+end on tiny budgets. A step whose prerequisites (:data:`NEEDS`) did not pass is skipped.
 """
 
 from __future__ import annotations
@@ -56,7 +56,7 @@ SHORT_VIDEO = {"--segment": ("0.5,0,0,0.2",), "--width": ("160",), "--height": (
 #: The workflow in a user's order: step -> (the regular expression that picks its README command, its budget).
 WORKFLOW: dict[str, tuple[str, dict[str, tuple[str, ...]]]] = {
     "train": (
-        r"^\.venv/bin/python scripts/train\.py --algo",
+        r"^\.venv/bin/python scripts/train\.py --algo .* -f logs/dppo_adaptive ",
         {
             "-n": (str(TRAIN_STEPS),),
             "--save-freq": ("96",),
@@ -64,7 +64,6 @@ WORKFLOW: dict[str, tuple[str, dict[str, tuple[str, ...]]]] = {
         },
     ),
     "resume": (r"scripts/train\.py --resume", {}),
-    "grid": (r"^for method in", {}),
     "enjoy": (r"^scripts/train\.py enjoy", {"-n": ("30",), "--no-render": ()}),
     "zoo_video": (r"scripts/train\.py record_video", {"-n": ("10",)}),
     "video": (r"scripts/record_video\.py", SHORT_VIDEO),
@@ -96,7 +95,16 @@ NEEDS = {
     "deploy_sim": ("export",),
 }
 #: README commands this test does not run: regular expression -> why.
-NOT_RUN = {r"^make test\b": "this suite", r"^make lint\b": "CI's own step, before the tests"}
+NOT_RUN = {
+    r"^make test\b": "this suite",
+    r"^make lint\b": "CI's own step, before the tests",
+    r"scripts/grid\.py --seeds 1 2 3 --": "tests/test_grid.py runs the grid on Ray, tiny",
+    r"scripts/grid\.py --methods dppo_adaptive ppo --seeds 1 2 --no-ray": "tests/test_grid.py runs it without Ray",
+    r"scripts/grid\.py --methods dppo_adaptive --variant": "a variant axis: tests/test_grid.py's overrides",
+    r"-f logs/grid/dppo_adaptive/seed_1\b": "what a grid run executes, as tests/test_grid.py checks",
+    r"^for worker in": "tests/test_optuna_study.py: two workers on one journal-file study",
+    r"-optimize --storage postgresql://": "needs a database server; the journal file's loop is the same command",
+}
 
 
 @dataclass(frozen=True)
@@ -281,23 +289,6 @@ def test_resume(work: Workspace) -> None:
     tensorboard = Path(json.loads((run_dir / "Go2Biped-v0" / "run.json").read_text())["tensorboard"])
     assert [path.name for path in (work.folder / tensorboard).parent.iterdir()] == [tensorboard.name]  # it went on
     work.passed.add("resume")
-
-
-@slow
-def test_grid(work: Workspace) -> None:
-    """The grid, with ``echo`` for its Python: every YAML of zoo_hyperparams/ with seeds 1-3, in the train step's layout."""
-    script = work.command("grid").text.replace(".venv/bin/python", "echo")
-    result = subprocess.run(["bash", "-c", script], cwd=work.folder, capture_output=True, text=True, check=True)
-    runs = [shlex.split(line) for line in result.stdout.splitlines()]
-    options = [{flag: words[words.index(flag) + 1] for flag in ("--algo", "--conf-file", "--seed", "-f")} for words in runs]
-    assert sorted((o["--conf-file"], o["--seed"]) for o in options) == sorted(
-        (f"zoo_hyperparams/{path.name}", seed) for path in (ROOT / "zoo_hyperparams").glob("*.yml") for seed in "123"
-    )
-    assert all((o["--algo"] == "ppo") == o["--conf-file"].endswith("/ppo.yml") for o in options)
-    train = shlex.split(work.commands["train"].text)
-    layout = ("--conf-file", "--seed", "-f", "--tensorboard-log")
-    assert [train[train.index(flag) + 1] for flag in layout] in [[words[words.index(f) + 1] for f in layout] for words in runs]
-    work.passed.add("grid")
 
 
 @slow
