@@ -1,5 +1,6 @@
 """Actor-critic policies whose critic predicts the quantiles of the return distribution."""
 
+from collections.abc import Sequence
 from functools import partial
 from typing import Any
 
@@ -184,31 +185,63 @@ class AsymmetricMlpExtractor(MlpExtractor):
         self.value_net = MlpExtractor(vf_feature_dim, net_arch, activation_fn, device).value_net
 
 
-#: ``actor_obs_key`` default: ``"policy"`` for a ``Dict`` with exactly the keys ``"policy"`` and ``"critic"``,
+#: ``actor_obs_keys`` default: ``["policy"]`` for a ``Dict`` with exactly the keys ``"policy"`` and ``"critic"``,
 #: else None (SB3's multi-input policy).
 AUTO = "auto"
 
 
-def resolve_actor_obs_key(observation_space: spaces.Dict, actor_obs_key: str | None) -> str | None:
-    """The key the actor reads: ``actor_obs_key``, or for :data:`AUTO` the asymmetric layout's ``"policy"``."""
-    if actor_obs_key == AUTO:
-        return "policy" if set(observation_space.spaces) == {"policy", "critic"} else None
-    return actor_obs_key
+def resolve_actor_obs_keys(
+    observation_space: spaces.Dict, actor_obs_keys: Sequence[str] | str | None = AUTO, actor_obs_key: str | None = AUTO
+) -> list[str] | None:
+    """
+    The keys the actor reads, in the order of the observation space; None for all keys (SB3's behaviour).
+
+    :param observation_space: The ``Dict`` observation space
+    :param actor_obs_keys: A list of keys, None, or :data:`AUTO` (``["policy"]`` for the ``"policy"``/``"critic"``
+        layout, else None)
+    :param actor_obs_key: The single-key form of earlier versions, kept for saved models and callers:
+        ``actor_obs_key="k"`` is ``actor_obs_keys=["k"]`` and ``actor_obs_key=None`` is ``actor_obs_keys=None``
+    """
+    keys = list(observation_space.spaces)
+    if actor_obs_key != AUTO:
+        if actor_obs_keys != AUTO:
+            raise ValueError(
+                f"Pass actor_obs_keys={actor_obs_keys!r} or actor_obs_key={actor_obs_key!r}, not both "
+                "(actor_obs_key='k' is actor_obs_keys=['k'])"
+            )
+        actor_obs_keys = None if actor_obs_key is None else [actor_obs_key]
+    if actor_obs_keys == AUTO:
+        return ["policy"] if set(keys) == {"policy", "critic"} else None
+    if actor_obs_keys is None:
+        return None
+    if isinstance(actor_obs_keys, str) or not actor_obs_keys:
+        raise ValueError(f"actor_obs_keys must be a non-empty list of observation keys or None, got {actor_obs_keys!r}")
+    unknown = [key for key in actor_obs_keys if key not in keys]
+    if unknown:
+        raise ValueError(
+            f"actor_obs_keys {unknown!r} are not observation keys (keys: {keys}); "
+            "pass policy_kwargs=dict(actor_obs_keys=None) for an actor reading all keys"
+        )
+    if len(set(actor_obs_keys)) != len(actor_obs_keys):
+        raise ValueError(f"actor_obs_keys {list(actor_obs_keys)!r} has repeated keys")
+    return [key for key in keys if key in actor_obs_keys]
 
 
 class AsymmetricActorMixin:
     """
-    The asymmetric actor-critic of Zhang et al. (2025) for ``Dict`` observations: the actor reads only
-    ``observation[actor_obs_key]`` while the critic reads all keys (e.g. privileged ``"critic"``
-    observations available in simulation only). Mixed into an ``ActorCriticPolicy`` subclass.
+    The asymmetric actor-critic of Zhang et al. (2025) for ``Dict`` observations: the actor reads only the
+    keys ``actor_obs_keys`` while the critic reads all keys (e.g. privileged ``"critic"`` observations available
+    in simulation only). Mixed into an ``ActorCriticPolicy`` subclass.
 
-    :param actor_obs_key: The key read by the actor, or ``None`` for an actor reading all keys
-        (then the policy is the usual multi-input one). The default, ``"auto"``, picks ``"policy"``
+    :param actor_obs_keys: The keys read by the actor (a list), or ``None`` for an actor reading all keys
+        (then the policy is the usual multi-input one). The default, ``"auto"``, picks ``["policy"]``
         when the observation has exactly the keys ``"policy"`` and ``"critic"`` (Go2Biped-v0 with
         ``privileged_obs``), and None for any other ``Dict``, as SB3's ``MultiInputPolicy``
+    :param actor_obs_key: One key, the form of earlier versions (still read from saved models):
+        ``actor_obs_key="k"`` is ``actor_obs_keys=["k"]``; give one of the two only
     :param features_extractor_class: Features extractor applied to the (sub-)dictionaries of observations
     :param share_features_extractor: Whether actor and critic share the features extractor;
-        must be ``False`` with an ``actor_obs_key``
+        must be ``False`` with ``actor_obs_keys``
     """
 
     def __init__(
@@ -216,6 +249,7 @@ class AsymmetricActorMixin:
         observation_space: spaces.Dict,
         action_space: spaces.Space,
         lr_schedule: Schedule,
+        actor_obs_keys: Sequence[str] | str | None = AUTO,
         actor_obs_key: str | None = AUTO,
         features_extractor_class: type[BaseFeaturesExtractor] = CombinedExtractor,
         share_features_extractor: bool | None = None,
@@ -223,18 +257,13 @@ class AsymmetricActorMixin:
     ):
         if not isinstance(observation_space, spaces.Dict):
             raise ValueError(f"a multi-input policy needs a Dict observation space, got {observation_space}")
-        actor_obs_key = resolve_actor_obs_key(observation_space, actor_obs_key)
+        self.actor_obs_keys = resolve_actor_obs_keys(observation_space, actor_obs_keys, actor_obs_key)
         if share_features_extractor is None:  # SB3's default for a symmetric actor, and what an asymmetric one needs
-            share_features_extractor = actor_obs_key is None
-        if actor_obs_key is not None:
-            if actor_obs_key not in observation_space.spaces:
-                raise ValueError(
-                    f"actor_obs_key {actor_obs_key!r} is not an observation key (keys: {list(observation_space.spaces)}); "
-                    "pass policy_kwargs=dict(actor_obs_key=None) for an actor reading all keys"
-                )
-            if share_features_extractor:
-                raise ValueError("An actor reading only actor_obs_key needs share_features_extractor=False")
-        self.actor_obs_key = actor_obs_key
+            share_features_extractor = self.actor_obs_keys is None
+        if self.actor_obs_keys is not None and share_features_extractor:
+            raise ValueError(
+                f"An actor reading only actor_obs_keys={self.actor_obs_keys} needs share_features_extractor=False"
+            )
         super().__init__(  # type: ignore[call-arg]
             observation_space,
             action_space,
@@ -244,19 +273,24 @@ class AsymmetricActorMixin:
             **kwargs,
         )
 
+    @property
+    def actor_obs_key(self) -> str | None:
+        """The actor's key when it reads exactly one, else None (the single-key attribute of earlier versions)."""
+        return self.actor_obs_keys[0] if self.actor_obs_keys is not None and len(self.actor_obs_keys) == 1 else None
+
     def _get_constructor_parameters(self) -> dict[str, Any]:
         data = super()._get_constructor_parameters()  # type: ignore[misc]
-        data.update(actor_obs_key=self.actor_obs_key)
+        data.update(actor_obs_keys=self.actor_obs_keys)
         return data
 
     def _build_mlp_extractor(self) -> None:
-        if self.actor_obs_key is None:
+        if self.actor_obs_keys is None:
             super()._build_mlp_extractor()  # type: ignore[misc]
             return
-        # The actor gets its own features extractor restricted to its key (the critic keeps the full one).
+        # The actor gets its own features extractor restricted to its keys (the critic keeps the full one).
         # CombinedExtractor only reads the keys of its space, so it can be fed the full observation dict.
         assert isinstance(self.observation_space, spaces.Dict)
-        actor_space = spaces.Dict({self.actor_obs_key: self.observation_space[self.actor_obs_key]})
+        actor_space = spaces.Dict({key: self.observation_space[key] for key in self.actor_obs_keys})
         self.pi_features_extractor = self.features_extractor_class(actor_space, **self.features_extractor_kwargs)
         self.features_extractor = self.pi_features_extractor
         self.mlp_extractor = AsymmetricMlpExtractor(
