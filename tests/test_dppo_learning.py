@@ -1,5 +1,6 @@
 """DPPO learns standard control tasks with rl-zoo PPO hyperparameters (small networks)."""
 
+import pytest
 import torch as th
 from stable_baselines3 import PPO
 from stable_baselines3.common.env_util import make_vec_env
@@ -16,6 +17,7 @@ def evaluate(model, env_id: str) -> float:
     return float(mean_return)
 
 
+@pytest.mark.slow
 def test_cartpole():
     model = DPPO(
         "MlpPolicy",
@@ -54,6 +56,7 @@ def train_pendulum(algo: type[DPPO] | type[PPO]) -> tuple[float, float]:
     return initial_return, evaluate(model, "Pendulum-v1")
 
 
+@pytest.mark.slow
 def test_pendulum_same_budget_as_ppo():
     dppo_initial, dppo_final = train_pendulum(DPPO)
     _, ppo_final = train_pendulum(PPO)

@@ -60,6 +60,9 @@ class DPPO(KLAdaptiveLearningRate, SymmetryAugmentation, OnPolicyAlgorithm):
     :param ent_coef: Entropy coefficient for the loss calculation
     :param vf_coef: Coefficient of the quantile (critic) loss in the total loss. The loss is summed over the
         predicted quantiles (QR-DQN / sb3-contrib convention), i.e. ``n_quantiles`` times eq. (3) of the paper.
+        PPO's 0.5 is kept: the L1 quantile loss gives each quantile a gradient bounded by 1 whatever the return
+        scale, and with it DPPO learns as PPO does on SB3's identity envs, CartPole and Pendulum at PPO's
+        settings and budgets (``tests/test_dppo_parity.py``, ``tests/test_dppo_learning.py``).
     :param max_grad_norm: The maximum value for the gradient clipping
     :param use_sde: Whether to use generalized State Dependent Exploration (gSDE)
         instead of action noise exploration (default: False)
