@@ -34,10 +34,10 @@ def actor_obs_key(policy: ActorCriticPolicy) -> str | None:
         return None
     key = getattr(policy, "actor_obs_key", None)
     if key is None:
+        keys = getattr(policy, "actor_obs_keys", None) or list(policy.observation_space.spaces)
         raise ValueError(
-            f"the actor reads every key of the Dict observation {list(policy.observation_space.spaces)}; "
-            "export needs an actor that reads one vector (the actor_obs_key of DPPO's MultiInputPolicy "
-            "or of AsymmetricActorCriticPolicy)"
+            f"the actor reads the keys {list(keys)} of the Dict observation; export needs an actor that reads one "
+            "vector (actor_obs_keys=[one key] in DPPO's MultiInputPolicy, or AsymmetricActorCriticPolicy's actor_obs_key)"
         )
     return key
 

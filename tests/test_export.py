@@ -103,7 +103,21 @@ def test_normalization_is_applied_not_ignored(tmp_path: Path) -> None:
 
 def test_actor_reading_every_dict_key_is_rejected() -> None:
     model = PPO("MultiInputPolicy", Go2BipedEnv(privileged_obs=True), **TINY)
-    with pytest.raises(ValueError, match="reads every key"):
+    with pytest.raises(ValueError, match=r"reads the keys \['critic', 'policy'\]"):
+        DeterministicActor(model.policy)
+
+
+def test_actor_reading_two_keys_is_rejected() -> None:
+    from sb3_dppo import DPPO
+
+    model = DPPO(
+        "MultiInputPolicy",
+        Go2BipedEnv(privileged_obs=True),
+        policy_kwargs=dict(net_arch=[8], actor_obs_keys=["critic", "policy"], share_features_extractor=False),
+        n_steps=8,
+        batch_size=8,
+    )
+    with pytest.raises(ValueError, match=r"reads the keys \['critic', 'policy'\]"):
         DeterministicActor(model.policy)
 
 
