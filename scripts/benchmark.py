@@ -12,7 +12,8 @@ Measures (env steps per second):
   (d) the batched Go2BipedVecEnv of N envs, (d') the same on task version 1 (restitution
       randomized, joint damping and friction loss), and (d'') with the ``"fast"`` physics preset;
   (e) SB3 PPO ``learn()`` and (f) DPPO ``learn()`` end to end on (d), with equal settings
-      (the paper's nets, n_steps 24, 4 minibatches, 5 epochs);
+      (the paper's nets, n_steps 24, 4 minibatches, 5 epochs), and (f') DPPO with the recipe options
+      (``desired_kl``, ``critic_learning_rate``, ``symmetry_augmentation``);
   (g) the user's anchor: SB3 ``PPO("MlpPolicy")`` with its defaults on a DummyVecEnv of 16
       ``gymnasium.make("Go2Biped-v0")`` envs, one rollout and update;
   (h) rsl_rl's PPO (``OnPolicyRunner.learn()``) on (d) through :mod:`go2_biped_env.rsl_rl`, with the
@@ -53,6 +54,11 @@ from go2_biped_env.vec_env import Go2BipedVecEnv, make_go2_vec_env
 from sb3_dppo import DPPO
 
 PAPER_NETS = dict(net_arch=dict(pi=[512, 256, 128], vf=[512, 256, 128]), activation_fn=torch.nn.ELU)
+#: The recipe options of issue 13 that cost time: the KL-adaptive rate (a frozen copy's forward pass per minibatch)
+#: with the critic's own rate, and symmetry augmentation (minibatches of twice the samples).
+RECIPE = dict(
+    learning_rate=1e-3, desired_kl=0.01, critic_learning_rate=1e-3, symmetry_augmentation="go2_biped_env.symmetry.mirror_batch"
+)
 
 
 def rate(step: Callable[[], None], steps_per_call: int, seconds: float) -> float:
@@ -113,12 +119,20 @@ class PhaseTimer:
 
 
 def learn_rate(
-    algo: type[BaseAlgorithm], n_envs: int, total_steps: int, profile: bool = False
+    algo: type[BaseAlgorithm], n_envs: int, total_steps: int, profile: bool = False, **algo_kwargs: Any
 ) -> tuple[float, float, dict[str, float]]:
     """(env steps per second, wall seconds, seconds per phase) of ``learn()`` at the shared settings."""
     env = make_go2_vec_env(n_envs, seed=0)
     model = algo(
-        "MlpPolicy", env, n_steps=24, batch_size=n_envs * 24 // 4, n_epochs=5, seed=0, device="cpu", policy_kwargs=PAPER_NETS
+        "MlpPolicy",
+        env,
+        n_steps=24,
+        batch_size=n_envs * 24 // 4,
+        n_epochs=5,
+        seed=0,
+        device="cpu",
+        policy_kwargs=PAPER_NETS,
+        **algo_kwargs,
     )
     model.learn(n_envs * 24)  # warm-up rollout and update
     timer = PhaseTimer()
@@ -225,6 +239,7 @@ def main() -> None:
     d_fast = vec_env_rate(make_go2_vec_env(n, physics="fast"), n, args.seconds)
     e, e_wall, _ = learn_rate(PPO, n, args.learn_steps)
     f, f_wall, phases = learn_rate(DPPO, n, args.learn_steps, profile=True)
+    f_recipe = learn_rate(DPPO, n, args.learn_steps, **RECIPE)[0]
     g = anchor_rate(args.anchor_steps)
     h = rsl_rl_learn_rate(n, args.learn_steps)[0] if importlib.util.find_spec("rsl_rl") else None
     rows = [
@@ -247,6 +262,7 @@ def main() -> None:
             f"P3: {f / a:.2f}x (a) (target >= 1.0, 0.5 with the paper's nets); "
             f"(f)/(e) wall {f_wall / e_wall:.2f} (target <= 1.10)",
         ),
+        ("(f') as (f), with the recipe options", f_recipe, f"(f')/(f) {f_recipe / f:.2f}"),
         ("(g) anchor: SB3 PPO defaults, DummyVecEnv x 16", g, f"(f)/(g) {f / g:.1f} (target >= 15)"),
         *([("(h) rsl_rl PPO learn()", h, f"(h)/(f) {h / f:.2f}; (h)/(e) {h / e:.2f}; (h)/(a) {h / a:.2f}")] if h else []),
     ]
