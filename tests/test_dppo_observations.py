@@ -4,7 +4,6 @@ from __future__ import annotations
 
 from pathlib import Path
 
-import gymnasium as gym
 import numpy as np
 import pytest
 import torch as th
@@ -13,6 +12,7 @@ from stable_baselines3.common.env_util import make_vec_env
 from stable_baselines3.common.envs import BitFlippingEnv, SimpleMultiObsEnv
 
 from sb3_dppo import DPPO
+from tests.test_dppo_general import TwoKeyEnv
 
 TINY = dict(n_steps=32, batch_size=32, n_epochs=1, seed=0, device="cpu", n_quantiles=8)
 
@@ -55,22 +55,10 @@ def test_dict_with_an_image_and_a_vector(actor_obs_keys: list[str] | None, actor
     assert loaded.policy.actor_obs_keys == actor_obs_keys
 
 
-class ThreeKeyEnv(gym.Env):
+class ThreeKeyEnv(TwoKeyEnv):
     """A Dict observation of three vectors; the reward depends on "a" and "b"."""
 
     observation_space = spaces.Dict({"a": spaces.Box(-1, 1, (2,)), "b": spaces.Box(-1, 1, (3,)), "c": spaces.Box(-1, 1, (4,))})
-    action_space = spaces.Box(-1, 1, (1,))
-
-    def reset(self, *, seed=None, options=None):
-        super().reset(seed=seed)
-        self._obs = {
-            k: self.np_random.uniform(-1, 1, s.shape).astype(np.float32) for k, s in self.observation_space.spaces.items()
-        }
-        return self._obs, {}
-
-    def step(self, action):
-        reward = -float((action[0] - self._obs["a"][0] - self._obs["b"][0]) ** 2)
-        return self.reset()[0], reward, False, False, {}
 
 
 def test_actor_reads_the_listed_keys_and_the_critic_all(tmp_path: Path) -> None:
