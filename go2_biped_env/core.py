@@ -527,23 +527,32 @@ class Go2BipedTask:
         return compute_reward(inputs)
 
     def _infos(self, state: RobotState, terms: dict[str, np.ndarray], causes: dict[str, np.ndarray]) -> list[dict[str, Any]]:
-        infos = []
-        for i in range(self.n_envs):
-            cause = next((name for name in TERMINATION_CAUSES if causes[name][i]), None)
-            infos.append(
-                {
-                    "reward_terms": {name: float(value[i]) for name, value in terms.items()},
-                    "termination": cause,
-                    "physics_diverged": bool(causes["physics_diverged"][i]),
-                    "is_upright": bool(state.is_upright[i]),
-                    "front_feet_contacts": int(state.foot_contact[i, :2].sum()),
-                    "tracking_error": state.lin_vel[i, :2] - self.command[i, :2],
-                    "command": self.command[i].copy(),
-                    "push_force": self.push_force[i].copy(),
-                    "forearm_force": self.forearm_force.copy(),
-                }
-            )
-        return infos
+        """One info dict per env, built from whole-batch conversions: the arrays in them are rows of per-step copies."""
+        n = self.n_envs
+        names = list(terms)
+        term_rows = np.stack([terms[name] for name in names], axis=1).tolist() if names else [[] for _ in range(n)]
+        fired = np.stack([causes[name] for name in TERMINATION_CAUSES], axis=1)
+        cause_names = [TERMINATION_CAUSES[k] if fired[i, k] else None for i, k in enumerate(np.argmax(fired, axis=1))]
+        diverged = causes["physics_diverged"].tolist()
+        upright = state.is_upright.tolist()
+        front_feet = state.foot_contact[:, :2].sum(axis=1).tolist()
+        tracking_error = state.lin_vel[:, :2] - self.command[:, :2]
+        command, push_force = self.command.copy(), self.push_force.copy()
+        forearm_force = np.broadcast_to(self.forearm_force, (n, 3)).copy()
+        return [
+            {
+                "reward_terms": dict(zip(names, term_rows[i], strict=True)),
+                "termination": cause_names[i],
+                "physics_diverged": diverged[i],
+                "is_upright": upright[i],
+                "front_feet_contacts": front_feet[i],
+                "tracking_error": tracking_error[i],
+                "command": command[i],
+                "push_force": push_force[i],
+                "forearm_force": forearm_force[i],
+            }
+            for i in range(n)
+        ]
 
     def _resample(self, terminated: np.ndarray) -> None:
         """Command and gravity resampling on their intervals (live envs only)."""
