@@ -368,6 +368,9 @@ class Go2BipedTask:
         self.push_force = np.zeros((n, 3))
         self.push_count = np.zeros(n, dtype=np.int64)
         self.domain = [dr.DomainParams() for _ in range(n)]
+        #: Per env, whether its MjModel changed (randomization at a reset, gravity resampling) since a physics backend
+        #: with its own copy of the models last took it (:meth:`~go2_biped_env.physics.PhysicsBackend.sync_models`).
+        self.model_changed = np.zeros(n, dtype=bool)
         #: (N, 12) each env's ``domain[i].vector()``, kept in step with it for the privileged observation.
         self.domain_vectors = np.stack([params.vector() for params in self.domain])
         self.rngs = [np.random.default_rng() for _ in range(n)]
@@ -419,6 +422,7 @@ class Go2BipedTask:
         self.domain_vectors[index] = self.domain[index].vector()
         if s.randomization.enabled:
             dr.apply_domain(model, self.nominal, self.domain[index], self.layout.base_body)
+            self.model_changed[index] = True
         self.command[index] = (
             s.command if s.command is not None else cmd.sample_command(rng, s.commands, self.command_velocity_scale[index])
         )
@@ -560,6 +564,7 @@ class Go2BipedTask:
                     **{**self.domain[i].__dict__, "gravity_offset": dr.sample_gravity_offset(self.rngs[i], s.randomization)}
                 )
                 dr.apply_gravity(self.models[i], self.domain[i].gravity_offset)
+                self.model_changed[i] = True
                 self.domain_vectors[i] = self.domain[i].vector()
 
     # observations -------------------------------------------------------------------------------

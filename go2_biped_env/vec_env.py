@@ -1,27 +1,24 @@
-"""A batched SB3 VecEnv of Go2Biped-v0: N envs stepped in one multi-threaded MuJoCo call.
+"""A batched SB3 VecEnv of Go2Biped-v0: N envs whose physics steps in one call to a physics backend.
 
-Physics runs in C through ``mujoco.rollout`` with a persistent thread pool; observations,
-rewards and terminations are the vectorized code of :class:`~go2_biped_env.core.Go2BipedTask`
-that the single env uses too. With the same seeds and actions it gives the same observations,
-rewards and dones as N ``gymnasium.make("Go2Biped-v0")`` envs in a DummyVecEnv.
+The physics backend (:mod:`go2_biped_env.physics`) is C MuJoCo through ``mujoco.rollout`` with a persistent
+thread pool (``backend="mujoco"``, the default) or MuJoCo Warp on a GPU (``backend="warp"``); observations,
+rewards and terminations are the vectorized code of :class:`~go2_biped_env.core.Go2BipedTask` that the single
+env uses too. With the same seeds and actions the ``"mujoco"`` backend gives the same observations, rewards and
+dones as N ``gymnasium.make("Go2Biped-v0")`` envs in a DummyVecEnv; ``"warp"`` agrees with it to float32
+precision.
 """
 
 from __future__ import annotations
 
-import os
 from collections.abc import Sequence
 from typing import Any
 
-import mujoco
 import numpy as np
-from mujoco import rollout
 from stable_baselines3.common.vec_env.base_vec_env import VecEnv, VecEnvIndices, VecEnvObs, VecEnvStepReturn
 
 from go2_biped_env.core import Go2BipedTask, TaskSettings
 from go2_biped_env.kinematics import RobotState, robot_state
-
-_STATE = mujoco.mjtState.mjSTATE_FULLPHYSICS  # time, qpos, qvel
-_CONTROL = mujoco.mjtState.mjSTATE_CTRL | mujoco.mjtState.mjSTATE_XFRC_APPLIED
+from go2_biped_env.physics import make_physics
 
 
 class Go2BipedVecEnv(VecEnv):
@@ -30,49 +27,44 @@ class Go2BipedVecEnv(VecEnv):
     Args:
         n_envs: number of envs.
         max_episode_steps: truncation, as the registered env's TimeLimit (1000 steps, 20 s).
-        n_threads: physics threads; the core count by default.
+        n_threads: physics threads of backend ``"mujoco"``; the core count by default.
+        backend: ``"mujoco"`` (C MuJoCo on the CPU) or ``"warp"`` (MuJoCo Warp, the ``gpu`` extra).
+        device: Warp's device for backend ``"warp"``: ``"cuda:0"`` (speed) or ``"cpu"`` (tests); Warp's
+            preferred device by default.
         **settings: any keyword of :class:`~go2_biped_env.Go2BipedEnv` except rendering.
     """
 
-    def __init__(self, n_envs: int, max_episode_steps: int = 1000, n_threads: int | None = None, **settings: Any) -> None:
+    def __init__(
+        self,
+        n_envs: int,
+        max_episode_steps: int = 1000,
+        n_threads: int | None = None,
+        backend: str = "mujoco",
+        device: str | None = None,
+        **settings: Any,
+    ) -> None:
         if max_episode_steps < 1:
             raise ValueError(f"max_episode_steps={max_episode_steps!r} must be >= 1")
         self.settings = TaskSettings.from_kwargs(**settings)
         self.task = Go2BipedTask(n_envs, self.settings)
         self.max_episode_steps = max_episode_steps
         super().__init__(n_envs, self.settings.observation_space(), self.settings.action_space())
+        #: The physics of the N envs (:class:`~go2_biped_env.physics.PhysicsBackend`).
+        self.physics = make_physics(backend, self.task.models, self.settings.n_substeps, device, n_threads)
         model = self.task.models[0]
-        self._n_threads = n_threads or os.cpu_count() or 1
-        self._pool = rollout.Rollout(nthread=self._n_threads)
-        self._thread_data = [mujoco.MjData(model) for _ in range(self._n_threads)]
-        self._state = np.zeros((n_envs, mujoco.mj_stateSize(model, _STATE)))
-        self._sensordata = np.zeros((n_envs, model.nsensordata))
-        self._qpos = slice(1, 1 + model.nq)
-        self._qvel = slice(1 + model.nq, 1 + model.nq + model.nv)
-        # control = [ctrl (nu), xfrc_applied (nbody x 6)]; the forearm force is constant
-        nstep = self.settings.n_substeps
-        self._control = np.zeros((n_envs, nstep, model.nu + 6 * model.nbody))
-        for body in self.task.layout.calf_bodies[:2]:
-            start = model.nu + 6 * body
-            self._control[:, :, start : start + 3] = self.task.forearm_force
-        self._state_out = np.zeros((n_envs, nstep, self._state.shape[1]))
-        self._sensordata_out = np.zeros((n_envs, nstep, model.nsensordata))
-        self._base_force = slice(model.nu + 6 * self.task.layout.base_body, model.nu + 6 * self.task.layout.base_body + 3)
+        # applied forces: the pushes on the base, set every step, and the constant forearm force on the front calves
+        self._xfrc_applied = np.zeros((n_envs, model.nbody, 6))
+        self._xfrc_applied[:, self.task.layout.calf_bodies[:2], :3] = self.task.forearm_force
         self._actions = np.zeros((n_envs, 12))
 
     def _reset_env(self, index: int) -> None:
         self.task.reset(index)
-        model, data = self.task.models[index], self.task.datas[index]
-        mujoco.mj_getState(model, data, self._state[index], _STATE)
-        self._sensordata[index] = data.sensordata
+        self.physics.set_state(index, self.task.datas[index])
 
     def _current_state(self, envs: np.ndarray | slice = slice(None)) -> RobotState:
+        physics = self.physics
         return robot_state(
-            self._state[envs, self._qpos],
-            self._state[envs, self._qvel],
-            self._sensordata[envs],
-            self.task.layout,
-            self.settings.upright_threshold,
+            physics.qpos[envs], physics.qvel[envs], physics.sensordata[envs], self.task.layout, self.settings.upright_threshold
         )
 
     def reset(self) -> VecEnvObs:
@@ -90,24 +82,14 @@ class Go2BipedVecEnv(VecEnv):
 
     def step_wait(self) -> VecEnvStepReturn:
         targets, push = self.task.apply_action(self._actions)
-        self._control[:, :, :12] = targets[:, None]
-        self._control[:, :, self._base_force] = push[:, None]
-        self._pool.rollout(
-            self.task.models,
-            self._thread_data,
-            self._state,
-            self._control,
-            control_spec=_CONTROL,
-            nstep=self.settings.n_substeps,
-            state=self._state_out,
-            sensordata=self._sensordata_out,
-            skip_checks=True,
-        )
-        self._state[:] = self._state_out[:, -1]
-        self._sensordata[:] = self._sensordata_out[:, -1]
-        robot, rewards, terminated, infos = self.task.post_physics_step(
-            self._state[:, self._qpos], self._state[:, self._qvel], self._sensordata
-        )
+        self._xfrc_applied[:, self.task.layout.base_body, :3] = push
+        changed = np.flatnonzero(self.task.model_changed)
+        if len(changed):
+            self.physics.sync_models(changed)
+            self.task.model_changed[changed] = False
+        physics = self.physics
+        physics.step(targets, self._xfrc_applied)
+        robot, rewards, terminated, infos = self.task.post_physics_step(physics.qpos, physics.qvel, physics.sensordata)
         obs = self.task.observe(robot)
         truncated = (self.task.episode_step >= self.max_episode_steps) & ~terminated
         dones = terminated | truncated
@@ -129,7 +111,7 @@ class Go2BipedVecEnv(VecEnv):
         return obs, rewards.astype(np.float32), dones, infos
 
     def close(self) -> None:
-        self._pool.close()
+        self.physics.close()
 
     def get_attr(self, attr_name: str, indices: VecEnvIndices = None) -> list[Any]:
         """Render mode (None) or a setting, the same for every env."""
@@ -167,7 +149,10 @@ class Go2BipedVecEnv(VecEnv):
 
 
 def make_go2_vec_env(n_envs: int, seed: int | None = None, **env_kwargs: Any) -> Go2BipedVecEnv:
-    """A batched Go2Biped-v0 VecEnv of ``n_envs`` envs; ``seed`` seeds env i with ``seed + i``."""
+    """A batched Go2Biped-v0 VecEnv of ``n_envs`` envs; ``seed`` seeds env i with ``seed + i``.
+
+    ``env_kwargs`` are :class:`Go2BipedVecEnv`'s, e.g. ``backend="warp", device="cuda:0"``.
+    """
     env = Go2BipedVecEnv(n_envs, **env_kwargs)
     if seed is not None:
         env.seed(seed)

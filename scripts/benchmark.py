@@ -163,7 +163,7 @@ def rsl_rl_learn_rate(n_envs: int, total_steps: int) -> tuple[float, float]:
 
 
 def _instrument(timer: PhaseTimer, model: BaseAlgorithm, env: Go2BipedVecEnv) -> None:
-    timer.wrap(env._pool, "rollout", "physics")
+    timer.wrap(env.physics, "step", "physics")
     for method in ("apply_action", "post_physics_step", "observe"):
         timer.wrap(env.task, method, "task")
     timer.wrap(env, "_reset_env", "task")

@@ -104,8 +104,8 @@ def _random_action_statistics(physics: str) -> tuple[float, float, float]:
     heights, contacts = [], []
     for _ in range(100):
         env.step(rng.normal(0.0, 0.3, (32, 12)))
-        heights.append(env._state[:, 3])  # qpos[2] after the state's time entry
-        contacts.append(env._sensordata[:, env.task.layout.foot_contact] > 0)
+        heights.append(env.physics.qpos[:, 2])
+        contacts.append(env.physics.sensordata[:, env.task.layout.foot_contact] > 0)
     return float(np.mean(heights)), float(np.std(heights)), float(np.mean(contacts))
 
 
