@@ -10,6 +10,9 @@ import numpy as np
 from go2_biped_env.config import RandomizationConfig
 
 GRAVITY = np.array([0.0, 0.0, -9.81])
+#: The MjModel arrays that :func:`apply_domain` writes, besides ``opt.gravity``: what a physics backend with its own
+#: copy of the models takes per env.
+MODEL_FIELDS = ("geom_friction", "geom_solref", "body_mass", "body_ipos", "actuator_gainprm", "actuator_biasprm")
 
 
 @dataclass(frozen=True)

@@ -25,7 +25,7 @@ import numpy as np
 
 BACKENDS = ("mujoco", "warp")
 #: The state a backend takes from an env's MjData after a reset: time, qpos, qvel, act (and plugin state).
-STATE_SPEC = mujoco.mjtState.mjSTATE_FULLPHYSICS
+STATE_SPEC = int(mujoco.mjtState.mjSTATE_FULLPHYSICS)
 
 
 class PhysicsBackend(Protocol):
@@ -49,7 +49,7 @@ class PhysicsBackend(Protocol):
         parameters from now on."""
 
     def close(self) -> None:
-        """Releases threads and device memory."""
+        """Releases what the backend holds outside Python objects (threads, a CUDA graph)."""
 
 
 def make_physics(
