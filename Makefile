@@ -24,8 +24,9 @@ $(STAMP): setup.cfg pyproject.toml
 	# torch first: 2.13.0 is the CPU build on this disk; any other request pulls CUDA.
 	$(PY) -m pip install --quiet torch==2.13.0
 	# cluster (Ray) too: the tests run scripts/grid.py's default path, the grid as Ray tasks, on a local Ray;
-	# rsl_rl: the peer trainer's adapter is tested.
-	$(PY) -m pip install --quiet -e ".[dev,experiments,video,menagerie,rsl_rl,cluster]"
+	# rsl_rl: the peer trainer's adapter is tested; gpu: the MuJoCo Warp backend is tested on Warp's CPU device
+	# (its kernels compile in under a minute on 2 cores, then come from ~/.cache/warp).
+	$(PY) -m pip install --quiet -e ".[dev,experiments,video,menagerie,rsl_rl,cluster,gpu]"
 	touch $(STAMP)
 
 install: $(STAMP)

@@ -3,6 +3,7 @@
     python scripts/benchmark.py                       # N = 64 envs, about 4 minutes
     python scripts/benchmark.py --n-envs 1024 --learn-steps 98304
     python scripts/benchmark.py --seconds 1 --learn-steps 1536 --anchor-steps 512 --output /tmp/b.md  # smoke
+    python scripts/benchmark.py --backend warp --device cuda:0 --n-envs 4096 --learn-steps 983040  # a GPU
 
 Measures (env steps per second):
   (a) physics only: ``mj_step`` x n_substeps on one MjData, no Python env around it, and (a') the
@@ -23,6 +24,10 @@ task's Python (actions, state, rewards, terminations, infos, observations, reset
 and the rest of collection (SB3's buffer, callbacks, normalization), and training (``train()``).
 Targets of the speed issue: P2 (d) at 1024 envs >= 4x (d) at 64 envs; P3 (f) >= 1.0x (a);
 (f)/(e) wall time <= 1.10; (f) >= 15x (g).
+
+``--backend warp`` steps the batched env of (d)-(f) and (h) with MuJoCo Warp (the ``gpu`` extra) on ``--device``,
+where learn() puts its networks too; (a)-(c) and (g) stay C MuJoCo, the references. Warp's CPU device is for tests:
+its speed says nothing about a GPU's.
 """
 
 from __future__ import annotations
@@ -50,6 +55,7 @@ from stable_baselines3.common.base_class import BaseAlgorithm
 from stable_baselines3.common.vec_env import DummyVecEnv
 
 import go2_biped_env  # noqa: F401
+from go2_biped_env.physics import BACKENDS
 from go2_biped_env.vec_env import Go2BipedVecEnv, make_go2_vec_env
 from sb3_dppo import DPPO
 
@@ -119,10 +125,16 @@ class PhaseTimer:
 
 
 def learn_rate(
-    algo: type[BaseAlgorithm], n_envs: int, total_steps: int, profile: bool = False, **algo_kwargs: Any
+    algo: type[BaseAlgorithm],
+    n_envs: int,
+    total_steps: int,
+    physics: dict[str, Any],
+    profile: bool = False,
+    **algo_kwargs: Any,
 ) -> tuple[float, float, dict[str, float]]:
-    """(env steps per second, wall seconds, seconds per phase) of ``learn()`` at the shared settings."""
-    env = make_go2_vec_env(n_envs, seed=0)
+    """(env steps per second, wall seconds, seconds per phase) of ``learn()`` at the shared settings, on the batched
+    env with ``physics`` (its backend and device)."""
+    env = make_go2_vec_env(n_envs, seed=0, **physics)
     model = algo(
         "MlpPolicy",
         env,
@@ -130,7 +142,7 @@ def learn_rate(
         batch_size=n_envs * 24 // 4,
         n_epochs=5,
         seed=0,
-        device="cpu",
+        device=torch_device(physics),
         policy_kwargs=PAPER_NETS,
         **algo_kwargs,
     )
@@ -145,14 +157,14 @@ def learn_rate(
     return total_steps / wall, wall, dict(timer.seconds)
 
 
-def rsl_rl_learn_rate(n_envs: int, total_steps: int) -> tuple[float, float]:
+def rsl_rl_learn_rate(n_envs: int, total_steps: int, physics: dict[str, Any]) -> tuple[float, float]:
     """(env steps per second, wall seconds) of rsl_rl's ``OnPolicyRunner.learn()`` at the shared settings."""
     from go2_biped_env.rsl_rl import Go2RslRlVecEnv, make_runner, ppo_config
 
     torch.manual_seed(0)
-    env = Go2RslRlVecEnv(make_go2_vec_env(n_envs, seed=0))
+    env = Go2RslRlVecEnv(make_go2_vec_env(n_envs, seed=0, **physics))
     with contextlib.redirect_stdout(io.StringIO()):  # it prints its models and observation groups
-        runner = make_runner(env, ppo_config(env), log_dir=None)
+        runner = make_runner(env, ppo_config(env), log_dir=None, device=torch_device(physics))
         runner.learn(1)  # warm-up rollout and update
     iterations = math.ceil(total_steps / (n_envs * 24))
     start = time.perf_counter()
@@ -160,6 +172,11 @@ def rsl_rl_learn_rate(n_envs: int, total_steps: int) -> tuple[float, float]:
     wall = time.perf_counter() - start
     env.close()
     return iterations * n_envs * 24 / wall, wall
+
+
+def torch_device(physics: dict[str, Any]) -> str:
+    """learn()'s torch device: Warp's ``--device`` (a GPU), else the CPU."""
+    return physics["device"] or "cpu"
 
 
 def _instrument(timer: PhaseTimer, model: BaseAlgorithm, env: Go2BipedVecEnv) -> None:
@@ -181,7 +198,7 @@ def anchor_rate(steps: int) -> float:
     return n_steps * 16 / (time.perf_counter() - start)
 
 
-def machine() -> str:
+def machine(physics: dict[str, Any]) -> str:
     cpu = platform.processor() or "unknown CPU"
     if Path("/proc/cpuinfo").exists():
         names = [
@@ -193,15 +210,26 @@ def machine() -> str:
     return (
         f"{cpu}, {os.cpu_count()} logical cores, {platform.system()} {platform.release()}, "
         f"Python {platform.python_version()}, MuJoCo {mujoco.__version__}, torch {torch.__version__} "
-        f"({torch.get_num_threads()} threads), SB3 {stable_baselines3.__version__}"
+        f"({torch.get_num_threads()} threads), SB3 {stable_baselines3.__version__}" + warp_version(physics)
     )
 
 
-def profile_table(phases: dict[str, float], total_steps: int, wall: float) -> list[str]:
+def warp_version(physics: dict[str, Any]) -> str:
+    """With ``--backend warp``: MuJoCo Warp's version and the device's name, as the machine's line reports them."""
+    if physics["backend"] != "warp":
+        return ""
+    import mujoco_warp
+    import warp
+
+    device = warp.get_device(physics["device"])
+    return f", MuJoCo Warp {mujoco_warp.__version__} (warp-lang {warp.__version__}) on {device.alias} ({device.name})"
+
+
+def profile_table(phases: dict[str, float], total_steps: int, wall: float, backend: str) -> list[str]:
     per_k = 1000.0 / total_steps
     inference = phases["collection"] - phases["physics"] - phases["task"]
     rows = [
-        ("physics (mujoco.rollout)", phases["physics"]),
+        (f"physics (backend {backend!r})", phases["physics"]),
         ("task (Python, vectorized)", phases["task"]),
         ("policy inference and SB3 collection", inference),
         ("training (train())", phases["training"]),
@@ -223,25 +251,30 @@ def main() -> None:
         default=32768,
         help="env steps of the anchor's measurement (SB3's default rollout: 16 x 2048)",
     )
+    parser.add_argument("--backend", choices=BACKENDS, default="mujoco", help="physics of the batched env's rows")
+    parser.add_argument("--device", help="with --backend warp: Warp's device (cuda:0, cpu), learn()'s too")
     parser.add_argument("--output", type=Path, default=Path("BENCHMARKS.md"))
     args = parser.parse_args()
     if args.n_envs < 1 or args.learn_steps < args.n_envs * 24:
         parser.error(f"--n-envs {args.n_envs} must be >= 1 and --learn-steps >= 24 x n-envs")
+    if args.device is not None and args.backend != "warp":
+        parser.error(f"--device {args.device} needs --backend warp")
+    physics = {"backend": args.backend, "device": args.device}
     n = args.n_envs
     n_dummy = min(n, 64)
     a = physics_only(args.seconds)
     a_fast = physics_only(args.seconds, "fast")
     b = single_env(args.seconds)
     c = vec_env_rate(DummyVecEnv([lambda: gym.make("Go2Biped-v0") for _ in range(n_dummy)]), n_dummy, args.seconds)
-    d64 = vec_env_rate(make_go2_vec_env(64), 64, args.seconds)
-    d = vec_env_rate(make_go2_vec_env(n), n, args.seconds) if n != 64 else d64
-    d_v1 = vec_env_rate(make_go2_vec_env(n, task_version=1), n, args.seconds)
-    d_fast = vec_env_rate(make_go2_vec_env(n, physics="fast"), n, args.seconds)
-    e, e_wall, _ = learn_rate(PPO, n, args.learn_steps)
-    f, f_wall, phases = learn_rate(DPPO, n, args.learn_steps, profile=True)
-    f_recipe = learn_rate(DPPO, n, args.learn_steps, **RECIPE)[0]
+    d64 = vec_env_rate(make_go2_vec_env(64, **physics), 64, args.seconds)
+    d = vec_env_rate(make_go2_vec_env(n, **physics), n, args.seconds) if n != 64 else d64
+    d_v1 = vec_env_rate(make_go2_vec_env(n, task_version=1, **physics), n, args.seconds)
+    d_fast = vec_env_rate(make_go2_vec_env(n, physics="fast", **physics), n, args.seconds)
+    e, e_wall, _ = learn_rate(PPO, n, args.learn_steps, physics)
+    f, f_wall, phases = learn_rate(DPPO, n, args.learn_steps, physics, profile=True)
+    f_recipe = learn_rate(DPPO, n, args.learn_steps, physics, **RECIPE)[0]
     g = anchor_rate(args.anchor_steps)
-    h = rsl_rl_learn_rate(n, args.learn_steps)[0] if importlib.util.find_spec("rsl_rl") else None
+    h = rsl_rl_learn_rate(n, args.learn_steps, physics)[0] if importlib.util.find_spec("rsl_rl") else None
     rows = [
         ("(a) physics only (mj_step x 4)", a, ""),
         ('(a\') as (a), physics "fast"', a_fast, f"(a')/(a) {a_fast / a:.2f}"),
@@ -273,9 +306,12 @@ def main() -> None:
             "# Benchmarks",
             "",
             f"Measured by `python scripts/benchmark.py --n-envs {n} --seconds {args.seconds} "
-            f"--learn-steps {args.learn_steps} --anchor-steps {args.anchor_steps}` on {time.strftime('%Y-%m-%d')}.",
+            f"--learn-steps {args.learn_steps} --anchor-steps {args.anchor_steps}"
+            + (" --backend warp" if args.backend == "warp" else "")
+            + (f" --device {args.device}" if args.device else "")
+            + f"` on {time.strftime('%Y-%m-%d')}.",
             "",
-            f"Machine: {machine()}.",
+            f"Machine: {machine(physics)}.",
             "",
             "Timings on shared machines are noisy: compare the ratios, which come from one run.",
             "",
@@ -293,7 +329,7 @@ def main() -> None:
             "",
             f"Where the time of (f) goes, {args.learn_steps} env steps:",
             "",
-            *profile_table(phases, args.learn_steps, f_wall),
+            *profile_table(phases, args.learn_steps, f_wall, args.backend),
             "",
             "Task version 1 randomized restitution, mapped to a contact damping ratio below 1: the underdamped contacts "
             "bounce and the constraint solver works harder. Its joints also had friction loss, one more constraint row "

@@ -104,6 +104,8 @@ NOT_RUN = {
     r"-f logs/grid/dppo_adaptive/seed_1\b": "what a grid run executes, as tests/test_grid.py checks",
     r"^for worker in": "tests/test_optuna_study.py: two workers on one journal-file study",
     r"-optimize --storage postgresql://": "needs a database server; the journal file's loop is the same command",
+    r'pip install -e "\.\[gpu\]"': "installs; `make` installs the gpu extra, and nothing here may download",
+    r"benchmark\.py --backend warp --device cuda:0": "needs a GPU; tests/test_warp_backend.py runs the backend on the CPU",
 }
 
 
