@@ -31,6 +31,9 @@ FOREARM_TEST_VX = 1.0
 
 #: The task version of a run that recorded none: runs from before versions existed trained on version 1.
 UNRECORDED_TASK_VERSION = 1
+#: Settings of the batched env's physics, not of the task (``Go2BipedVecEnv``'s ``backend``, ``device`` and
+#: ``n_threads``): a run trained on the GPU backend evaluates, films and deploys on the C backend like any other.
+PHYSICS_BACKEND_KEYS = ("backend", "device", "n_threads")
 #: No pushes on the base.
 NO_PUSHES: dict[str, Any] = {"perturbations": {"push_force_max": 0.0}}
 #: Every episode starts on four legs, whatever start curriculum the training used.
@@ -44,8 +47,10 @@ Cell = tuple[float, float] | float
 
 def trained_env_kwargs(recorded: Mapping[str, Any] | None) -> dict[str, Any]:
     """The env settings a run trained on, from the ``env_kwargs`` it recorded (its ``config.yml``): a run without a
-    ``task_version`` trained on :data:`UNRECORDED_TASK_VERSION` (see :data:`go2_biped_env.core.TASK_REVISIONS`)."""
-    return {"task_version": UNRECORDED_TASK_VERSION, **(recorded or {})}
+    ``task_version`` trained on :data:`UNRECORDED_TASK_VERSION` (see :data:`go2_biped_env.core.TASK_REVISIONS`).
+    The physics backend's settings (:data:`PHYSICS_BACKEND_KEYS`) are left out: they are not the task's."""
+    settings = {"task_version": UNRECORDED_TASK_VERSION, **(recorded or {})}
+    return {key: value for key, value in settings.items() if key not in PHYSICS_BACKEND_KEYS}
 
 
 def evaluation_env_kwargs(recorded: Mapping[str, Any] | None, **overrides: Any) -> dict[str, Any]:

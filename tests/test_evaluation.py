@@ -8,6 +8,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
+from go2_biped_env import Go2BipedEnv
 from go2_biped_env.evaluation import (
     TrackingResult,
     evaluation_env_kwargs,
@@ -85,6 +86,9 @@ def test_the_evaluation_env_preset() -> None:
     assert evaluation_env_kwargs(recorded, upright_start_fraction=1.0)["upright_start_fraction"] == 1.0
     assert evaluation_env_kwargs({"privileged_obs": True})["task_version"] == 1  # recorded before versions existed
     assert trained_env_kwargs(None) == {"task_version": 1}
+    # a run trained on the GPU backend through the zoo recorded it; its single envs (videos, deployment) take no backend
+    gpu_run = trained_env_kwargs({**recorded, "backend": "warp", "device": "cuda:0", "n_threads": 16})
+    assert gpu_run == {**recorded} and Go2BipedEnv(**gpu_run).settings.task_version == 2
     assert recorded["upright_start_fraction"] == 0.5  # the run's own settings are not touched
 
 

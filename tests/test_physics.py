@@ -104,14 +104,14 @@ def _random_action_statistics(physics: str) -> tuple[float, float, float]:
     heights, contacts = [], []
     for _ in range(100):
         env.step(rng.normal(0.0, 0.3, (32, 12)))
-        heights.append(env.physics.qpos[:, 2])
+        heights.append(env.physics.qpos[:, 2].copy())  # the buffer is overwritten in place
         contacts.append(env.physics.sensordata[:, env.task.layout.foot_contact] > 0)
     return float(np.mean(heights)), float(np.std(heights)), float(np.mean(contacts))
 
 
 def test_fast_preset_keeps_what_training_relies_on() -> None:
     """Measured: standing 0.2154 vs 0.2053 m, drop within 1.1 cm, the held stance within 2 mm, slip 1.4 vs 0.6 cm,
-    random actions 0.233 vs 0.228 m mean height."""
+    random actions 0.227 vs 0.242 m mean base height (the soft contacts' sink, below) with a std of 0.030 m in both."""
     assert abs(_standing_height("fast") - _standing_height("accurate")) < 0.015
     assert np.max(np.abs(_drop("fast") - _drop("accurate"))) < 0.015
     (height_fast, drift_fast), (height_accurate, drift_accurate) = _held_stance("fast"), _held_stance("accurate")
@@ -119,13 +119,14 @@ def test_fast_preset_keeps_what_training_relies_on() -> None:
     assert _slip("fast") < 0.03 and _slip("accurate") < 0.03  # a push of 12 N s slides the feet by a centimetre
     mean_fast, std_fast, _ = _random_action_statistics("fast")
     mean_accurate, std_accurate, _ = _random_action_statistics("accurate")
-    assert abs(mean_fast - mean_accurate) < 0.01 and abs(std_fast - std_accurate) < 0.01
+    assert abs(mean_fast - mean_accurate) < 0.02 and abs(std_fast - std_accurate) < 0.005
 
 
 def test_fast_preset_stands_lower_and_keeps_feet_on_the_floor_longer() -> None:
     """What "fast" changes past those bounds, and why it is not the default: its soft pyramidal contacts sink the
-    standing robot by 1 cm and keep the feet in contact for a quarter more of the steps under random actions."""
+    standing robot by 1 cm (1.5 cm under random actions) and keep the feet in contact for 30 % more of the steps
+    under random actions (0.58 against 0.45)."""
     assert 0.005 < _standing_height("accurate") - _standing_height("fast") < 0.015
-    contact_fast, contact_accurate = _random_action_statistics("fast")[2], _random_action_statistics("accurate")[2]
-    assert contact_fast > 1.15 * contact_accurate
+    (mean_fast, _, contact_fast), (mean_accurate, _, contact_accurate) = map(_random_action_statistics, ("fast", "accurate"))
+    assert contact_fast > 1.2 * contact_accurate and 0.01 < mean_accurate - mean_fast < 0.02
     assert set(PHYSICS_PRESETS) == {"accurate", "fast"}
