@@ -14,7 +14,8 @@ Measures (env steps per second):
       randomized, joint damping and friction loss), and (d'') with the ``"fast"`` physics preset;
   (e) SB3 PPO ``learn()`` and (f) DPPO ``learn()`` end to end on (d), with equal settings
       (the paper's nets, n_steps 24, 4 minibatches, 5 epochs), and (f') DPPO with the recipe options
-      (``desired_kl``, ``critic_learning_rate``, ``symmetry_augmentation``);
+      (``desired_kl``, ``critic_learning_rate``, ``symmetry_augmentation``), and (f'') those with the CPU
+      preset's smaller nets [256, 128, 64];
   (g) the user's anchor: SB3 ``PPO("MlpPolicy")`` with its defaults on a DummyVecEnv of 16
       ``gymnasium.make("Go2Biped-v0")`` envs, one rollout and update;
   (h) rsl_rl's PPO (``OnPolicyRunner.learn()``) on (d) through :mod:`go2_biped_env.rsl_rl`, with the
@@ -60,6 +61,8 @@ from go2_biped_env.vec_env import Go2BipedVecEnv, make_go2_vec_env
 from sb3_dppo import DPPO
 
 PAPER_NETS = dict(net_arch=dict(pi=[512, 256, 128], vf=[512, 256, 128]), activation_fn=torch.nn.ELU)
+#: The CPU training preset's candidate nets (issue 12): a third of the paper's multiply-adds per sample.
+CPU_NETS = dict(net_arch=dict(pi=[256, 128, 64], vf=[256, 128, 64]), activation_fn=torch.nn.ELU)
 #: The recipe options of issue 13 that cost time: the KL-adaptive rate (a frozen copy's forward pass per minibatch)
 #: with the critic's own rate, and symmetry augmentation (minibatches of twice the samples).
 RECIPE = dict(
@@ -130,10 +133,11 @@ def learn_rate(
     total_steps: int,
     physics: dict[str, Any],
     profile: bool = False,
+    nets: dict[str, Any] = PAPER_NETS,
     **algo_kwargs: Any,
 ) -> tuple[float, float, dict[str, float]]:
-    """(env steps per second, wall seconds, seconds per phase) of ``learn()`` at the shared settings, on the batched
-    env with ``physics`` (its backend and device)."""
+    """(env steps per second, wall seconds, seconds per phase) of ``learn()`` at the shared settings (``nets``: the
+    paper's by default), on the batched env with ``physics`` (its backend and device)."""
     env = make_go2_vec_env(n_envs, seed=0, **physics)
     model = algo(
         "MlpPolicy",
@@ -143,7 +147,7 @@ def learn_rate(
         n_epochs=5,
         seed=0,
         device=torch_device(physics),
-        policy_kwargs=PAPER_NETS,
+        policy_kwargs=nets,
         **algo_kwargs,
     )
     model.learn(n_envs * 24)  # warm-up rollout and update
@@ -273,6 +277,7 @@ def main() -> None:
     e, e_wall, _ = learn_rate(PPO, n, args.learn_steps, physics)
     f, f_wall, phases = learn_rate(DPPO, n, args.learn_steps, physics, profile=True)
     f_recipe = learn_rate(DPPO, n, args.learn_steps, physics, **RECIPE)[0]
+    f_cpu = learn_rate(DPPO, n, args.learn_steps, physics, nets=CPU_NETS, **RECIPE)[0]
     g = anchor_rate(args.anchor_steps)
     h = rsl_rl_learn_rate(n, args.learn_steps, physics)[0] if importlib.util.find_spec("rsl_rl") else None
     rows = [
@@ -296,6 +301,11 @@ def main() -> None:
             f"(f)/(e) wall {f_wall / e_wall:.2f} (target <= 1.10)",
         ),
         ("(f') as (f), with the recipe options", f_recipe, f"(f')/(f) {f_recipe / f:.2f}"),
+        (
+            "(f'') as (f'), nets [256, 128, 64]",
+            f_cpu,
+            f"(f'')/(f') {f_cpu / f_recipe:.2f}; P3 with a CPU preset: {f_cpu / a:.2f}x (a) (target >= 1.0)",
+        ),
         ("(g) anchor: SB3 PPO defaults, DummyVecEnv x 16", g, f"(f)/(g) {f / g:.1f} (target >= 15)"),
         *([("(h) rsl_rl PPO learn()", h, f"(h)/(f) {h / f:.2f}; (h)/(e) {h / e:.2f}; (h)/(a) {h / a:.2f}")] if h else []),
     ]
