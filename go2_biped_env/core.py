@@ -50,7 +50,15 @@ from go2_biped_env.stance import UPRIGHT_FRONT_LEG, UPRIGHT_REAR_LEG, settled_fo
 JOINT_VEL_SCALE = 0.05
 COMMAND_SCALE = np.array([2.0, 2.0, 0.25, 2.0, 0.3])
 LIN_VEL_SCALE, ANG_VEL_SCALE, PUSH_FORCE_SCALE, FOREARM_FORCE_SCALE = 2.0, 0.25, 0.01, 0.1
-TERMINATION_CAUSES = ("physics_diverged", "base_contact", "thigh_contact", "flipped", "low_base", "not_standing")
+TERMINATION_CAUSES = (
+    "physics_diverged",
+    "base_contact",
+    "thigh_contact",
+    "front_leg_contact",
+    "flipped",
+    "low_base",
+    "not_standing",
+)
 #: When a thigh on the floor ends the episode: always (version 1), only when upright (sitting down from the hind-leg
 #: stance), or never (walk-these-ways: the collision penalty only).
 THIGH_CONTACT_RULES = ("always", "upright", "never")
@@ -62,7 +70,7 @@ PRIVILEGED_OBS_DIM = 29
 #: The task's revision. When a default changes (rewards, action map, physics, observations), the revision goes up
 #: and :data:`TASK_REVISIONS` keeps the old defaults, so that a model trained before evaluates as it was trained:
 #: its run folder records ``task_version`` (zoo YAMLs set it), and a run folder without it is version 1.
-TASK_VERSION = 2
+TASK_VERSION = 3
 TASK_REVISIONS: dict[int, dict[str, Any]] = {
     # Sessions 1-3, the shipped models/dppo_adaptive: issue 20 changed all of these.
     1: {
@@ -74,10 +82,14 @@ TASK_REVISIONS: dict[int, dict[str, Any]] = {
         "imu_gyro": False,
         "settled_start": False,
         "thigh_contact_terminates": "always",
+        "front_leg_contact_terminates": False,
         "reward": {"angular_tracking_kernel": "multiply", "scales": {"base_height": 1.0, "support_polygon": 1.0}},
         "randomization": {"restitution": (0.0, 0.4)},
     },
-    2: {},
+    # Sessions 4-5 (issue 20). Its policies learned to rear up and drop onto their front feet about once a second,
+    # a bound that version 2 did not count as a crash (RESULTS.md); version 3 ends the episode there.
+    2: {"front_leg_contact_terminates": False},
+    3: {},
 }
 _NESTED_SETTINGS = (
     ("commands", CommandConfig),
@@ -133,6 +145,7 @@ class TaskSettings:
     upright_start_fraction: float = 0.0
     settled_start: bool = True
     thigh_contact_terminates: str = "upright"
+    front_leg_contact_terminates: bool = True
     stand_deadline_s: float | None = None
     stand_min_height_fraction: float = 0.8
     init_joint_noise: float = 0.1
@@ -185,6 +198,8 @@ class TaskSettings:
             raise ValueError(
                 f"thigh_contact_terminates={self.thigh_contact_terminates!r} must be one of {THIGH_CONTACT_RULES}"
             )
+        if not isinstance(self.front_leg_contact_terminates, bool):
+            raise ValueError(f"front_leg_contact_terminates={self.front_leg_contact_terminates!r} must be True or False")
         if self.stand_deadline_s is not None and not self.stand_deadline_s >= 0:
             raise ValueError(f"stand_deadline_s={self.stand_deadline_s!r} must be >= 0 (or None: no deadline)")
         if not 0 <= self.stand_min_height_fraction <= 1:
@@ -294,9 +309,12 @@ def termination_causes(
     command: np.ndarray,
     elapsed_s: np.ndarray | float,
     diverged: np.ndarray | None = None,
+    has_stood: np.ndarray | None = None,
 ) -> dict[str, np.ndarray]:
     """Per cause of :data:`TERMINATION_CAUSES`, which of the N envs it ends: the task's termination rule, which
-    deployment uses too. ``elapsed_s`` is the time into the episode (for ``stand_deadline_s``)."""
+    deployment uses too. ``elapsed_s`` is the time into the episode (for ``stand_deadline_s``), ``has_stood``
+    whether each episode has been upright yet, this step included (for ``front_leg_contact_terminates``; None:
+    not yet)."""
     s = settings
     n = len(state.base_height)
     thigh_rule = s.thigh_contact_terminates
@@ -305,9 +323,13 @@ def termination_causes(
     if s.stand_deadline_s is not None:  # the grace termination of a public Go2 hind-leg stand (rsl_rl)
         standing = state.is_upright & (state.base_height >= s.stand_min_height_fraction * command[:, 3])
         not_standing = (np.asarray(elapsed_s) >= s.stand_deadline_s) & ~standing
+    back_on_four_legs = np.zeros(n, dtype=bool)
+    if s.front_leg_contact_terminates and has_stood is not None:  # a front foot or shank on the floor after standing
+        back_on_four_legs = has_stood & (state.foot_contact[:, :2] | state.calf_contact[:, :2]).any(axis=1)
     return {
         "base_contact": state.base_contact,
         "thigh_contact": state.thigh_contact.any(axis=1) & thigh_ends,
+        "front_leg_contact": back_on_four_legs,
         "flipped": state.rotation[:, 2, 2] < s.flip_threshold,
         "low_base": state.base_height < s.min_base_height,
         "not_standing": not_standing,
@@ -365,6 +387,8 @@ class Go2BipedTask:
         self.last_joint_vel = np.zeros((n, 12))
         self.gait_phase = np.zeros(n)
         self.episode_step = np.zeros(n, dtype=np.int64)
+        #: Per env, whether its episode has been upright yet (for ``front_leg_contact_terminates``).
+        self.has_stood = np.zeros(n, dtype=bool)
         self.push_force = np.zeros((n, 3))
         self.push_count = np.zeros(n, dtype=np.int64)
         self.domain = [dr.DomainParams() for _ in range(n)]
@@ -451,6 +475,7 @@ class Go2BipedTask:
             buffer[index] = 0.0
         self.gait_phase[index] = 0.0
         self.episode_step[index] = 0
+        self.has_stood[index] = False
         self.push_count[index] = 0
 
     # one control step ---------------------------------------------------------------------------
@@ -499,7 +524,8 @@ class Go2BipedTask:
         self._advance_clocks()
         state = robot_state(qpos, qvel, sensordata, self.layout, s.upright_threshold)
         reward, terms = self._reward(state)
-        causes = termination_causes(state, s, self.command, self.episode_step * self.control_dt, diverged)
+        self.has_stood |= state.is_upright
+        causes = termination_causes(state, s, self.command, self.episode_step * self.control_dt, diverged, self.has_stood)
         terminated = np.logical_or.reduce(list(causes.values()))
         reward = add_termination(reward, terms, terminated, s.reward, self.control_dt)
         reward = np.where(diverged, 0.0, reward)

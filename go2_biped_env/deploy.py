@@ -190,7 +190,7 @@ class Deployment:
 
     def reset(self) -> None:
         """The four-legged start of the policy's task version, at rest, facing world x: where the PD holds the nominal
-        pose under gravity (version 2), or the nominal pose at the menagerie's home height (version 1)."""
+        pose under gravity (version 2 on), or the nominal pose at the menagerie's home height (version 1)."""
         mujoco.mj_resetData(self.model, self.data)
         s = self.settings
         if s.settled_start:
@@ -205,6 +205,7 @@ class Deployment:
         self.last_action = np.zeros(12)
         self.gait_phase = 0.0
         self.steps = 0
+        self.has_stood = False  # whether this episode has been upright yet (the task's front-leg rule)
 
     def step(self) -> float:
         """One control step: sense, infer, actuate, 4 physics steps. Returns the policy's latency [s]."""
@@ -234,7 +235,9 @@ class Deployment:
         """The cause by which Go2Biped-v0 would end the episode now (its own rule, ground truth), or None."""
         d = self.data
         state = robot_state(d.qpos[None], d.qvel[None], d.sensordata[None], self.layout, self.settings.upright_threshold)
-        causes = termination_causes(state, self.settings, self.command[None], self.steps * self.settings.control_dt)
+        self.has_stood = self.has_stood or bool(state.is_upright[0])
+        elapsed_s = self.steps * self.settings.control_dt
+        causes = termination_causes(state, self.settings, self.command[None], elapsed_s, has_stood=np.array([self.has_stood]))
         return next((name for name in TERMINATION_CAUSES if causes[name][0]), None)
 
     def run(self, steps: int, realtime: bool = False) -> DeployReport:

@@ -63,13 +63,16 @@ class Go2BipedEnv(gym.Env):
     thighs 1-2 cm above the floor (the official model's touch it), and when any thigh contact ended
     the episode (version 1), exploration noise ended four-legged episodes within 0.7 s. With
     ``stand_deadline_s``, an episode also ends once that time has passed while the robot is not standing
-    (``"not_standing"``). ``info["termination"]`` names the cause; the 1000-step time limit is a truncation.
+    (``"not_standing"``). Once an episode has been upright, a front foot or shank on the floor ends it
+    (``"front_leg_contact"``, version 3): back on four legs is a fall, not a gait. ``info["termination"]``
+    names the cause; the 1000-step time limit is a truncation.
 
     Every keyword is a setting; dataclass settings take instances or dicts of overrides:
 
     Args:
-        task_version: the task's revision (2, the default); 1 gives the defaults that
-            models/dppo_adaptive trained under (see :data:`go2_biped_env.core.TASK_REVISIONS`).
+        task_version: the task's revision (3, the default); 1 gives the defaults that
+            models/dppo_adaptive trained under, 2 those of sessions 4-5 (see
+            :data:`go2_biped_env.core.TASK_REVISIONS`).
         robot_model: ``"primitive"`` (our own model), ``"menagerie"`` (the official one, through the
             ``mujoco-menagerie`` package, offline), or a path to a Go2 MJCF with the same joint names.
         sim_dt, n_substeps: physics step [s] and physics steps per control step.
@@ -98,6 +101,9 @@ class Go2BipedEnv(gym.Env):
             and lands the rear thighs on the floor without passive damping.
         thigh_contact_terminates: when a thigh on the floor ends the episode: ``"upright"`` (the
             default), ``"always"`` (version 1) or ``"never"``.
+        front_leg_contact_terminates: once the episode has been upright, a front foot or shank on the
+            floor ends it (True; versions 1-2: False, and policies learned to bound, dropping onto their
+            front feet about once a second, which counted as surviving).
         stand_deadline_s, stand_min_height_fraction: a grace termination (a public Go2 hind-leg stand's,
             there after 100 steps = 2 s, with 0.8): from ``stand_deadline_s`` [s] into an episode on, it ends
             when the robot is not upright or its base is below the fraction of z^c. None (default): off.

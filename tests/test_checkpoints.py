@@ -188,7 +188,7 @@ def test_sigterm_saves_and_resume_continues_the_run(tmp_path: Path) -> None:
     assert (run_dir / "Go2Biped-v0" / "vecnormalize.pkl").is_file()
     assert newest_complete_checkpoint(run_dir, with_vecnormalize=True).steps == stopped.num_timesteps  # a tagged pair
     for record in ("config.yml", "args.yml"):
-        assert yaml.unsafe_load((run_dir / "Go2Biped-v0" / record).read_text())["env_kwargs"]["task_version"] == 2
+        assert yaml.unsafe_load((run_dir / "Go2Biped-v0" / record).read_text())["env_kwargs"]["task_version"] == 3
     # another run of the same algorithm starts meanwhile, in the same TensorBoard folder (DPPO_2)
     _finish(_train(*TINY, "-n", "96", "-f", str(logs), "--tensorboard-log", str(logs / "tb")))
 

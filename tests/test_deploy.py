@@ -131,6 +131,7 @@ def test_deployment_ends_where_the_env_would(tiny_policy: str) -> None:
     env.reset(seed=0)
     deployment = Deployment(tiny_policy, command=(0.0, 0.0, 0.0))
     deployment.data.qpos[:], deployment.data.ctrl[:] = env.data.qpos, env.data.ctrl
+    mujoco.mj_forward(deployment.model, deployment.data)  # its sensors, as the env's after the reset
     assert deployment.termination() is None
     fold = np.zeros(12)
     fold[[8, 11]] = -1.0  # rear knees folded: it sits down on its rear thighs

@@ -15,7 +15,9 @@ from stable_baselines3.common.env_checker import check_env as sb3_check_env
 
 import go2_biped_env  # noqa: F401  (registers Go2Biped-v0)
 from go2_biped_env import Go2BipedEnv
+from go2_biped_env.core import action_scales
 from go2_biped_env.robot import JOINT_NAMES, NOMINAL_JOINT_POS, SensorLayout, compile_go2
+from go2_biped_env.stance import balanced_stance
 
 MENAGERIE = os.environ.get("MENAGERIE_ROOT")
 needs_menagerie = pytest.mark.skipif(
@@ -349,7 +351,7 @@ def _feet_off_the_floor_in_a_still_stand(settings: dict) -> float:
     for step in range(175):
         env.step(np.zeros((16, 12)))
         if step >= 75:
-            off.append(env._sensordata[:, env.task.layout.foot_contact] == 0)
+            off.append(env.physics.sensordata[:, env.task.layout.foot_contact] == 0)
     env.close()
     return float(np.mean(off))
 
@@ -375,7 +377,8 @@ def test_task_version_1_keeps_the_defaults_it_trained_under() -> None:
     from go2_biped_env.core import TaskSettings, action_scales
 
     old, new = TaskSettings.from_kwargs(task_version=1), TaskSettings.from_kwargs()
-    assert new.task_version == 2
+    assert new.task_version == 3 and new.front_leg_contact_terminates
+    assert not TaskSettings.from_kwargs(task_version=2).front_leg_contact_terminates and not old.front_leg_contact_terminates
     np.testing.assert_array_equal(action_scales(old), np.tile([0.75, 1.5, 1.5], 4))
     assert action_scales(new)[[7, 10]].tolist() == [2.2, 2.2]
     assert (old.joint_damping, old.joint_frictionloss, new.joint_damping, new.joint_frictionloss) == (None, None, 0.0, 0.0)
@@ -440,3 +443,27 @@ def test_the_stand_deadline_ends_episodes_not_standing_by_then() -> None:
     assert strict.step(np.zeros(12))[4]["termination"] == "not_standing"  # upright, but below 0.9 m
     with pytest.raises(ValueError, match="stand_deadline_s=-1"):
         Go2BipedEnv(stand_deadline_s=-1)
+
+
+def test_back_on_four_legs_after_standing_ends_the_episode() -> None:
+    """Version 3: once upright, a front foot on the floor ends the episode; before standing up, it is where they are."""
+    four_legs = Go2BipedEnv(**QUIET)
+    four_legs.reset(seed=0)
+    infos = [four_legs.step(np.zeros(12))[4] for _ in range(50)]
+    assert all(info["front_feet_contacts"] == 2 and info["termination"] is None for info in infos)
+    pulled_down = dict(QUIET, perturbations={"push_force_max": 0.0, "forearm_force": (0.0, 0.0, -40.0)})
+    causes = {}
+    for version in (2, 3):
+        env = Go2BipedEnv(task_version=version, upright_start_fraction=1.0, **pulled_down)
+        env.reset(seed=0)
+        targets = balanced_stance(env.model, 0.5, env.settings.kp).joint_targets
+        hold = (targets - NOMINAL_JOINT_POS) / action_scales(env.settings)
+        infos = []
+        while not infos or (infos[-1]["termination"] is None and len(infos) < 26):
+            infos.append(env.step(hold)[4])  # held in the hind-leg stance, the forearms pulled down
+        causes[version] = [info["termination"] for info in infos]
+        if version == 2:  # it tips forward: a front shank touches at step 25, the front feet at step 26, and it goes on
+            assert [info["front_feet_contacts"] for info in infos] == [0] * 25 + [2] and not infos[-1]["is_upright"]
+    assert causes == {2: [None] * 26, 3: [None] * 24 + ["front_leg_contact"]}
+    with pytest.raises(ValueError, match="front_leg_contact_terminates='yes'"):
+        Go2BipedEnv(front_leg_contact_terminates="yes")

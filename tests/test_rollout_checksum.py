@@ -41,16 +41,28 @@ def _rollout(
     return rewards, obs_sum, obs_abs, actions, dones
 
 
-def test_training_env_rollout_is_unchanged() -> None:
+@pytest.mark.parametrize(
+    ("task_version", "expected"),
+    [
+        (2, (0.11775697066870522, 3174.0489003349358, 16035.165272669765, 17)),  # recorded before the refactor
+        # recorded when version 3 ended episodes on a front leg after standing: one more done, and other episodes
+        (3, (0.16166384640444573, 3395.5041129285437, 16186.385819900044, 18)),
+    ],
+)
+def test_training_env_rollout_is_unchanged(task_version: int, expected: tuple[float, float, float, int]) -> None:
     """4 batched envs, 120 steps of fixed random actions, sensor noise, privileged obs, half the envs upright."""
     actions = np.random.default_rng(5).uniform(-1.0, 1.0, (120, 4, 12))
     rewards, obs_sum, obs_abs, _, dones = _rollout(
-        4, 120, lambda t, obs: actions[t], privileged_obs=True, noise={"enabled": True}, upright_start_fraction=0.5
+        4,
+        120,
+        lambda t, obs: actions[t],
+        task_version=task_version,
+        privileged_obs=True,
+        noise={"enabled": True},
+        upright_start_fraction=0.5,
     )
-    assert dones == 17
-    assert rewards == pytest.approx(0.11775697066870522, rel=1e-9)
-    assert obs_sum == pytest.approx(3174.0489003349358, rel=1e-9)
-    assert obs_abs == pytest.approx(16035.165272669765, rel=1e-9)
+    assert dones == expected[3]
+    assert (rewards, obs_sum, obs_abs) == pytest.approx(expected[:3], rel=1e-9)
 
 
 def test_shipped_policy_rollout_in_the_evaluation_env_is_unchanged() -> None:

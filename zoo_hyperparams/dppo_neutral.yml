@@ -6,15 +6,18 @@ Go2Biped-v0:
   n_envs: 64                      # [ours] one batched Go2BipedVecEnv (the paper: 4000 envs on a GPU)
   n_timesteps: !!float 2e7        # [ours] CPU budget; the paper uses 4000 x 24 x 20k = 1.9e9
   env_kwargs:
-    task_version: 2               # [ours] the task's revision (go2_biped_env.core.TASK_REVISIONS); recorded so that the run evaluates as trained
+    task_version: 3               # [ours] the task's revision (go2_biped_env.core.TASK_REVISIONS); recorded so that the run evaluates as trained
     privileged_obs: true          # [paper] asymmetric actor-critic: the critic also reads the privileged "critic" key
     upright_start_fraction: 0.5   # [ours] curriculum: about half the training envs start every episode on the hind legs (evaluation: none)
   normalize: "{'norm_obs': True, 'norm_reward': False}"  # [ours] raw rewards keep the CV in return units
   n_steps: 24                     # [wtw] steps per env per iteration
   batch_size: 384                 # [wtw] 4 minibatches of 64 x 24
   n_epochs: 5                     # [wtw]
-  learning_rate: !!float 1e-4     # [ours] fixed; 5e-4 gave approx_kl 0.3-7 and clip fractions of 0.6-0.7 here
-  target_kl: 0.02                 # [ours] early stop, standing in for wtw's adaptive lr (KL target 0.01)
+  learning_rate: !!float 1e-3     # [wtw] the KL-adaptive rate's start; the rule then sets the actor's rate in [1e-5, 1e-2]
+  desired_kl: 0.01                # [wtw] x1.5 / /1.5 when the KL is below half / above twice this (RESULTS.md: issue 13)
+  critic_learning_rate: !!float 1e-3  # [ours] the critic's own fixed rate: the KL rule pins the actor's at our std 0.165
+  target_kl: null                 # [wtw] no early stop: all 5 epochs (0.02 stopped 99 % of the updates after about one)
+  symmetry_augmentation: go2_biped_env.symmetry.mirror_batch  # [rsl_rl] each minibatch trains with its left-right mirror
   gamma: 0.99                     # [wtw]
   gae_lambda: 0.95                # [wtw]
   clip_range: 0.2                 # [wtw]
