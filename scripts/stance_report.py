@@ -1,12 +1,14 @@
-"""How a trained policy stands: time to stand up, survival, time upright, forearms on the floor, pitch, height,
-saturated rear thighs, and the speed it reaches and its tracking error.
+"""How a trained policy stands: time to stand up, survival, coming back down onto four legs, time upright, forearms
+on the floor, pitch, height, saturated rear thighs, and the speed it reaches and its tracking error.
 
     python scripts/stance_report.py --model models/dppo_adaptive --vx 0.5
 
 The paper's metrics (scripts/evaluate.py) cannot tell a hind-leg stance from a "kickstand" that
 leans on a forearm just past the upright threshold; this report can. ``--n-envs`` envs start on
 four legs (or upright with ``--upright-start``), without pushes, under the command (vx, 0, 0) for
-``--seconds``. The first 2 s (the stand-up) are left out of the stance figures.
+``--seconds``. The first 2 s (the stand-up) are left out of the stance figures. "On the hind legs throughout"
+counts the episodes that survived without a front foot on the floor once they had stood up: task version 3 ends
+an episode there, version 2 did not, and its policies learned to bound (rear up, drop onto the front feet).
 """
 
 from __future__ import annotations
@@ -54,6 +56,8 @@ def main(argv: list[str] | None = None) -> None:
     pitch = np.zeros((n_steps, args.n_envs))
     height_error = np.full((n_steps, args.n_envs), np.nan)
     saturated = np.zeros((n_steps, args.n_envs), dtype=bool)
+    stood = np.zeros(args.n_envs, dtype=bool)
+    came_down = np.zeros(args.n_envs, dtype=bool)  # a front foot on the floor after standing up, while alive
     for t in range(n_steps):
         action = trained.act(obs)
         saturated[t] = np.all(action[:, REAR_THIGHS] >= 0.99, axis=1)
@@ -62,10 +66,13 @@ def main(argv: list[str] | None = None) -> None:
         pitch[t] = np.degrees(np.arcsin(np.clip(-policy[:, GRAVITY_X], -1.0, 1.0)))  # gravity . body x = -sin(p)
         if isinstance(obs, dict):
             height_error[t] = obs["critic"][:, CRITIC_BASE_HEIGHT] - np.array([info["command"][3] for info in infos])
+        was_alive = alive.copy()
         alive &= ~dones
         live[t] = alive
         upright[t] = [info["is_upright"] for info in infos]
         forearms[t] = [info["front_feet_contacts"] for info in infos]
+        came_down |= stood & (forearms[t] > 0) & was_alive
+        stood |= upright[t] & was_alive
         tracking_error[t] = [info["tracking_error"] for info in infos]
         speed[t] = args.vx + tracking_error[t, :, 0]
     env.close()
@@ -75,6 +82,10 @@ def main(argv: list[str] | None = None) -> None:
     live, upright, forearms, speed = live[settle:], upright[settle:], forearms[settle:], speed[settle:]
     pitch, height_error, saturated = pitch[settle:], height_error[settle:], saturated[settle:]
     print(f"survived {alive.mean():.2f} of {args.n_envs} episodes of {args.seconds:g} s at vx = {args.vx:g} m/s")
+    print(
+        f"on the hind legs throughout (survived, no front foot down after standing up) {(alive & ~came_down).mean():.2f}; "
+        f"came back down onto a front foot in {came_down.mean():.2f}"
+    )
     if stood_up.any():
         print(f"stood up in {stood_up.mean():.2f} of the episodes, after {np.median(stand_up_s):.2f} s (median)")
     if not live.any():

@@ -24,7 +24,7 @@ from go2_biped_env.rsl_rl import INIT_NOISE_STD, Go2RslRlVecEnv, linear_ramp, ma
 from go2_biped_env.vec_env import make_go2_vec_env
 
 #: The zoo YAMLs' env_kwargs; --env-kwargs overrides them one by one.
-ENV_KWARGS = {"task_version": 2, "privileged_obs": True, "upright_start_fraction": 0.5}
+ENV_KWARGS = {"task_version": 3, "privileged_obs": True, "upright_start_fraction": 0.5}
 #: The zoo YAMLs' command curriculum (go2_biped_env.sb3.CommandCurriculum's arguments).
 CURRICULUM = {"start_scale": 0.25, "ramp_fraction": 0.5}
 
