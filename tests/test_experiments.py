@@ -395,8 +395,8 @@ def test_runs_recorded_before_task_versions_evaluate_as_version_1(trained: Path,
     ]
     # a run records its version (the YAMLs set it); one without it is version 1
     run_dir = trained / "dppo" / "Go2Biped-v0_1"
-    assert load_trained(run_dir).env_kwargs["task_version"] == 2
-    assert trained_env_kwargs(load_trained(run_dir).env_kwargs)["task_version"] == 2
+    assert load_trained(run_dir).env_kwargs["task_version"] == 3
+    assert trained_env_kwargs(load_trained(run_dir).env_kwargs)["task_version"] == 3
     config = yaml.unsafe_load((run_dir / "Go2Biped-v0" / "config.yml").read_text())
     config["env_kwargs"] = {k: v for k, v in config["env_kwargs"].items() if k != "task_version"}
     old = tmp_path / "old_run"
