@@ -343,7 +343,7 @@ def main() -> None:
             "",
             "Task version 1 randomized restitution, mapped to a contact damping ratio below 1: the underdamped contacts "
             "bounce and the constraint solver works harder. Its joints also had friction loss, one more constraint row "
-            "each. Version 2 has neither, which is most of the gap between (d') and (d).",
+            "each. Versions 2 and 3 have neither, which is most of the gap between (d') and (d).",
             "",
         ]
     )
