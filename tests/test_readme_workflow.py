@@ -363,7 +363,10 @@ def test_deploy_sim(work: Workspace) -> None:
 @slow
 def test_stance_report(work: Workspace) -> None:
     output = work.run("stance")
-    assert "episodes of 2.5 s at vx = 0.5 m/s" in output and "per upright step" in output
+    assert "episodes of 2.5 s at vx = 0.5 m/s" in output and "on the hind legs throughout" in output
+    # a policy of a few thousand steps may crash every episode in the stand-up (task version 3 ends a fall back
+    # onto the front legs); either way the report says what happened after it
+    assert ("per upright step" in output) != ("every episode crashed within the first 2 s" in output)
     work.passed.add("stance")
 
 
