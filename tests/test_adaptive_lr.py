@@ -130,6 +130,7 @@ def test_dppo_rate_follows_the_kl_of_its_own_updates() -> None:
     assert len(seen) == 10 * 4 and seen[0] == pytest.approx(0.0, abs=1e-9)  # the first minibatch: same policy
     assert max(seen) > 2e-3 and model.current_learning_rate < 5e-3
     assert np.all(np.isfinite(seen))
+    assert model.logger.name_to_value["train/policy_kl"] == pytest.approx(np.mean(seen))  # what the rule saw, logged
 
 
 @pytest.mark.parametrize("algo", [DPPO, PPO])

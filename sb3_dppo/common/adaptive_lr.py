@@ -71,8 +71,8 @@ class KLAdaptiveLearningRate:
 
     The algorithm calls :meth:`_adapt_learning_rate` with each minibatch's observations before its gradient
     step. The rate starts at ``learning_rate`` (a number, or a schedule's value at progress 1), is logged as
-    ``train/learning_rate``, and is saved with the model as ``current_learning_rate``, so a loaded model resumes
-    with it.
+    ``train/learning_rate`` (and the KLs it saw, averaged over the update, as ``train/policy_kl``), and is saved
+    with the model as ``current_learning_rate``, so a loaded model resumes with it.
     """
 
     desired_kl: float | None
@@ -144,5 +144,6 @@ class KLAdaptiveLearningRate:
         """Adapts the rate to the KL between the rollout policy and the current one on ``observations``."""
         with th.no_grad():
             kl = mean_kl(self._rollout_policy.get_distribution(observations), self.policy.get_distribution(observations))  # type: ignore[attr-defined]
+        self.logger.record_mean("train/policy_kl", kl)  # type: ignore[attr-defined]
         self._set_learning_rate(adapted_learning_rate(self.current_learning_rate, kl, self.desired_kl))
         return kl
