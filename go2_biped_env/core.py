@@ -44,7 +44,7 @@ from go2_biped_env.robot import (
     SensorLayout,
     compile_go2,
 )
-from go2_biped_env.stance import UPRIGHT_FRONT_LEG, UPRIGHT_REAR_LEG, settled_four_legged_stand
+from go2_biped_env.stance import UPRIGHT_FRONT_LEG, UPRIGHT_REAR_LEG, balanced_stance, settled_four_legged_stand
 
 #: Actor observation scales (walk-these-ways): joint velocity 0.05, and per command component.
 JOINT_VEL_SCALE = 0.05
@@ -245,6 +245,16 @@ def action_scales(settings: TaskSettings) -> np.ndarray:
     scales = settings.action_scale * np.tile([settings.hip_scale_reduction, 1.0, 1.0], 4)
     scales[[JOINT_NAMES.index("RL_thigh_joint"), JOINT_NAMES.index("RR_thigh_joint")]] = settings.rear_thigh_action_scale
     return scales
+
+
+def stance_hold_action(model: mujoco.MjModel, settings: TaskSettings, base_height: float = 0.5) -> np.ndarray:
+    """(12,) the action whose PD targets hold ``model``'s balanced hind-leg stance at ``base_height`` [m].
+
+    Held without feedback, it is the baseline a balancing policy must beat: the stance is an unstable equilibrium
+    on two point feet, and the robot tips over within about a second (``scripts/stance_report.py --upright-start``).
+    """
+    stance = balanced_stance(model, base_height, settings.kp)
+    return (stance.joint_targets - NOMINAL_JOINT_POS) / action_scales(settings)
 
 
 def joint_targets(action: np.ndarray, scales: np.ndarray) -> np.ndarray:

@@ -9,6 +9,8 @@ four legs (or upright with ``--upright-start``), without pushes, under the comma
 ``--seconds``. The first 2 s (the stand-up) are left out of the stance figures. "On the hind legs throughout"
 counts the episodes that survived without a front foot on the floor once they had stood up: task version 3 ends
 an episode there, version 2 did not, and its policies learned to bound (rear up, drop onto the front feet).
+With ``--upright-start`` the same starts are also run holding the balanced stance's PD targets without feedback
+(:func:`go2_biped_env.core.stance_hold_action`): the time a balancing policy must beat.
 """
 
 from __future__ import annotations
@@ -17,9 +19,9 @@ import argparse
 
 import numpy as np
 
-from go2_biped_env.core import TaskSettings
+from go2_biped_env.core import TaskSettings, stance_hold_action
 from go2_biped_env.evaluation import evaluation_env_kwargs
-from go2_biped_env.vec_env import make_go2_vec_env
+from go2_biped_env.vec_env import Go2BipedVecEnv, make_go2_vec_env
 from sb3_dppo.zoo import load_trained
 
 SETTLE_S = 2.0
@@ -56,6 +58,7 @@ def main(argv: list[str] | None = None) -> None:
     pitch = np.zeros((n_steps, args.n_envs))
     height_error = np.full((n_steps, args.n_envs), np.nan)
     saturated = np.zeros((n_steps, args.n_envs), dtype=bool)
+    crash_step = np.full(args.n_envs, n_steps)
     stood = np.zeros(args.n_envs, dtype=bool)
     came_down = np.zeros(args.n_envs, dtype=bool)  # a front foot on the floor after standing up, while alive
     for t in range(n_steps):
@@ -68,6 +71,7 @@ def main(argv: list[str] | None = None) -> None:
             height_error[t] = obs["critic"][:, CRITIC_BASE_HEIGHT] - np.array([info["command"][3] for info in infos])
         was_alive = alive.copy()
         alive &= ~dones
+        crash_step[was_alive & dones] = t + 1
         live[t] = alive
         upright[t] = [info["is_upright"] for info in infos]
         forearms[t] = [info["front_feet_contacts"] for info in infos]
@@ -75,6 +79,7 @@ def main(argv: list[str] | None = None) -> None:
         stood |= upright[t] & was_alive
         tracking_error[t] = [info["tracking_error"] for info in infos]
         speed[t] = args.vx + tracking_error[t, :, 0]
+    hold_crash_step = _hold_crash_steps(env, n_steps, args.seed) if args.upright_start else None
     env.close()
     stood_up = (upright & live).any(axis=0)
     stand_up_s = control_dt * (np.argmax(upright & live, axis=0)[stood_up] + 1)
@@ -86,6 +91,12 @@ def main(argv: list[str] | None = None) -> None:
         f"on the hind legs throughout (survived, no front foot down after standing up) {(alive & ~came_down).mean():.2f}; "
         f"came back down onto a front foot in {came_down.mean():.2f}"
     )
+    if not alive.all():
+        print(f"crashed episodes ended after {control_dt * np.median(crash_step[~alive]):.2f} s (median)")
+    if hold_crash_step is not None:
+        held = hold_crash_step == n_steps
+        crashed = f", crashed after {control_dt * np.median(hold_crash_step[~held]):.2f} s (median)" if not held.all() else ""
+        print(f"holding the balanced stance without feedback, from the same starts: survived {held.mean():.2f}{crashed}")
     if stood_up.any():
         print(f"stood up in {stood_up.mean():.2f} of the episodes, after {np.median(stand_up_s):.2f} s (median)")
     if not live.any():
@@ -109,6 +120,20 @@ def main(argv: list[str] | None = None) -> None:
             f"upright steps: mean pitch {pitch[stance].mean():.0f} deg{height}, both rear-thigh actions at +1 "
             f"in {saturated[stance].mean():.2f}"
         )
+
+
+def _hold_crash_steps(env: Go2BipedVecEnv, n_steps: int, seed: int) -> np.ndarray:
+    """The step at which each env crashes when the stance's PD targets are held from the same starts."""
+    env.seed(seed)
+    env.reset()
+    hold = np.stack([stance_hold_action(model, env.settings) for model in env.task.models])  # each env's own masses
+    crash_step = np.full(env.num_envs, n_steps)
+    alive = np.ones(env.num_envs, dtype=bool)
+    for t in range(n_steps):
+        dones = env.step(hold)[2]
+        crash_step[alive & dones] = t + 1
+        alive &= ~dones
+    return crash_step
 
 
 if __name__ == "__main__":

@@ -15,9 +15,8 @@ from stable_baselines3.common.env_checker import check_env as sb3_check_env
 
 import go2_biped_env  # noqa: F401  (registers Go2Biped-v0)
 from go2_biped_env import Go2BipedEnv
-from go2_biped_env.core import action_scales
+from go2_biped_env.core import stance_hold_action
 from go2_biped_env.robot import JOINT_NAMES, NOMINAL_JOINT_POS, SensorLayout, compile_go2
-from go2_biped_env.stance import balanced_stance
 
 MENAGERIE = os.environ.get("MENAGERIE_ROOT")
 needs_menagerie = pytest.mark.skipif(
@@ -456,8 +455,7 @@ def test_back_on_four_legs_after_standing_ends_the_episode() -> None:
     for version in (2, 3):
         env = Go2BipedEnv(task_version=version, upright_start_fraction=1.0, **pulled_down)
         env.reset(seed=0)
-        targets = balanced_stance(env.model, 0.5, env.settings.kp).joint_targets
-        hold = (targets - NOMINAL_JOINT_POS) / action_scales(env.settings)
+        hold = stance_hold_action(env.model, env.settings)
         infos = []
         while not infos or (infos[-1]["termination"] is None and len(infos) < 26):
             infos.append(env.step(hold)[4])  # held in the hind-leg stance, the forearms pulled down

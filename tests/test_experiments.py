@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import json
 import pickle
+import re
 import shutil
 import subprocess
 import sys
@@ -314,6 +315,24 @@ def test_stance_report(trained: Path) -> None:
         "stance_report.py", "--model", str(trained / "dppo" / "Go2Biped-v0_1"), "--n-envs", "2", "--seconds", "2.5", cwd=ROOT
     )
     assert "episodes of 2.5 s at vx = 0.5 m/s" in out and "per upright step" in out and "x RMSE" in out
+    upright = run(
+        "stance_report.py",
+        "--model",
+        str(trained / "dppo" / "Go2Biped-v0_1"),
+        "--n-envs",
+        "2",
+        "--seconds",
+        "2.5",
+        "--upright-start",
+        cwd=ROOT,
+    )
+    # the baseline a balancing policy must beat: the stance held open-loop tips over in about a second
+    # (a zero action, the four-legged pose's targets, collapses in about 0.2 s)
+    held = re.search(
+        r"holding the balanced stance without feedback, from the same starts: survived 0.00, crashed after ([0-9.]+) s",
+        upright,
+    )
+    assert held and 0.6 <= float(held.group(1)) <= 1.5, upright
 
 
 def test_record_video_writes_mp4(trained: Path, tmp_path: Path) -> None:

@@ -6,8 +6,8 @@ import numpy as np
 import pytest
 
 from go2_biped_env.config import CommandConfig
-from go2_biped_env.core import TaskSettings, action_scales
-from go2_biped_env.robot import FOOT_RADIUS, NOMINAL_JOINT_POS, compile_go2
+from go2_biped_env.core import TaskSettings, stance_hold_action
+from go2_biped_env.robot import FOOT_RADIUS, compile_go2
 from go2_biped_env.stance import balanced_stance
 
 HEIGHTS = np.linspace(*CommandConfig().base_height, 5)
@@ -17,8 +17,7 @@ def stance_actions(settings: TaskSettings, base_height: float) -> np.ndarray:
     model = compile_go2(
         settings.robot_model, kp=settings.kp, kd=settings.kd, sim_dt=settings.sim_dt, joint_dynamics=settings.joint_dynamics
     )
-    stance = balanced_stance(model, base_height, settings.kp)
-    return (stance.joint_targets - NOMINAL_JOINT_POS) / action_scales(settings)
+    return stance_hold_action(model, settings, base_height)
 
 
 @pytest.mark.parametrize("base_height", HEIGHTS)
