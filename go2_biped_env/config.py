@@ -145,6 +145,11 @@ class PerturbationConfig:
       ``scheduled_push_forces[min(k, len - 1)]`` N, random horizontal direction, and lasts
       ``scheduled_push_duration_s`` every ``scheduled_push_period_s``. Empty disables it; when set,
       it replaces the random pushes.
+    - ``balance_assist``: a training aid, off by default. While upright, a horizontal spring of this stiffness
+      [N/m] (with damping 0.1 s x it) pulls the base over the midpoint of the rear feet. From about 300 N/m
+      (m g / h for the 15 kg robot at 0.5 m) the hind-leg stance is stable without any control; 1000 holds it
+      for 10 s. :class:`go2_biped_env.sb3.BalanceAssistCurriculum` anneals it to 0 during training; evaluation
+      and deployment never apply it.
     """
 
     push_interval_s: float = 15.0
@@ -154,8 +159,10 @@ class PerturbationConfig:
     scheduled_push_forces: tuple[float, ...] = ()
     scheduled_push_period_s: float = 2.0
     scheduled_push_duration_s: float = 0.5
+    balance_assist: float = 0.0
 
     def __post_init__(self) -> None:
+        check_balance_assist(self.balance_assist)
         for name in ("push_interval_s", "push_duration_s", "scheduled_push_period_s", "scheduled_push_duration_s"):
             if getattr(self, name) <= 0:
                 raise ValueError(f"PerturbationConfig.{name}={getattr(self, name)!r} must be > 0")
@@ -167,6 +174,13 @@ class PerturbationConfig:
             )
         if len(self.forearm_force) != 3:
             raise ValueError(f"PerturbationConfig.forearm_force={self.forearm_force!r} must have 3 components")
+
+
+def check_balance_assist(stiffness: float) -> float:
+    """``stiffness`` [N/m] of the balance assist, validated (a finite number >= 0)."""
+    if not (isinstance(stiffness, (int, float)) and 0.0 <= stiffness < float("inf")):
+        raise ValueError(f"balance_assist={stiffness!r} must be a finite stiffness >= 0 [N/m]")
+    return float(stiffness)
 
 
 @dataclass(frozen=True)

@@ -30,6 +30,7 @@ from go2_biped_env.config import (
     PhysicsConfig,
     RandomizationConfig,
     RewardConfig,
+    check_balance_assist,
     merge,
     physics_config,
 )
@@ -257,6 +258,15 @@ def stance_hold_action(model: mujoco.MjModel, settings: TaskSettings, base_heigh
     return (stance.joint_targets - NOMINAL_JOINT_POS) / action_scales(settings)
 
 
+def balance_assist_force(state: RobotState, qpos: np.ndarray, qvel: np.ndarray, stiffness: np.ndarray) -> np.ndarray:
+    """(N, 3) world force of the balance assist: while upright, ``-k (base_xy - rear feet midpoint_xy) - 0.1 k v_xy``."""
+    offset = state.foot_pos[:, 2:4, :2].mean(axis=1) - qpos[:, 0:2]
+    force = np.zeros((len(stiffness), 3))
+    force[:, :2] = stiffness[:, None] * (offset - 0.1 * qvel[:, 0:2])
+    force[~state.is_upright] = 0.0
+    return force
+
+
 def joint_targets(action: np.ndarray, scales: np.ndarray) -> np.ndarray:
     """Joint targets ``q* = q_nominal + scales * a`` of actions ``a`` (..., 12) already clipped to [-1, 1]."""
     return NOMINAL_JOINT_POS + scales * action
@@ -401,6 +411,10 @@ class Go2BipedTask:
         self.has_stood = np.zeros(n, dtype=bool)
         self.push_force = np.zeros((n, 3))
         self.push_count = np.zeros(n, dtype=np.int64)
+        #: Per env, the stiffness [N/m] of the balance assist (``PerturbationConfig.balance_assist``), and its force
+        #: on the base for the next control step (world frame, set after each step from the state).
+        self.balance_assist = np.full(n, settings.perturbations.balance_assist)
+        self.assist_force = np.zeros((n, 3))
         self.domain = [dr.DomainParams() for _ in range(n)]
         #: Per env, whether its MjModel changed (randomization at a reset, gravity resampling) since a physics backend
         #: with its own copy of the models last took it (:meth:`~go2_biped_env.physics.PhysicsBackend.sync_models`).
@@ -432,6 +446,10 @@ class Go2BipedTask:
     def set_command_velocity_scale(self, scale: float, envs: np.ndarray | slice = slice(None)) -> None:
         """From the next sampled command on, envs ``envs`` draw (vx, vy, wyaw) from their ranges times ``scale``."""
         self.command_velocity_scale[envs] = cmd.check_velocity_scale(scale)
+
+    def set_balance_assist(self, stiffness: float, envs: np.ndarray | slice = slice(None)) -> None:
+        """From the next step on, envs ``envs`` get a balance assist of ``stiffness`` [N/m] (0: none)."""
+        self.balance_assist[envs] = check_balance_assist(stiffness)
 
     def seed(self, index: int, seed: int | None) -> None:
         """Seeds env ``index`` as Gymnasium's ``reset(seed=seed)`` seeds ``np_random``."""
@@ -480,7 +498,15 @@ class Go2BipedTask:
         data.qpos[self.layout.joint_qpos] += rng.uniform(-s.init_joint_noise, s.init_joint_noise, size=12)
         data.ctrl[:] = data.qpos[self.layout.joint_qpos]
         mujoco.mj_forward(model, data)
-        for buffer in (self.action, self.last_action, self.last_last_action, self.last_joint_vel, self.push_force):
+        buffers = (
+            self.action,
+            self.last_action,
+            self.last_last_action,
+            self.last_joint_vel,
+            self.push_force,
+            self.assist_force,
+        )
+        for buffer in buffers:
             # qvel is zero after the reset, so the last joint velocity is too
             buffer[index] = 0.0
         self.gait_phase[index] = 0.0
@@ -491,10 +517,8 @@ class Go2BipedTask:
     # one control step ---------------------------------------------------------------------------
 
     def apply_action(self, action: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        """Validates and stores the actions (N, 12); returns joint targets (N, 12) and base/forearm forces.
-
-        Forces are (N, 3) on the base; the forearm force is the same constant for every env.
-        """
+        """Validates and stores the actions (N, 12); returns joint targets (N, 12) and the forces (N, 3) on the base:
+        pushes plus the balance assist. The forearm force is the same constant for every env."""
         action = np.asarray(action, dtype=np.float64)
         if action.size != 12 * self.n_envs:
             expected = "(12,)" if self.n_envs == 1 else f"({self.n_envs}, 12)"
@@ -507,7 +531,7 @@ class Go2BipedTask:
         self.last_action[:] = self.action
         self.action[:] = np.clip(action, -1.0, 1.0)
         self._update_pushes()
-        return joint_targets(self.action, self.action_scale), self.push_force
+        return joint_targets(self.action, self.action_scale), self.push_force + self.assist_force
 
     def _update_pushes(self) -> None:
         step = self.episode_step
@@ -541,6 +565,7 @@ class Go2BipedTask:
         reward = np.where(diverged, 0.0, reward)
         infos = self._infos(state, terms, causes)
         self._resample(terminated)
+        self.assist_force = balance_assist_force(state, qpos, qvel, self.balance_assist)
         return state, reward, terminated, infos
 
     def _advance_clocks(self) -> None:

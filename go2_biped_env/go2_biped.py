@@ -139,6 +139,10 @@ class Go2BipedEnv(gym.Env):
         """A command curriculum's hook: later commands draw (vx, vy, wyaw) from their ranges times ``scale``."""
         self.task.set_command_velocity_scale(scale, 0)
 
+    def set_balance_assist(self, stiffness: float) -> None:
+        """A balance-assist curriculum's hook: from the next step on, the assist's stiffness [N/m] (0: none)."""
+        self.task.set_balance_assist(stiffness, 0)
+
     def build_scene(self, spec: mujoco.MjSpec) -> None:
         """Extension point for scenarios: adds scene elements to the instrumented robot spec before it compiles.
 

@@ -129,15 +129,17 @@ class Go2BipedVecEnv(VecEnv):
     def env_method(
         self, method_name: str, *method_args: Any, indices: VecEnvIndices = None, **method_kwargs: Any
     ) -> list[Any]:
-        """Only ``set_command_velocity_scale(scale)``, as :meth:`Go2BipedEnv.set_command_velocity_scale`."""
-        if method_name != "set_command_velocity_scale":
-            raise AttributeError(f"Go2BipedVecEnv has no per-env method {method_name!r}")
+        """Only the training hooks ``set_command_velocity_scale(scale)`` and ``set_balance_assist(stiffness)``, as
+        :class:`Go2BipedEnv`'s."""
+        methods = {
+            "set_command_velocity_scale": self.task.set_command_velocity_scale,
+            "set_balance_assist": self.task.set_balance_assist,
+        }
+        if method_name not in methods:
+            raise AttributeError(f"Go2BipedVecEnv has no per-env method {method_name!r}; it has {sorted(methods)}")
         envs = np.atleast_1d(np.asarray(self._get_indices(indices), dtype=np.int64))
-        self._set_command_velocity_scale(envs, *method_args, **method_kwargs)
+        methods[method_name](*method_args, envs=envs, **method_kwargs)
         return [None for _ in envs]
-
-    def _set_command_velocity_scale(self, envs: np.ndarray, scale: float) -> None:
-        self.task.set_command_velocity_scale(scale, envs)
 
     def env_is_wrapped(self, wrapper_class: type, indices: VecEnvIndices = None) -> list[bool]:
         return [False for _ in self._get_indices(indices)]

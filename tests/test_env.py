@@ -465,3 +465,30 @@ def test_back_on_four_legs_after_standing_ends_the_episode() -> None:
     assert causes == {2: [None] * 26, 3: [None] * 24 + ["front_leg_contact"]}
     with pytest.raises(ValueError, match="front_leg_contact_terminates='yes'"):
         Go2BipedEnv(front_leg_contact_terminates="yes")
+
+
+def test_balance_assist_holds_the_stance_only_while_upright() -> None:
+    """The training aid: a spring over the rear feet makes the open-loop stance stable; off, it tips over in about
+    a second; on four legs it does nothing."""
+    lengths = {}
+    for stiffness in (0.0, 1000.0):
+        env = Go2BipedEnv(
+            upright_start_fraction=1.0, **dict(QUIET, perturbations={"push_force_max": 0.0, "balance_assist": stiffness})
+        )
+        env.reset(seed=0)
+        hold = stance_hold_action(env.model, env.settings)
+        lengths[stiffness] = next((t for t in range(1, 301) if env.step(hold)[2]), 300)
+    assert lengths[0.0] < 100 and lengths[1000.0] == 300, lengths
+    four_legged = []
+    for stiffness in (0.0, 1000.0):
+        env = Go2BipedEnv(**QUIET)
+        env.reset(seed=0)
+        env.set_balance_assist(stiffness)
+        for _ in range(20):
+            env.step(np.full(12, 0.1))
+        four_legged.append(env.data.qpos.copy())
+    np.testing.assert_array_equal(four_legged[0], four_legged[1])
+    with pytest.raises(ValueError, match=r"balance_assist=-1\.0"):
+        env.set_balance_assist(-1.0)
+    with pytest.raises(ValueError, match="balance_assist=nan"):
+        Go2BipedEnv(perturbations={"balance_assist": float("nan")})

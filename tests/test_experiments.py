@@ -16,7 +16,7 @@ from rl_zoo3.utils import get_class_by_name
 from tensorboard.backend.event_processing.event_accumulator import EventAccumulator
 
 from go2_biped_env.evaluation import trained_env_kwargs
-from go2_biped_env.sb3 import CommandCurriculum, Go2TrainingCallback
+from go2_biped_env.sb3 import BalanceAssistCurriculum, CommandCurriculum, Go2TrainingCallback
 from go2_biped_env.sb3.zoo import LEGACY_CALLBACKS, upgrade_callbacks, with_recorded_env_kwargs
 from sb3_dppo.zoo import load_trained
 
@@ -374,6 +374,23 @@ def test_command_curriculum_ramps_from_start_scale_to_full() -> None:
     for bad in (dict(ramp_fraction=0), dict(start_scale=1.5), dict(total_timesteps=0)):
         with pytest.raises(ValueError, match=f"{next(iter(bad.values()))!r}"):
             curriculum_cls(**bad)
+
+
+def test_balance_assist_curriculum_anneals_to_zero() -> None:
+    from stable_baselines3 import PPO
+
+    from go2_biped_env.vec_env import make_go2_vec_env
+
+    curriculum = BalanceAssistCurriculum(start_stiffness=1000.0, ramp_fraction=0.5)
+    assert [curriculum.stiffness(t, 1000) for t in (0, 250, 500, 900)] == pytest.approx([1000.0, 500.0, 0.0, 0.0])
+    # in training, the envs get the stiffness of the last rollout start: t = 16 of 32 steps (2 envs x 8 per rollout)
+    env = make_go2_vec_env(2, seed=0)
+    model = PPO("MlpPolicy", env, n_steps=8, batch_size=16, n_epochs=1, policy_kwargs=dict(net_arch=[8]))
+    model.learn(32, callback=BalanceAssistCurriculum(start_stiffness=800.0, ramp_fraction=1.0))
+    assert env.task.balance_assist == pytest.approx([400.0, 400.0])
+    for bad in (dict(ramp_fraction=0), dict(start_stiffness=-5.0), dict(total_timesteps=0)):
+        with pytest.raises(ValueError, match=f"{next(iter(bad.values()))!r}"):
+            BalanceAssistCurriculum(**bad)
 
 
 def test_zoo_registration_and_optuna_sampler() -> None:

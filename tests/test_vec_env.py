@@ -30,8 +30,9 @@ def test_batched_env_equals_independent_envs(privileged: bool) -> None:
     batched = make_go2_vec_env(n, seed=7, max_episode_steps=horizon, **kwargs)
     reference = DummyVecEnv([lambda: gym.make("Go2Biped-v0", max_episode_steps=horizon, **kwargs) for _ in range(n)])
     reference.seed(7)
-    for env in (batched, reference):  # a command curriculum on two of the envs
+    for env in (batched, reference):  # a command curriculum on two of the envs, a balance assist on two others
         env.env_method("set_command_velocity_scale", 0.5, indices=[1, 3])
+        env.env_method("set_balance_assist", 800.0, indices=[0, 2])
     obs_b, obs_r = batched.reset(), reference.reset()
     np.testing.assert_allclose(_flat(obs_b), _flat(obs_r), atol=1e-6)
     rng = np.random.default_rng(0)

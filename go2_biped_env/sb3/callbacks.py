@@ -11,6 +11,7 @@ import numpy as np
 from stable_baselines3.common.callbacks import BaseCallback
 
 from go2_biped_env.commands import check_velocity_scale
+from go2_biped_env.config import check_balance_assist
 from go2_biped_env.core import TERMINATION_CAUSES
 
 
@@ -98,6 +99,46 @@ class CommandCurriculum(BaseCallback):
 
     def _on_rollout_start(self) -> None:
         self.logger.record("go2/command_velocity_scale", self._apply())
+
+    def _on_step(self) -> bool:
+        return True
+
+
+class BalanceAssistCurriculum(BaseCallback):
+    """Anneals the balance assist (``PerturbationConfig.balance_assist``) during training: ``start_stiffness``
+    [N/m] at t = 0, none from t = ``ramp_fraction`` T on, linearly in between.
+
+    The policy learns the hind-leg stance while a horizontal spring holds the base over the rear feet, then takes
+    over as the spring weakens. T is as for :class:`CommandCurriculum`. At the training start and at each rollout
+    start it calls the envs' ``set_balance_assist`` and logs ``go2/balance_assist``.
+    """
+
+    def __init__(
+        self, start_stiffness: float = 1000.0, ramp_fraction: float = 0.5, total_timesteps: int | None = None, verbose: int = 0
+    ) -> None:
+        super().__init__(verbose)
+        if not 0.0 < ramp_fraction <= 1.0:
+            raise ValueError(f"ramp_fraction={ramp_fraction!r} must be in (0, 1]")
+        if total_timesteps is not None and total_timesteps < 1:
+            raise ValueError(f"total_timesteps={total_timesteps!r} must be >= 1")
+        self.start_stiffness = check_balance_assist(start_stiffness)
+        self.ramp_fraction, self.total_timesteps = ramp_fraction, total_timesteps
+
+    def stiffness(self, num_timesteps: int, total_timesteps: int) -> float:
+        """The assist's stiffness [N/m] at step ``num_timesteps`` of ``total_timesteps``."""
+        progress = min(1.0, num_timesteps / (self.ramp_fraction * total_timesteps))
+        return self.start_stiffness * (1.0 - progress)
+
+    def _apply(self) -> float:
+        stiffness = self.stiffness(self.model.num_timesteps, self.total_timesteps or self.model._total_timesteps)
+        self.training_env.env_method("set_balance_assist", stiffness)
+        return stiffness
+
+    def _on_training_start(self) -> None:
+        self._apply()
+
+    def _on_rollout_start(self) -> None:
+        self.logger.record("go2/balance_assist", self._apply())
 
     def _on_step(self) -> bool:
         return True
