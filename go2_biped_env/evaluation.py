@@ -34,7 +34,7 @@ UNRECORDED_TASK_VERSION = 1
 #: Settings of the batched env's physics, not of the task (``Go2BipedVecEnv``'s ``backend``, ``device`` and
 #: ``n_threads``): a run trained on the GPU backend evaluates, films and deploys on the C backend like any other.
 PHYSICS_BACKEND_KEYS = ("backend", "device", "n_threads")
-#: No pushes on the base.
+#: No pushes on the base. It replaces the recorded perturbations whole: no forearm force, no balance assist either.
 NO_PUSHES: dict[str, Any] = {"perturbations": {"push_force_max": 0.0}}
 #: Every episode starts on four legs, whatever start curriculum the training used.
 FOUR_LEGGED_START: dict[str, Any] = {"upright_start_fraction": 0.0}

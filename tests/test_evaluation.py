@@ -75,7 +75,7 @@ def test_the_evaluation_env_preset() -> None:
         "privileged_obs": True,
         "task_version": 2,
         "upright_start_fraction": 0.5,
-        "perturbations": {"forearm_force": (0.0, 0.0, -5.0)},
+        "perturbations": {"forearm_force": (0.0, 0.0, -5.0), "balance_assist": 500.0},  # a training aid, dropped
     }
     assert evaluation_env_kwargs(recorded) == {
         "privileged_obs": True,
