@@ -363,7 +363,7 @@ def test_command_curriculum_ramps_from_start_scale_to_full() -> None:
 
     curriculum_cls = CommandCurriculum
     curriculum = curriculum_cls(start_scale=0.25, ramp_fraction=0.5)
-    scales = [curriculum.scale(t, 1000) for t in (0, 250, 500, 900)]
+    scales = [curriculum.value(t, 1000) for t in (0, 250, 500, 900)]
     assert scales == pytest.approx([0.25, 0.625, 1.0, 1.0])
     # in training, the envs get the scale of the last rollout start: t = 16 of 32 steps (2 envs x 8 per rollout)
     for total, expected in ((None, 0.625), (64, 0.4375)):  # T: the run's, or a given one (a resumed run's)
@@ -382,7 +382,7 @@ def test_balance_assist_curriculum_anneals_to_zero() -> None:
     from go2_biped_env.vec_env import make_go2_vec_env
 
     curriculum = BalanceAssistCurriculum(start_stiffness=1000.0, ramp_fraction=0.5)
-    assert [curriculum.stiffness(t, 1000) for t in (0, 250, 500, 900)] == pytest.approx([1000.0, 500.0, 0.0, 0.0])
+    assert [curriculum.value(t, 1000) for t in (0, 250, 500, 900)] == pytest.approx([1000.0, 500.0, 0.0, 0.0])
     # in training, the envs get the stiffness of the last rollout start: t = 16 of 32 steps (2 envs x 8 per rollout)
     env = make_go2_vec_env(2, seed=0)
     model = PPO("MlpPolicy", env, n_steps=8, batch_size=16, n_epochs=1, policy_kwargs=dict(net_arch=[8]))

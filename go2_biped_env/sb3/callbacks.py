@@ -61,84 +61,78 @@ class Go2TrainingCallback(BaseCallback):
                 self.logger.record(f"go2/termination/{cause}", self._causes[cause] / self._episodes)
 
 
-class CommandCurriculum(BaseCallback):
-    """Widens the command velocity ranges during training: ``start_scale`` of them at t = 0, all of them from
-    t = ``ramp_fraction`` T on, linearly in between.
+class LinearRamp(BaseCallback):
+    """Sets a training hook of the envs to a value that moves linearly from ``start`` at t = 0 to ``end`` at
+    t = ``ramp_fraction`` T and stays there.
 
     T is ``total_timesteps``, or else the run's total steps as SB3 counts them (which grow at each resume
     with ``-n``: pass the first run's T to keep the ramp where it was, as for the alpha schedule). At the
-    training start and at each rollout start it calls the envs' ``set_command_velocity_scale``, which scales
-    (vx, vy, wyaw) of the commands sampled after it (the first ones, drawn before training starts, are full
-    range), and it logs ``go2/command_velocity_scale``. ``scripts/evaluate.py`` fixes its commands; the zoo's
-    EvalCallback samples the full ranges.
+    training start and at each rollout start it calls the envs' ``env_method_name`` with the value and logs it
+    as ``log_key``.
     """
+
+    env_method_name: str
+    log_key: str
+
+    def __init__(
+        self, start: float, end: float, ramp_fraction: float, total_timesteps: int | None = None, verbose: int = 0
+    ) -> None:
+        super().__init__(verbose)
+        if not 0.0 < ramp_fraction <= 1.0:
+            raise ValueError(f"ramp_fraction={ramp_fraction!r} must be in (0, 1]")
+        if total_timesteps is not None and total_timesteps < 1:
+            raise ValueError(f"total_timesteps={total_timesteps!r} must be >= 1")
+        self.start, self.end = start, end
+        self.ramp_fraction, self.total_timesteps = ramp_fraction, total_timesteps
+
+    def value(self, num_timesteps: int, total_timesteps: int) -> float:
+        """The value at step ``num_timesteps`` of ``total_timesteps``."""
+        progress = min(1.0, num_timesteps / (self.ramp_fraction * total_timesteps))
+        return self.start + (self.end - self.start) * progress
+
+    def _apply(self) -> float:
+        value = self.value(self.model.num_timesteps, self.total_timesteps or self.model._total_timesteps)
+        self.training_env.env_method(self.env_method_name, value)
+        return value
+
+    def _on_training_start(self) -> None:
+        self._apply()
+
+    def _on_rollout_start(self) -> None:
+        self.logger.record(self.log_key, self._apply())
+
+    def _on_step(self) -> bool:
+        return True
+
+
+class CommandCurriculum(LinearRamp):
+    """Widens the command velocity ranges during training: ``start_scale`` of them at t = 0, all of them from
+    t = ``ramp_fraction`` T on, linearly in between (:class:`LinearRamp`).
+
+    The envs' ``set_command_velocity_scale`` scales (vx, vy, wyaw) of the commands sampled after it (the first
+    ones, drawn before training starts, are full range); it is logged as ``go2/command_velocity_scale``.
+    ``scripts/evaluate.py`` fixes its commands; the zoo's EvalCallback samples the full ranges.
+    """
+
+    env_method_name, log_key = "set_command_velocity_scale", "go2/command_velocity_scale"
 
     def __init__(
         self, start_scale: float = 0.25, ramp_fraction: float = 0.5, total_timesteps: int | None = None, verbose: int = 0
     ) -> None:
-        super().__init__(verbose)
-        if not 0.0 < ramp_fraction <= 1.0:
-            raise ValueError(f"ramp_fraction={ramp_fraction!r} must be in (0, 1]")
-        if total_timesteps is not None and total_timesteps < 1:
-            raise ValueError(f"total_timesteps={total_timesteps!r} must be >= 1")
-        self.start_scale = check_velocity_scale(start_scale)
-        self.ramp_fraction, self.total_timesteps = ramp_fraction, total_timesteps
-
-    def scale(self, num_timesteps: int, total_timesteps: int) -> float:
-        """The velocity scale at step ``num_timesteps`` of ``total_timesteps``."""
-        progress = min(1.0, num_timesteps / (self.ramp_fraction * total_timesteps))
-        return self.start_scale + (1.0 - self.start_scale) * progress
-
-    def _apply(self) -> float:
-        scale = self.scale(self.model.num_timesteps, self.total_timesteps or self.model._total_timesteps)
-        self.training_env.env_method("set_command_velocity_scale", scale)
-        return scale
-
-    def _on_training_start(self) -> None:
-        self._apply()
-
-    def _on_rollout_start(self) -> None:
-        self.logger.record("go2/command_velocity_scale", self._apply())
-
-    def _on_step(self) -> bool:
-        return True
+        super().__init__(check_velocity_scale(start_scale), 1.0, ramp_fraction, total_timesteps, verbose)
 
 
-class BalanceAssistCurriculum(BaseCallback):
+class BalanceAssistCurriculum(LinearRamp):
     """Anneals the balance assist (``PerturbationConfig.balance_assist``) during training: ``start_stiffness``
-    [N/m] at t = 0, none from t = ``ramp_fraction`` T on, linearly in between.
+    [N/m] at t = 0, none from t = ``ramp_fraction`` T on, linearly in between (:class:`LinearRamp`).
 
     The policy learns the hind-leg stance while a horizontal spring holds the base over the rear feet, then takes
-    over as the spring weakens. T is as for :class:`CommandCurriculum`. At the training start and at each rollout
-    start it calls the envs' ``set_balance_assist`` and logs ``go2/balance_assist``.
+    over as the spring weakens. The envs' ``set_balance_assist`` takes it; it is logged as ``go2/balance_assist``.
     """
+
+    env_method_name, log_key = "set_balance_assist", "go2/balance_assist"
 
     def __init__(
         self, start_stiffness: float = 1000.0, ramp_fraction: float = 0.5, total_timesteps: int | None = None, verbose: int = 0
     ) -> None:
-        super().__init__(verbose)
-        if not 0.0 < ramp_fraction <= 1.0:
-            raise ValueError(f"ramp_fraction={ramp_fraction!r} must be in (0, 1]")
-        if total_timesteps is not None and total_timesteps < 1:
-            raise ValueError(f"total_timesteps={total_timesteps!r} must be >= 1")
-        self.start_stiffness = check_balance_assist(start_stiffness)
-        self.ramp_fraction, self.total_timesteps = ramp_fraction, total_timesteps
-
-    def stiffness(self, num_timesteps: int, total_timesteps: int) -> float:
-        """The assist's stiffness [N/m] at step ``num_timesteps`` of ``total_timesteps``."""
-        progress = min(1.0, num_timesteps / (self.ramp_fraction * total_timesteps))
-        return self.start_stiffness * (1.0 - progress)
-
-    def _apply(self) -> float:
-        stiffness = self.stiffness(self.model.num_timesteps, self.total_timesteps or self.model._total_timesteps)
-        self.training_env.env_method("set_balance_assist", stiffness)
-        return stiffness
-
-    def _on_training_start(self) -> None:
-        self._apply()
-
-    def _on_rollout_start(self) -> None:
-        self.logger.record("go2/balance_assist", self._apply())
-
-    def _on_step(self) -> bool:
-        return True
+        super().__init__(check_balance_assist(start_stiffness), 0.0, ramp_fraction, total_timesteps, verbose)
