@@ -146,10 +146,11 @@ class PerturbationConfig:
       ``scheduled_push_duration_s`` every ``scheduled_push_period_s``. Empty disables it; when set,
       it replaces the random pushes.
     - ``balance_assist``: a training aid, off by default. While upright, a horizontal spring of this stiffness
-      [N/m] (with damping 0.1 s x it) pulls the base over the midpoint of the rear feet. From about 300 N/m
-      (m g / h for the 15 kg robot at 0.5 m) the hind-leg stance is stable without any control; 1000 holds it
-      for 10 s. :class:`go2_biped_env.sb3.BalanceAssistCurriculum` anneals it to 0 during training; evaluation
-      and deployment never apply it.
+      [N/m] (with damping 0.1 s x it) pulls the base over the midpoint of the rear feet, with at most
+      ``balance_assist_max_force`` N (so that it does not yank a robot that has just reared up far off its feet).
+      From about 300 N/m (m g / h for the 15 kg robot at 0.5 m) the hind-leg stance is stable without any
+      control; 1000 N/m capped at 50 N holds it for 10 s. :class:`go2_biped_env.sb3.BalanceAssistCurriculum`
+      anneals it to 0 during training; evaluation and deployment never apply it.
     """
 
     push_interval_s: float = 15.0
@@ -160,9 +161,12 @@ class PerturbationConfig:
     scheduled_push_period_s: float = 2.0
     scheduled_push_duration_s: float = 0.5
     balance_assist: float = 0.0
+    balance_assist_max_force: float = 50.0
 
     def __post_init__(self) -> None:
         check_balance_assist(self.balance_assist)
+        if not self.balance_assist_max_force > 0:
+            raise ValueError(f"PerturbationConfig.balance_assist_max_force={self.balance_assist_max_force!r} must be > 0")
         for name in ("push_interval_s", "push_duration_s", "scheduled_push_period_s", "scheduled_push_duration_s"):
             if getattr(self, name) <= 0:
                 raise ValueError(f"PerturbationConfig.{name}={getattr(self, name)!r} must be > 0")

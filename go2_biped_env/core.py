@@ -258,11 +258,16 @@ def stance_hold_action(model: mujoco.MjModel, settings: TaskSettings, base_heigh
     return (stance.joint_targets - NOMINAL_JOINT_POS) / action_scales(settings)
 
 
-def balance_assist_force(state: RobotState, qpos: np.ndarray, qvel: np.ndarray, stiffness: np.ndarray) -> np.ndarray:
-    """(N, 3) world force of the balance assist: while upright, ``-k (base_xy - rear feet midpoint_xy) - 0.1 k v_xy``."""
+def balance_assist_force(
+    state: RobotState, qpos: np.ndarray, qvel: np.ndarray, stiffness: np.ndarray, max_force: float
+) -> np.ndarray:
+    """(N, 3) world force of the balance assist: while upright, ``-k (base_xy - rear feet midpoint_xy) - 0.1 k v_xy``,
+    its magnitude capped at ``max_force``."""
     offset = state.foot_pos[:, 2:4, :2].mean(axis=1) - qpos[:, 0:2]
     force = np.zeros((len(stiffness), 3))
     force[:, :2] = stiffness[:, None] * (offset - 0.1 * qvel[:, 0:2])
+    magnitude = np.linalg.norm(force, axis=1, keepdims=True)
+    force *= np.minimum(1.0, max_force / np.maximum(magnitude, 1e-12))
     force[~state.is_upright] = 0.0
     return force
 
@@ -565,7 +570,9 @@ class Go2BipedTask:
         reward = np.where(diverged, 0.0, reward)
         infos = self._infos(state, terms, causes)
         self._resample(terminated)
-        self.assist_force = balance_assist_force(state, qpos, qvel, self.balance_assist)
+        self.assist_force = balance_assist_force(
+            state, qpos, qvel, self.balance_assist, s.perturbations.balance_assist_max_force
+        )
         return state, reward, terminated, infos
 
     def _advance_clocks(self) -> None:

@@ -477,7 +477,14 @@ def test_balance_assist_holds_the_stance_only_while_upright() -> None:
         )
         env.reset(seed=0)
         hold = stance_hold_action(env.model, env.settings)
-        lengths[stiffness] = next((t for t in range(1, 301) if env.step(hold)[2]), 300)
+        forces = []
+        while len(forces) < 300:
+            ended = env.step(hold)[2]
+            forces.append(np.linalg.norm(env.task.assist_force[0]))
+            if ended:
+                break
+        lengths[stiffness] = len(forces)
+        assert max(forces) <= 50.0 + 1e-9 and (max(forces) > 5.0) == (stiffness > 0)  # capped at 50 N, and acting
     assert lengths[0.0] < 100 and lengths[1000.0] == 300, lengths
     four_legged = []
     for stiffness in (0.0, 1000.0):
@@ -492,3 +499,5 @@ def test_balance_assist_holds_the_stance_only_while_upright() -> None:
         env.set_balance_assist(-1.0)
     with pytest.raises(ValueError, match="balance_assist=nan"):
         Go2BipedEnv(perturbations={"balance_assist": float("nan")})
+    with pytest.raises(ValueError, match="balance_assist_max_force=0"):
+        Go2BipedEnv(perturbations={"balance_assist_max_force": 0})
