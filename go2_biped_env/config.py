@@ -148,8 +148,8 @@ class PerturbationConfig:
     - ``balance_assist``: a training aid, off by default. While upright, a horizontal spring of this stiffness
       [N/m] (with damping 0.1 s x it) pulls the base over the midpoint of the rear feet, with at most
       ``balance_assist_max_force`` N (so that it does not yank a robot that has just reared up far off its feet).
-      From about 300 N/m (m g / h for the 15 kg robot at 0.5 m) the hind-leg stance is stable without any
-      control; 1000 N/m capped at 50 N holds it for 10 s. :class:`go2_biped_env.sb3.BalanceAssistCurriculum`
+      At about 300 N/m (m g / h for the 15 kg robot at 0.5 m) it starts to hold the open-loop stance (1–3 s);
+      1000 N/m capped at 50 N holds it for 10 s. :class:`go2_biped_env.sb3.BalanceAssistCurriculum`
       anneals it to 0 during training; evaluation and deployment never apply it.
     """
 
