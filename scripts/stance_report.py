@@ -42,12 +42,12 @@ def main(argv: list[str] | None = None) -> None:
     if args.seconds <= SETTLE_S:
         raise SystemExit(f"--seconds {args.seconds} must exceed the {SETTLE_S} s stand-up")
     trained = load_trained(args.model)
-    env_kwargs = evaluation_env_kwargs(trained.env_kwargs, upright_start_fraction=1.0 if args.upright_start else 0.0)
+    env_kwargs = evaluation_env_kwargs(
+        trained.env_kwargs, upright_start_fraction=1.0 if args.upright_start else 0.0, command=(args.vx, 0.0, 0.0)
+    )  # the report's command replaces any the run trained with
     control_dt = TaskSettings.from_kwargs(**env_kwargs).control_dt
     n_steps, settle = round(args.seconds / control_dt), round(SETTLE_S / control_dt)
-    env = make_go2_vec_env(
-        args.n_envs, seed=args.seed, max_episode_steps=n_steps + 1, command=(args.vx, 0.0, 0.0), **env_kwargs
-    )
+    env = make_go2_vec_env(args.n_envs, seed=args.seed, max_episode_steps=n_steps + 1, **env_kwargs)
     obs = env.reset()
     alive = np.ones(args.n_envs, dtype=bool)
     live = np.zeros((n_steps, args.n_envs), dtype=bool)  # before the env's first crash
