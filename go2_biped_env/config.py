@@ -145,12 +145,13 @@ class PerturbationConfig:
       ``scheduled_push_forces[min(k, len - 1)]`` N, random horizontal direction, and lasts
       ``scheduled_push_duration_s`` every ``scheduled_push_period_s``. Empty disables it; when set,
       it replaces the random pushes.
-    - ``balance_assist``: a training aid, off by default. While upright, a horizontal spring of this stiffness
-      [N/m] (with damping 0.1 s x it) pulls the base over the midpoint of the rear feet, with at most
-      ``balance_assist_max_force`` N (so that it does not yank a robot that has just reared up far off its feet).
+    - ``balance_assist``: a training aid, off by default. In the episodes that start upright, and while upright,
+      a horizontal spring of this stiffness [N/m] (with damping 0.1 s x it) pulls the base over the midpoint of the
+      rear feet, with at most ``balance_assist_max_force`` N. The four-legged starts never get it: a spring that
+      acting on any upright robot left the four-legged starts of two runs on four legs (RESULTS.md, session 8).
       At about 300 N/m (m g / h for the 15 kg robot at 0.5 m) it starts to hold the open-loop stance (1–3 s);
       1000 N/m capped at 50 N holds it for 10 s. :class:`go2_biped_env.sb3.BalanceAssistCurriculum`
-      anneals it to 0 during training; evaluation and deployment never apply it.
+      weakens it as the policy learns to balance; evaluation and deployment never apply it.
     """
 
     push_interval_s: float = 15.0

@@ -259,16 +259,18 @@ def stance_hold_action(model: mujoco.MjModel, settings: TaskSettings, base_heigh
 
 
 def balance_assist_force(
-    state: RobotState, qpos: np.ndarray, qvel: np.ndarray, stiffness: np.ndarray, max_force: float
+    state: RobotState, qpos: np.ndarray, qvel: np.ndarray, stiffness: np.ndarray, max_force: float, acting: np.ndarray
 ) -> np.ndarray:
-    """(N, 3) world force of the balance assist: while upright, ``-k (base_xy - rear feet midpoint_xy) - 0.1 k v_xy``,
-    its magnitude capped at ``max_force``."""
-    offset = state.foot_pos[:, 2:4, :2].mean(axis=1) - qpos[:, 0:2]
+    """(N, 3) world force of the balance assist: where ``acting`` (N,) and upright,
+    ``-k (base_xy - rear feet midpoint_xy) - 0.1 k v_xy``, its magnitude capped at ``max_force``; zero elsewhere."""
     force = np.zeros((len(stiffness), 3))
-    force[:, :2] = stiffness[:, None] * (offset - 0.1 * qvel[:, 0:2])
-    magnitude = np.linalg.norm(force, axis=1, keepdims=True)
-    force *= np.minimum(1.0, max_force / np.maximum(magnitude, 1e-12))
-    force[~state.is_upright] = 0.0
+    on = acting & state.is_upright & (stiffness > 0)
+    if not on.any():
+        return force
+    offset = state.foot_pos[on, 2:4, :2].mean(axis=1) - qpos[on, 0:2]
+    pull = stiffness[on, None] * (offset - 0.1 * qvel[on, 0:2])
+    magnitude = np.linalg.norm(pull, axis=1, keepdims=True)
+    force[on, :2] = pull * np.minimum(1.0, max_force / np.maximum(magnitude, 1e-12))
     return force
 
 
@@ -417,7 +419,8 @@ class Go2BipedTask:
         self.push_force = np.zeros((n, 3))
         self.push_count = np.zeros(n, dtype=np.int64)
         #: Per env, the stiffness [N/m] of the balance assist (``PerturbationConfig.balance_assist``), and its force
-        #: on the base for the next control step (world frame, set after each step from the state).
+        #: on the base for the next control step (world frame, set after each step from the state). It acts only in
+        #: envs whose episodes start upright, so that the four-legged starts learn to stand up as without it.
         self.balance_assist = np.full(n, settings.perturbations.balance_assist)
         self.assist_force = np.zeros((n, 3))
         self.domain = [dr.DomainParams() for _ in range(n)]
@@ -453,7 +456,8 @@ class Go2BipedTask:
         self.command_velocity_scale[envs] = cmd.check_velocity_scale(scale)
 
     def set_balance_assist(self, stiffness: float, envs: np.ndarray | slice = slice(None)) -> None:
-        """From the next step on, envs ``envs`` get a balance assist of ``stiffness`` [N/m] (0: none)."""
+        """From the next step on, envs ``envs`` get a balance assist of ``stiffness`` [N/m] (0: none) in the episodes
+        that start upright."""
         self.balance_assist[envs] = check_balance_assist(stiffness)
 
     def seed(self, index: int, seed: int | None) -> None:
@@ -571,7 +575,7 @@ class Go2BipedTask:
         infos = self._infos(state, terms, causes)
         self._resample(terminated)
         self.assist_force = balance_assist_force(
-            state, qpos, qvel, self.balance_assist, s.perturbations.balance_assist_max_force
+            state, qpos, qvel, self.balance_assist, s.perturbations.balance_assist_max_force, self.starts_upright
         )
         return state, reward, terminated, infos
 
@@ -606,7 +610,7 @@ class Go2BipedTask:
         fired = np.stack([causes[name] for name in TERMINATION_CAUSES], axis=1)
         cause_names = [TERMINATION_CAUSES[k] if fired[i, k] else None for i, k in enumerate(np.argmax(fired, axis=1))]
         diverged = causes["physics_diverged"].tolist()
-        upright = state.is_upright.tolist()
+        upright, upright_start = state.is_upright.tolist(), self.starts_upright.tolist()
         front_feet = state.foot_contact[:, :2].sum(axis=1).tolist()
         tracking_error = state.lin_vel[:, :2] - self.command[:, :2]
         command, push_force = self.command.copy(), self.push_force.copy()
@@ -617,6 +621,7 @@ class Go2BipedTask:
                 "termination": cause_names[i],
                 "physics_diverged": diverged[i],
                 "is_upright": upright[i],
+                "upright_start": upright_start[i],
                 "front_feet_contacts": front_feet[i],
                 "tracking_error": tracking_error[i],
                 "command": command[i],

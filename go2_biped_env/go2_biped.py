@@ -128,6 +128,11 @@ class Go2BipedEnv(gym.Env):
         self.render_mode, self.width, self.height = render_mode, width, height
         self._renderer = None
 
+    @property
+    def control_dt(self) -> float:
+        """Seconds per control step (``sim_dt`` x ``n_substeps``)."""
+        return self.settings.control_dt
+
     def set_command(self, command: np.typing.ArrayLike) -> None:
         """Replaces the command from the next step on: (vx, vy, wyaw) or the full 5-vector, as ``command=``.
 

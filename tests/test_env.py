@@ -469,13 +469,14 @@ def test_back_on_four_legs_after_standing_ends_the_episode() -> None:
 
 def test_balance_assist_holds_the_stance_only_while_upright() -> None:
     """The training aid: a spring over the rear feet makes the open-loop stance stable; off, it tips over in about
-    a second; on four legs it does nothing."""
+    a second; in an env whose episodes start on four legs, or on four legs, it does nothing."""
     lengths = {}
-    for stiffness in (0.0, 1000.0):
+    for stiffness, starts_upright in ((0.0, True), (1000.0, True), (1000.0, False)):
         env = Go2BipedEnv(
             upright_start_fraction=1.0, **dict(QUIET, perturbations={"push_force_max": 0.0, "balance_assist": stiffness})
         )
         env.reset(seed=0)
+        env.task.starts_upright[0] = starts_upright  # the same upright pose, counted as a four-legged start's
         hold = stance_hold_action(env.model, env.settings)
         forces = []
         while len(forces) < 300:
@@ -483,9 +484,11 @@ def test_balance_assist_holds_the_stance_only_while_upright() -> None:
             forces.append(np.linalg.norm(env.task.assist_force[0]))
             if ended:
                 break
-        lengths[stiffness] = len(forces)
-        assert max(forces) <= 50.0 + 1e-9 and (max(forces) > 5.0) == (stiffness > 0)  # capped at 50 N, and acting
-    assert lengths[0.0] < 100 and lengths[1000.0] == 300, lengths
+        lengths[stiffness, starts_upright] = len(forces)
+        acting = stiffness > 0 and starts_upright
+        assert max(forces) <= 50.0 + 1e-9 and (max(forces) > 5.0) == acting  # capped at 50 N, and acting
+    assert lengths[0.0, True] < 100 and lengths[1000.0, True] == 300, lengths
+    assert lengths[1000.0, False] == lengths[0.0, True]
     four_legged = []
     for stiffness in (0.0, 1000.0):
         env = Go2BipedEnv(**QUIET)

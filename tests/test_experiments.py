@@ -129,6 +129,7 @@ def test_zoo_training_writes_models_and_tensorboard(trained: Path) -> None:
         "go2/reward/linear_tracking",
         "go2/termination_rate",
         "go2/upright_fraction",
+        "go2/episode_length/upright_start",
         "go2/tracking_error_x",
         "go2/command_velocity_scale",
     } <= dppo_tags
@@ -376,19 +377,47 @@ def test_command_curriculum_ramps_from_start_scale_to_full() -> None:
             curriculum_cls(**bad)
 
 
-def test_balance_assist_curriculum_anneals_to_zero() -> None:
+def test_balance_assist_curriculum_follows_the_crash_rate_of_upright_starts() -> None:
     from stable_baselines3 import PPO
+    from stable_baselines3.common.logger import configure
 
     from go2_biped_env.vec_env import make_go2_vec_env
 
-    curriculum = BalanceAssistCurriculum(start_stiffness=1000.0, ramp_fraction=0.5)
-    assert [curriculum.value(t, 1000) for t in (0, 250, 500, 900)] == pytest.approx([1000.0, 500.0, 0.0, 0.0])
-    # in training, the envs get the stiffness of the last rollout start: t = 16 of 32 steps (2 envs x 8 per rollout)
-    env = make_go2_vec_env(2, seed=0)
+    env = make_go2_vec_env(2, seed=0, upright_start_fraction=1.0)
     model = PPO("MlpPolicy", env, n_steps=8, batch_size=16, n_epochs=1, policy_kwargs=dict(net_arch=[8]))
-    model.learn(32, callback=BalanceAssistCurriculum(start_stiffness=800.0, ramp_fraction=1.0))
-    assert env.task.balance_assist == pytest.approx([400.0, 400.0])
-    for bad in (dict(ramp_fraction=0), dict(start_stiffness=-5.0), dict(total_timesteps=0)):
+    model.set_logger(configure(None, []))
+    curriculum = BalanceAssistCurriculum(start_stiffness=12.0, target_episode_s=5.0, factor=1.1, min_stiffness=10.0)
+    curriculum.init_callback(model)
+    curriculum.on_training_start({}, {})
+    assert env.task.balance_assist == pytest.approx([12.0, 12.0])
+
+    def rollout(steps: int, crashes: int, four_legged_crashes: int = 0) -> None:
+        curriculum.on_rollout_start()
+        ended = [{"upright_start": True, "termination": "flipped"}] * crashes
+        ended += [{"upright_start": False, "termination": "flipped"}] * four_legged_crashes
+        going = [{"upright_start": True, "termination": None}] * (steps - crashes)
+        for info in ended + going:
+            curriculum.update_locals({"infos": [info], "dones": [info["termination"] is not None]})
+            curriculum.on_step()
+        curriculum.on_rollout_end()
+
+    rollout(steps=500, crashes=1, four_legged_crashes=50)  # 10 s per crash, the four-legged starts not counted
+    logged = model.logger.name_to_value
+    assert logged["go2/upright_start_crash_interval_s"] == pytest.approx(10.0)
+    assert curriculum.stiffness == pytest.approx(12.0 / 1.1) and logged["go2/balance_assist"] == pytest.approx(12.0 / 1.1)
+    assert env.task.balance_assist == pytest.approx([12.0 / 1.1] * 2)
+    rollout(steps=500, crashes=3)  # 3.3 s per crash: the spring stiffens again, up to its start
+    assert curriculum.stiffness == pytest.approx(12.0)
+    rollout(steps=500, crashes=3)
+    assert curriculum.stiffness == pytest.approx(12.0)
+    rollout(steps=250, crashes=0)
+    rollout(steps=250, crashes=0)  # 12 / 1.1^2 < 10: the envs get none
+    assert curriculum.stiffness == pytest.approx(12.0 / 1.21) and curriculum.applied_stiffness == 0.0
+    assert env.task.balance_assist == pytest.approx([0.0, 0.0])
+    # in training: a policy that crashes at once keeps the spring at its start
+    model.learn(48, callback=BalanceAssistCurriculum(start_stiffness=800.0))
+    assert env.task.balance_assist == pytest.approx([800.0, 800.0])
+    for bad in (dict(start_stiffness=0.0), dict(target_episode_s=-1.0), dict(factor=1.0), dict(min_stiffness=2000.0)):
         with pytest.raises(ValueError, match=f"{next(iter(bad.values()))!r}"):
             BalanceAssistCurriculum(**bad)
 

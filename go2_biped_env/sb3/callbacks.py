@@ -1,4 +1,5 @@
-"""SB3 callbacks for Go2Biped-v0 training, with any SB3 algorithm: what the infos say, and a command curriculum.
+"""SB3 callbacks for Go2Biped-v0 training, with any SB3 algorithm: what the infos say, a command curriculum and
+a balance-assist curriculum.
 
 The zoo YAMLs name them ``go2_biped_env.sb3.Go2TrainingCallback`` and ``go2_biped_env.sb3.CommandCurriculum``.
 """
@@ -22,7 +23,9 @@ class Go2TrainingCallback(BaseCallback):
     - ``go2/termination_rate``: episodes ended by a crash per episode ended, and
       ``go2/termination/<cause>``: the share of each cause among all ended episodes;
     - ``go2/tracking_error_x`` and ``_y``: RMS velocity error in the heading frame;
-    - ``go2/upright_fraction``: fraction of steps with the robot upright.
+    - ``go2/upright_fraction``: fraction of steps with the robot upright;
+    - ``go2/episode_length/upright_start`` and ``/four_legged_start``: mean length [steps] of the episodes that
+      ended, by how they started (``rollout/ep_len_mean`` mixes the two; it needs a ``VecMonitor``, as the zoo's).
     """
 
     def _on_rollout_start(self) -> None:
@@ -31,6 +34,7 @@ class Go2TrainingCallback(BaseCallback):
         self._episodes = 0
         self._errors: list[np.ndarray] = []
         self._upright: list[bool] = []
+        self._lengths: dict[str, list[int]] = defaultdict(list)
 
     def _on_step(self) -> bool:
         for info, done in zip(self.locals["infos"], self.locals["dones"], strict=True):
@@ -44,6 +48,9 @@ class Go2TrainingCallback(BaseCallback):
                 self._episodes += 1
                 if info["termination"] is not None:
                     self._causes[info["termination"]] += 1
+                if "episode" in info:
+                    start = "upright_start" if info["upright_start"] else "four_legged_start"
+                    self._lengths[start].append(info["episode"]["l"])
         return True
 
     def _on_rollout_end(self) -> None:
@@ -55,6 +62,8 @@ class Go2TrainingCallback(BaseCallback):
         self.logger.record("go2/tracking_error_x", float(np.sqrt(np.mean(errors[:, 0] ** 2))))
         self.logger.record("go2/tracking_error_y", float(np.sqrt(np.mean(errors[:, 1] ** 2))))
         self.logger.record("go2/upright_fraction", float(np.mean(self._upright)))
+        for start, lengths in self._lengths.items():
+            self.logger.record(f"go2/episode_length/{start}", float(np.mean(lengths)))
         if self._episodes:
             self.logger.record("go2/termination_rate", sum(self._causes.values()) / self._episodes)
             for cause in TERMINATION_CAUSES:
@@ -122,17 +131,68 @@ class CommandCurriculum(LinearRamp):
         super().__init__(check_velocity_scale(start_scale), 1.0, ramp_fraction, total_timesteps, verbose)
 
 
-class BalanceAssistCurriculum(LinearRamp):
-    """Anneals the balance assist (``PerturbationConfig.balance_assist``) during training: ``start_stiffness``
-    [N/m] at t = 0, none from t = ``ramp_fraction`` T on, linearly in between (:class:`LinearRamp`).
+class BalanceAssistCurriculum(BaseCallback):
+    """Weakens the balance assist (``PerturbationConfig.balance_assist``) as fast as the policy learns to balance
+    without it: an automatic curriculum that tracks a crash rate, as the adaptive learning rate tracks a KL.
 
-    The policy learns the hind-leg stance while a horizontal spring holds the base over the rear feet, then takes
-    over as the spring weakens. The envs' ``set_balance_assist`` takes it; it is logged as ``go2/balance_assist``.
+    The assist acts only in the episodes that start upright (``upright_start_fraction``). After each rollout the
+    crashes of those episodes per second of their steps are compared with one crash per ``target_episode_s``:
+    fewer, and the stiffness is divided by ``factor``; more, and it is multiplied by it, up to ``start_stiffness``
+    [N/m]. Below ``min_stiffness`` the envs get none, so that the policy trains on the task itself once it balances
+    under a negligible spring (about 300 N/m holds the open-loop stance for 1-3 s, see ``PerturbationConfig``).
+
+    The envs' ``set_balance_assist`` takes the stiffness at the training start and at each rollout end. Logged:
+    ``go2/balance_assist`` (what the envs get) and ``go2/upright_start_crash_interval_s`` (the rollout's seconds
+    of upright-start steps per crash, which the rule compares with ``target_episode_s``). A resumed run starts again
+    from ``start_stiffness``: pass the last logged value to continue where it was.
     """
 
-    env_method_name, log_key = "set_balance_assist", "go2/balance_assist"
-
     def __init__(
-        self, start_stiffness: float = 1000.0, ramp_fraction: float = 0.5, total_timesteps: int | None = None, verbose: int = 0
+        self,
+        start_stiffness: float = 1000.0,
+        target_episode_s: float = 5.0,
+        factor: float = 1.02,
+        min_stiffness: float = 10.0,
+        verbose: int = 0,
     ) -> None:
-        super().__init__(check_balance_assist(start_stiffness), 0.0, ramp_fraction, total_timesteps, verbose)
+        super().__init__(verbose)
+        if not check_balance_assist(start_stiffness) > 0:
+            raise ValueError(f"start_stiffness={start_stiffness!r} must be > 0 [N/m]")
+        if not target_episode_s > 0:
+            raise ValueError(f"target_episode_s={target_episode_s!r} must be > 0 [s]")
+        if not factor > 1:
+            raise ValueError(f"factor={factor!r} must be > 1")
+        if not 0 <= min_stiffness < start_stiffness:
+            raise ValueError(f"min_stiffness={min_stiffness!r} must be in [0, start_stiffness={start_stiffness!r})")
+        self.start_stiffness, self.target_episode_s = float(start_stiffness), float(target_episode_s)
+        self.factor, self.min_stiffness = float(factor), float(min_stiffness)
+        #: The stiffness the rule tracks [N/m]; the envs get it unless it is below ``min_stiffness``.
+        self.stiffness = self.start_stiffness
+
+    @property
+    def applied_stiffness(self) -> float:
+        """What the envs get [N/m]."""
+        return self.stiffness if self.stiffness >= self.min_stiffness else 0.0
+
+    def _on_training_start(self) -> None:
+        self._control_dt = float(self.training_env.get_attr("control_dt", indices=[0])[0])
+        self.training_env.env_method("set_balance_assist", self.applied_stiffness)
+
+    def _on_rollout_start(self) -> None:
+        self._steps = self._crashes = 0
+
+    def _on_step(self) -> bool:
+        for info, done in zip(self.locals["infos"], self.locals["dones"], strict=True):
+            if info.get("upright_start"):
+                self._steps += 1
+                self._crashes += int(bool(done) and info["termination"] is not None)
+        return True
+
+    def _on_rollout_end(self) -> None:
+        if self._steps:
+            interval_s = self._steps * self._control_dt / max(self._crashes, 1)
+            self.logger.record("go2/upright_start_crash_interval_s", interval_s)
+            balances = self._crashes * self.target_episode_s < self._steps * self._control_dt
+            self.stiffness = min(self.start_stiffness, self.stiffness * (1 / self.factor if balances else self.factor))
+            self.training_env.env_method("set_balance_assist", self.applied_stiffness)
+        self.logger.record("go2/balance_assist", self.applied_stiffness)
