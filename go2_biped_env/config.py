@@ -147,8 +147,8 @@ class PerturbationConfig:
       it replaces the random pushes.
     - ``balance_assist``: a training aid, off by default. In the episodes that start upright, and while upright,
       a horizontal spring of this stiffness [N/m] (with damping 0.1 s x it) pulls the base over the midpoint of the
-      rear feet, with at most ``balance_assist_max_force`` N. The four-legged starts never get it: a spring that
-      acting on any upright robot left the four-legged starts of two runs on four legs (RESULTS.md, session 8).
+      rear feet, with at most ``balance_assist_max_force`` N. The four-legged starts never get it: when it acted on any upright
+      robot, the four-legged starts of two runs stayed on four legs (RESULTS.md, session 8).
       At about 300 N/m (m g / h for the 15 kg robot at 0.5 m) it starts to hold the open-loop stance (1–3 s);
       1000 N/m capped at 50 N holds it for 10 s. :class:`go2_biped_env.sb3.BalanceAssistCurriculum`
       weakens it as the policy learns to balance; evaluation and deployment never apply it.
