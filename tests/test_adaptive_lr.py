@@ -74,6 +74,19 @@ def test_rate_adapts_is_logged_saved_and_resumes(algo: type, tmp_path: Path) -> 
     assert rates[0] == pytest.approx(1.5 * falling.current_learning_rate)  # the first minibatch has KL 0
 
 
+@pytest.mark.parametrize("algo", [DPPO, PPO])
+def test_rate_adapts_with_state_dependent_exploration(algo: type) -> None:
+    # gSDE's std depends on the state; its policy cannot be deep-copied, so the rollout policy is rebuilt
+    model = algo(
+        "MlpPolicy", "Pendulum-v1", use_sde=True, learning_rate=1e-2, desired_kl=1e-4, n_steps=64, batch_size=32,
+        n_epochs=4, seed=0, device="cpu", policy_kwargs=dict(net_arch=[16]),
+    ).learn(128)
+    assert model.current_learning_rate < 1e-2
+    kl = model.logger.name_to_value["train/policy_kl"]
+    assert np.isfinite(kl) and kl > 0
+    assert model._rollout_policy is not model.policy and model._rollout_policy.use_sde
+
+
 def test_without_desired_kl_the_schedule_rules() -> None:
     model = PPO(
         "MlpPolicy",

@@ -15,7 +15,6 @@ rule then sets the actor's alone.
 
 from __future__ import annotations
 
-import copy
 from typing import Any
 
 import torch as th
@@ -108,7 +107,10 @@ class KLAdaptiveLearningRate:
         ``critic_learning_rate``, the optimizer gets two parameter groups, the actor's first."""
         self._rollout_policy = None
         if self.desired_kl is not None:
-            self._rollout_policy = copy.deepcopy(self.policy)  # type: ignore[attr-defined]
+            # rebuilt rather than deep-copied: a gSDE policy holds non-leaf tensors that cannot be copied
+            policy = self.policy  # type: ignore[attr-defined]
+            self._rollout_policy = type(policy)(**policy._get_constructor_parameters()).to(policy.device)
+            self._rollout_policy.load_state_dict(policy.state_dict())
             self._rollout_policy.set_training_mode(False)
         if self.critic_learning_rate is not None:
             policy = self.policy  # type: ignore[attr-defined]
