@@ -78,8 +78,17 @@ def test_rate_adapts_is_logged_saved_and_resumes(algo: type, tmp_path: Path) -> 
 def test_rate_adapts_with_state_dependent_exploration(algo: type) -> None:
     # gSDE's std depends on the state; its policy cannot be deep-copied, so the rollout policy is rebuilt
     model = algo(
-        "MlpPolicy", "Pendulum-v1", use_sde=True, learning_rate=1e-2, desired_kl=1e-4, n_steps=64, batch_size=32,
-        n_epochs=4, seed=0, device="cpu", policy_kwargs=dict(net_arch=[16]),
+        "MlpPolicy",
+        "Pendulum-v1",
+        use_sde=True,
+        learning_rate=1e-2,
+        desired_kl=1e-4,
+        n_steps=64,
+        batch_size=32,
+        n_epochs=4,
+        seed=0,
+        device="cpu",
+        policy_kwargs=dict(net_arch=[16]),
     ).learn(128)
     assert model.current_learning_rate < 1e-2
     kl = model.logger.name_to_value["train/policy_kl"]
