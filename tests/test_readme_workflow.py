@@ -74,6 +74,7 @@ WORKFLOW: dict[str, tuple[str, dict[str, tuple[str, ...]]]] = {
     "export": (r"^scripts/export_policy\.py", {}),
     "deploy_sim": (r"^scripts/deploy_sim\.py", {"--steps": ("50",)}),
     "stance": (r"^scripts/stance_report\.py", {"--n-envs": ("2",), "--seconds": ("2.5",)}),
+    "balance_reference": (r"^scripts/stance_lqr\.py", {"--episodes": ("2",), "--seconds": ("2",)}),
     "benchmark": (
         r"^scripts/benchmark\.py",
         {"--n-envs": ("4",), "--seconds": ("0.2",), "--learn-steps": ("96",), "--anchor-steps": ("32",)},
@@ -368,6 +369,14 @@ def test_stance_report(work: Workspace) -> None:
     # onto the front legs); either way the report says what happened after it
     assert ("per upright step" in output) != ("every episode crashed within the first 2 s" in output)
     work.passed.add("stance")
+
+
+def test_balance_reference(work: Workspace) -> None:
+    output = work.run("balance_reference")
+    assert "unstable modes per control step without feedback" in output
+    assert "LQR, action noise 0.0: held 2 s in 2/2" in output  # the default joint noise: both held
+    assert "PD targets held without feedback, action noise 0.0: held 2 s in 0/2" in output
+    work.passed.add("balance_reference")
 
 
 @slow
