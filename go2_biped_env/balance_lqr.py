@@ -1,11 +1,9 @@
 """A full-state LQR of the hind-leg stance: proof that the stance can be balanced through the PD targets without
 stepping, and a measure of how small the region is where linear feedback does so (RESULTS.md, session 9).
 
-On two point feet the stance is an unstable equilibrium. :func:`loaded_stance` finds where the balanced stance
-(:func:`go2_biped_env.stance.balanced_stance`) comes to rest under load: the soft contacts give a few millimetres
-and the joints settle while a stiff horizontal spring holds the whole-body CoM over the rear feet. It is an
-equilibrium of the robot alone, so the spring's force there is almost zero. :func:`stance_lqr` linearises one control
-step there: ``mujoco.mjd_transitionFD`` gives each physics step, and the steps are composed over ``n_substeps`` with
+On two point feet the stance is an unstable equilibrium. :func:`stance_lqr` linearises one control
+step at :func:`go2_biped_env.stance.loaded_stance`, where the balanced stance comes to rest under load:
+``mujoco.mjd_transitionFD`` gives each physics step, and the steps are composed over ``n_substeps`` with
 the PD targets held. It then solves the discounted discrete-time Riccati equation for a gain from the full state
 error to the 12 joint targets. Episodes run from the equilibrium's own position and heading, because the rear feet's
 place on the floor is not in ``qpos`` (the base's xy error is its offset from them).
@@ -24,10 +22,7 @@ import scipy.linalg
 
 from go2_biped_env.core import TaskSettings, action_scales
 from go2_biped_env.robot import JOINT_NAMES, NOMINAL_JOINT_POS
-from go2_biped_env.stance import balanced_stance
-
-#: Stiffness [N/m] and damping [N s/m] of the spring that holds the CoM over the rear feet while the stance settles.
-SETTLE_SPRING = (3000.0, 300.0)
+from go2_biped_env.stance import balanced_stance, loaded_stance
 
 
 @dataclass(frozen=True)
@@ -57,32 +52,6 @@ def _actuated_joints(model: mujoco.MjModel) -> np.ndarray:
 
 def _set_targets(model: mujoco.MjModel, data: mujoco.MjData, targets: np.ndarray) -> None:
     data.ctrl[:] = targets[_actuated_joints(model)]
-
-
-def _rear_feet_xy(model: mujoco.MjModel, data: mujoco.MjData) -> np.ndarray:
-    return np.mean([data.site_xpos[model.site(f"{leg}_foot").id, :2] for leg in ("RL", "RR")], axis=0)
-
-
-def loaded_stance(model: mujoco.MjModel, kp: float, base_height: float = 0.5, seconds: float = 2.0) -> np.ndarray:
-    """(nq,) the balanced stance at ``base_height`` [m] after ``seconds`` of settling under load with its PD
-    targets held and the CoM held over the rear feet by :data:`SETTLE_SPRING`.
-
-    Raises ``ValueError`` if it has not come to rest (a joint or the base still moving faster than 0.05 units/s).
-    """
-    stance = balanced_stance(model, base_height, kp)
-    data = mujoco.MjData(model)
-    data.qpos[:] = stance.qpos
-    _set_targets(model, data, stance.joint_targets)
-    base = model.jnt_bodyid[0]
-    stiffness, damping = SETTLE_SPRING
-    for _ in range(round(seconds / model.opt.timestep)):
-        mujoco.mj_forward(model, data)
-        offset = _rear_feet_xy(model, data) - data.subtree_com[base, :2]
-        data.xfrc_applied[base, :2] = stiffness * offset - damping * data.qvel[:2]
-        mujoco.mj_step(model, data)
-    if np.abs(data.qvel).max() > 0.05:
-        raise ValueError(f"the stance at base_height={base_height!r} did not settle (|qvel| {np.abs(data.qvel).max():.3f})")
-    return data.qpos.copy()
 
 
 def stance_lqr(

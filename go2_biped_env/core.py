@@ -45,7 +45,13 @@ from go2_biped_env.robot import (
     SensorLayout,
     compile_go2,
 )
-from go2_biped_env.stance import UPRIGHT_FRONT_LEG, UPRIGHT_REAR_LEG, balanced_stance, settled_four_legged_stand
+from go2_biped_env.stance import (
+    UPRIGHT_FRONT_LEG,
+    UPRIGHT_REAR_LEG,
+    balanced_stance,
+    loaded_stance,
+    settled_four_legged_stand,
+)
 
 #: Actor observation scales (walk-these-ways): joint velocity 0.05, and per command component.
 JOINT_VEL_SCALE = 0.05
@@ -63,6 +69,9 @@ TERMINATION_CAUSES = (
 #: When a thigh on the floor ends the episode: always (version 1), only when upright (sitting down from the hind-leg
 #: stance), or never (walk-these-ways: the collision penalty only).
 THIGH_CONTACT_RULES = ("always", "upright", "never")
+#: Upright starts: the fixed pose of UPRIGHT_*_LEG with its feet just on the floor, or the balanced stance at rest
+#: under load (go2_biped_env.stance.loaded_stance), where linear feedback can hold it.
+UPRIGHT_START_POSES = ("fixed", "loaded_stance")
 #: A state component past this magnitude (or not finite) counts as diverged physics.
 DIVERGENCE_LIMIT = 1e8
 PAPER_OBS_DIM = 44
@@ -144,6 +153,7 @@ class TaskSettings:
     min_base_height: float = 0.12
     flip_threshold: float = -0.5
     upright_start_fraction: float = 0.0
+    upright_start_pose: str = "fixed"
     settled_start: bool = True
     thigh_contact_terminates: str = "upright"
     front_leg_contact_terminates: bool = True
@@ -188,23 +198,20 @@ class TaskSettings:
             value = getattr(self, name)
             if value is not None and not value >= 0:
                 raise ValueError(f"{name}={value!r} must be >= 0 (or None for the robot model's own)")
-        for name in ("hip_scale_reduction", "upright_start_fraction"):
+        for name in ("hip_scale_reduction", "upright_start_fraction", "stand_min_height_fraction"):
             if not 0 <= getattr(self, name) <= 1:
                 raise ValueError(f"{name}={getattr(self, name)!r} must be in [0, 1]")
         if not -1 < self.upright_threshold < 1:
             raise ValueError(f"upright_threshold={self.upright_threshold!r} must be in (-1, 1)")
         if not -1 <= self.flip_threshold < 1:
             raise ValueError(f"flip_threshold={self.flip_threshold!r} must be in [-1, 1)")
-        if self.thigh_contact_terminates not in THIGH_CONTACT_RULES:
-            raise ValueError(
-                f"thigh_contact_terminates={self.thigh_contact_terminates!r} must be one of {THIGH_CONTACT_RULES}"
-            )
+        for name, choices in (("upright_start_pose", UPRIGHT_START_POSES), ("thigh_contact_terminates", THIGH_CONTACT_RULES)):
+            if getattr(self, name) not in choices:
+                raise ValueError(f"{name}={getattr(self, name)!r} must be one of {choices}")
         if not isinstance(self.front_leg_contact_terminates, bool):
             raise ValueError(f"front_leg_contact_terminates={self.front_leg_contact_terminates!r} must be True or False")
         if self.stand_deadline_s is not None and not self.stand_deadline_s >= 0:
             raise ValueError(f"stand_deadline_s={self.stand_deadline_s!r} must be >= 0 (or None: no deadline)")
-        if not 0 <= self.stand_min_height_fraction <= 1:
-            raise ValueError(f"stand_min_height_fraction={self.stand_min_height_fraction!r} must be in [0, 1]")
         if self.min_base_height < 0 or self.init_joint_noise < 0:
             raise ValueError(
                 f"min_base_height={self.min_base_height!r} and init_joint_noise={self.init_joint_noise!r} must be >= 0"
@@ -397,6 +404,8 @@ class Go2BipedTask:
         self.push_period, self.push_duration = pert.push_window(settings.perturbations, self.control_dt)
         self.forearm_force = np.asarray(settings.perturbations.forearm_force, dtype=np.float64)
         self.upright_height = self._upright_start_height(template)
+        #: The nominal robot's balanced stance at rest under load (``upright_start_pose="loaded_stance"``), or None.
+        self.loaded_stance = loaded_stance(template, settings.kp) if settings.upright_start_pose == "loaded_stance" else None
         self.four_legged_start = (
             settled_four_legged_stand(
                 settings.robot_model, settings.kp, settings.kd, settings.sim_dt, settings.joint_dynamics, settings.physics
@@ -493,7 +502,10 @@ class Go2BipedTask:
             self.starts_upright[index] = rng.uniform() < s.upright_start_fraction
             self._start_drawn[index] = True
         turn = np.array([math.cos(yaw / 2), 0.0, 0.0, math.sin(yaw / 2)])
-        if self.starts_upright[index]:
+        if self.starts_upright[index] and self.loaded_stance is not None:
+            data.qpos[:] = self.loaded_stance
+            mujoco.mju_mulQuat(data.qpos[3:7], turn, self.loaded_stance[3:7])
+        elif self.starts_upright[index]:
             self._set_upright_pose(data, self.upright_height, yaw)
         elif self.four_legged_start is not None:
             height, pitch, joints = self.four_legged_start

@@ -96,6 +96,9 @@ class Go2BipedEnv(gym.Env):
         min_base_height, flip_threshold: termination thresholds (0.12 m, -0.5).
         upright_start_fraction: the chance that an env starts all its episodes upright (a curriculum; 0).
             It is drawn once per seeding, not per episode, so that crashing cannot re-roll the start.
+        upright_start_pose: where upright starts begin: ``"fixed"`` (default), a nose-up pose dropped onto its
+            rear feet (about 1.7 cm above where it comes to rest, and off balance once it sags), or
+            ``"loaded_stance"``, the balanced stance at z^c = 0.5 m at rest under load, with the joint noise on top.
         settled_start: four-legged episodes start at rest, where the PD holds the nominal pose under
             gravity (about 0.21 m), rather than at the menagerie's home height 0.27 m, which drops
             and lands the rear thighs on the floor without passive damping.

@@ -110,6 +110,39 @@ def balanced_stance(model: mujoco.MjModel, base_height: float, kp: float) -> Bal
     )
 
 
+#: Stiffness [N/m] and damping [N s/m] of the spring that holds the CoM over the rear feet while the stance settles.
+SETTLE_SPRING = (3000.0, 300.0)
+
+
+def _rear_feet_xy(model: mujoco.MjModel, data: mujoco.MjData) -> np.ndarray:
+    return np.mean([data.site_xpos[model.site(f"{leg}_foot").id, :2] for leg in ("RL", "RR")], axis=0)
+
+
+def loaded_stance(model: mujoco.MjModel, kp: float, base_height: float = 0.5, seconds: float = 2.0) -> np.ndarray:
+    """(nq,) the balanced stance at ``base_height`` [m] after ``seconds`` of settling under load with its PD
+    targets held and the CoM held over the rear feet by :data:`SETTLE_SPRING`: the soft contacts give a few
+    millimetres and the joints settle. It is an equilibrium of the robot alone (the spring's force there is
+    almost zero), and the place from which linear feedback can hold the stance (:mod:`go2_biped_env.balance_lqr`).
+
+    Raises ``ValueError`` if it has not come to rest (a joint or the base still moving faster than 0.05 units/s).
+    """
+    stance = balanced_stance(model, base_height, kp)
+    data = mujoco.MjData(model)
+    data.qpos[:] = stance.qpos
+    actuated = [JOINT_NAMES.index(model.joint(model.actuator_trnid[a, 0]).name) for a in range(model.nu)]
+    data.ctrl[:] = stance.joint_targets[actuated]
+    base = model.jnt_bodyid[0]
+    stiffness, damping = SETTLE_SPRING
+    for _ in range(round(seconds / model.opt.timestep)):
+        mujoco.mj_forward(model, data)
+        offset = _rear_feet_xy(model, data) - data.subtree_com[base, :2]
+        data.xfrc_applied[base, :2] = stiffness * offset - damping * data.qvel[:2]
+        mujoco.mj_step(model, data)
+    if np.abs(data.qvel).max() > 0.05:
+        raise ValueError(f"the stance at base_height={base_height!r} did not settle (|qvel| {np.abs(data.qvel).max():.3f})")
+    return data.qpos.copy()
+
+
 @functools.lru_cache(maxsize=16)
 def settled_four_legged_stand(
     robot_model: str | os.PathLike, kp: float, kd: float, sim_dt: float, joint_dynamics: JointDynamics, physics: PhysicsConfig

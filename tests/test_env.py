@@ -504,3 +504,22 @@ def test_balance_assist_holds_the_stance_only_while_upright() -> None:
         Go2BipedEnv(perturbations={"balance_assist": float("nan")})
     with pytest.raises(ValueError, match="balance_assist_max_force=0"):
         Go2BipedEnv(perturbations={"balance_assist_max_force": 0})
+
+
+def test_upright_starts_at_the_loaded_stance_begin_at_rest() -> None:
+    """The fixed upright pose drops onto its feet and sags; the loaded stance is already where holding it rests."""
+    drop, heading = {}, {}
+    for pose in ("fixed", "loaded_stance"):
+        env = Go2BipedEnv(upright_start_fraction=1.0, upright_start_pose=pose, **{**QUIET, "init_joint_noise": 0.0})
+        env.reset(seed=4)
+        start = env.data.qpos.copy()
+        hold = stance_hold_action(env.model, env.settings)
+        for _ in range(5):
+            env.step(hold)
+        drop[pose] = start[2] - env.data.qpos[2]
+        heading[pose] = env.data.xmat[1].reshape(3, 3)[:, 2]  # body z: the chest's opposite, horizontal when upright
+    assert drop["fixed"] > 0.005 and abs(drop["loaded_stance"]) < 0.001, drop  # in 0.1 s
+    assert 0.490 < Go2BipedEnv(upright_start_pose="loaded_stance").task.loaded_stance[2] < 0.4995
+    np.testing.assert_allclose(heading["fixed"], heading["loaded_stance"], atol=0.05)  # the same random heading
+    with pytest.raises(ValueError, match="upright_start_pose='kneeling'"):
+        Go2BipedEnv(upright_start_pose="kneeling")
