@@ -4,18 +4,26 @@ much action noise it tolerates (go2_biped_env.balance_lqr; RESULTS.md, session 9
     python scripts/stance_lqr.py --episodes 16 --action-noise 0 0.02 0.05 0.1 0.165
 
 Every episode starts from the loaded stance with N(0, --joint-noise) rad on each joint. Action noise is Gaussian
-in action units (the training policies' std is 0.09-0.165), added to every control step's targets.
+in action units (the training policies' std is 0.09-0.165), added to every control step's targets. With
+``--randomize`` each episode's robot is drawn from the training randomization (walk-these-ways' ranges), optionally
+with narrower ``--gravity-offset`` and ``--added-base-mass`` ranges; the LQR stays the nominal robot's.
+
+    python scripts/stance_lqr.py --randomize --gravity-offset 0 --added-base-mass -0.5 0.5 --action-noise 0
 """
 
 from __future__ import annotations
 
 import argparse
+import copy
+import dataclasses
 
+import mujoco
 import numpy as np
 
+from go2_biped_env import randomization
 from go2_biped_env.balance_lqr import hold_time, stance_lqr
 from go2_biped_env.core import TaskSettings
-from go2_biped_env.robot import compile_go2
+from go2_biped_env.robot import SensorLayout, compile_go2
 
 
 def main(argv: list[str] | None = None) -> None:
@@ -26,6 +34,9 @@ def main(argv: list[str] | None = None) -> None:
     parser.add_argument("--action-noise", type=float, nargs="+", default=[0.0, 0.02, 0.05, 0.1, 0.165])
     parser.add_argument("--control-weight", type=float, default=1000.0)
     parser.add_argument("--robot-model", default="primitive", help="'primitive' or 'menagerie'")
+    parser.add_argument("--randomize", action="store_true", help="draw each episode's robot from the training ranges")
+    parser.add_argument("--gravity-offset", type=float, help="with --randomize: the offset per axis in [-X, X] m/s^2")
+    parser.add_argument("--added-base-mass", type=float, nargs=2, help="with --randomize: its range [kg]")
     args = parser.parse_args(argv)
     settings = TaskSettings.from_kwargs(robot_model=args.robot_model)
     model = compile_go2(
@@ -38,12 +49,21 @@ def main(argv: list[str] | None = None) -> None:
     )
     controller = stance_lqr(model, settings, control_weight=args.control_weight)
     print(f"unstable modes per control step without feedback: |eigenvalue| {controller.unstable_eigenvalues}")
+    models = [model] * args.episodes
+    if args.randomize:
+        ranges = settings.randomization
+        if args.gravity_offset is not None:
+            ranges = dataclasses.replace(ranges, gravity_offset=(-args.gravity_offset, args.gravity_offset))
+        if args.added_base_mass is not None:
+            ranges = dataclasses.replace(ranges, added_base_mass=tuple(args.added_base_mass))
+        models = [_randomized(model, ranges, seed) for seed in range(args.episodes)]
+        print(f"each episode's robot drawn from {ranges}")
 
     def report(label: str, feedback: bool, action_noise: float) -> None:
         times = np.array(
             [
-                hold_time(model, settings, controller, feedback, args.seconds, args.joint_noise, action_noise, seed)
-                for seed in range(args.episodes)
+                hold_time(robot, settings, controller, feedback, args.seconds, args.joint_noise, action_noise, seed)
+                for seed, robot in enumerate(models)
             ]
         )
         held = times >= args.seconds
@@ -53,6 +73,14 @@ def main(argv: list[str] | None = None) -> None:
     for noise in args.action_noise:
         report("LQR", True, noise)
     report("PD targets held without feedback", False, 0.0)
+
+
+def _randomized(model: mujoco.MjModel, ranges: randomization.RandomizationConfig, seed: int) -> mujoco.MjModel:
+    robot = copy.copy(model)
+    base = SensorLayout.from_model(model).base_body
+    params = randomization.sample_domain(np.random.default_rng(seed), ranges, nominal_friction=model.geom_friction[0, 0])
+    randomization.apply_domain(robot, randomization.NominalModel.of(model, base), params, base)
+    return robot
 
 
 if __name__ == "__main__":
