@@ -21,7 +21,7 @@ import numpy as np
 import scipy.linalg
 
 from go2_biped_env.core import TaskSettings, action_scales
-from go2_biped_env.robot import JOINT_NAMES, NOMINAL_JOINT_POS
+from go2_biped_env.robot import NOMINAL_JOINT_POS, SensorLayout
 from go2_biped_env.stance import balanced_stance, loaded_stance
 
 
@@ -43,15 +43,6 @@ class StanceLQR:
     def targets(self, model: mujoco.MjModel, data: mujoco.MjData) -> np.ndarray:
         """(12,) PD targets in JOINT_NAMES order for the current state, before clipping to the action range."""
         return self.joint_targets - self.gain @ self.error(model, data)
-
-
-def _actuated_joints(model: mujoco.MjModel) -> np.ndarray:
-    """(nu,) the JOINT_NAMES index of each actuator's joint (mapped by name, never by index)."""
-    return np.array([JOINT_NAMES.index(model.joint(model.actuator_trnid[a, 0]).name) for a in range(model.nu)])
-
-
-def _set_targets(model: mujoco.MjModel, data: mujoco.MjData, targets: np.ndarray) -> None:
-    data.ctrl[:] = targets[_actuated_joints(model)]
 
 
 def stance_lqr(
@@ -78,7 +69,7 @@ def stance_lqr(
     targets = balanced_stance(model, base_height, settings.kp).joint_targets
     data = mujoco.MjData(model)
     data.qpos[:] = qpos
-    _set_targets(model, data, targets)
+    data.ctrl[:] = targets  # an instrumented model's actuators are in JOINT_NAMES order
     nv = model.nv
     step_a = np.zeros((2 * nv + model.na, 2 * nv + model.na))
     step_b = np.zeros((2 * nv + model.na, model.nu))
@@ -86,7 +77,6 @@ def stance_lqr(
     powers = [np.linalg.matrix_power(step_a, k) for k in range(settings.n_substeps + 1)]
     a = powers[-1]
     b = sum(powers[:-1]) @ step_b
-    b = b[:, np.argsort(_actuated_joints(model))]  # columns in JOINT_NAMES order
     position_weights = np.full(nv, joint_weight)
     position_weights[:3] = (0.0, 0.0, 10.0)
     position_weights[3:6] = 100.0
@@ -123,14 +113,14 @@ def hold_time(
     rng = np.random.default_rng(seed)
     data = mujoco.MjData(model)
     data.qpos[:] = controller.qpos
-    data.qpos[7:] += rng.normal(0.0, joint_noise, model.nq - 7)
+    data.qpos[SensorLayout.from_model(model).joint_qpos] += rng.normal(0.0, joint_noise, 12)
     mujoco.mj_forward(model, data)
     scales = action_scales(settings)
     low, high = NOMINAL_JOINT_POS - scales, NOMINAL_JOINT_POS + scales
     for step in range(round(seconds / settings.control_dt)):
         targets = controller.targets(model, data) if feedback else controller.joint_targets
         targets = np.clip(targets + scales * rng.normal(0.0, action_noise, 12), low, high)
-        _set_targets(model, data, targets)
+        data.ctrl[:] = targets
         mujoco.mj_step(model, data, nstep=settings.n_substeps)
         w, x, y, z = data.qpos[3:7]
         body_x_up = 2.0 * (x * z - w * y)

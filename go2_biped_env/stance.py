@@ -129,9 +129,8 @@ def loaded_stance(model: mujoco.MjModel, kp: float, base_height: float = 0.5, se
     stance = balanced_stance(model, base_height, kp)
     data = mujoco.MjData(model)
     data.qpos[:] = stance.qpos
-    actuated = [JOINT_NAMES.index(model.joint(model.actuator_trnid[a, 0]).name) for a in range(model.nu)]
-    data.ctrl[:] = stance.joint_targets[actuated]
-    base = model.jnt_bodyid[0]
+    data.ctrl[:] = stance.joint_targets  # an instrumented model's actuators are in JOINT_NAMES order
+    base = SensorLayout.from_model(model).base_body
     stiffness, damping = SETTLE_SPRING
     for _ in range(round(seconds / model.opt.timestep)):
         mujoco.mj_forward(model, data)
