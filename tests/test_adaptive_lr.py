@@ -50,12 +50,15 @@ def test_kl_is_analytic() -> None:
     ) == pytest.approx(2 * expected, rel=1e-6)
 
 
+#: A small on-policy setup on Pendulum-v1 for the tests that train.
+SMALL = dict(n_steps=64, batch_size=32, n_epochs=4, seed=0, device="cpu", policy_kwargs=dict(net_arch=[16]))
+
+
 @pytest.mark.parametrize("algo", [DPPO, PPO])
 def test_rate_adapts_is_logged_saved_and_resumes(algo: type, tmp_path: Path) -> None:
-    kwargs = dict(n_steps=64, batch_size=32, n_epochs=4, seed=0, device="cpu", policy_kwargs=dict(net_arch=[16]))
     # a large initial rate: the KL overshoots and the rate falls; a tiny one: it rises
-    falling = algo("MlpPolicy", "Pendulum-v1", learning_rate=1e-2, desired_kl=1e-4, **kwargs).learn(128)
-    rising = algo("MlpPolicy", "Pendulum-v1", learning_rate=1e-5, desired_kl=1.0, **kwargs).learn(128)
+    falling = algo("MlpPolicy", "Pendulum-v1", learning_rate=1e-2, desired_kl=1e-4, **SMALL).learn(128)
+    rising = algo("MlpPolicy", "Pendulum-v1", learning_rate=1e-5, desired_kl=1.0, **SMALL).learn(128)
     assert falling.current_learning_rate < 1e-2 and rising.current_learning_rate > 1e-5
     assert falling.policy.optimizer.param_groups[0]["lr"] == falling.current_learning_rate
     assert (
@@ -77,19 +80,7 @@ def test_rate_adapts_is_logged_saved_and_resumes(algo: type, tmp_path: Path) -> 
 @pytest.mark.parametrize("algo", [DPPO, PPO])
 def test_rate_adapts_with_state_dependent_exploration(algo: type) -> None:
     # gSDE's std depends on the state; its policy cannot be deep-copied, so the rollout policy is rebuilt
-    model = algo(
-        "MlpPolicy",
-        "Pendulum-v1",
-        use_sde=True,
-        learning_rate=1e-2,
-        desired_kl=1e-4,
-        n_steps=64,
-        batch_size=32,
-        n_epochs=4,
-        seed=0,
-        device="cpu",
-        policy_kwargs=dict(net_arch=[16]),
-    ).learn(128)
+    model = algo("MlpPolicy", "Pendulum-v1", use_sde=True, learning_rate=1e-2, desired_kl=1e-4, **SMALL).learn(128)
     assert model.current_learning_rate < 1e-2
     kl = model.logger.name_to_value["train/policy_kl"]
     assert np.isfinite(kl) and kl > 0
