@@ -21,6 +21,7 @@ import numpy as np
 import scipy.linalg
 
 from go2_biped_env.core import TaskSettings, action_scales
+from go2_biped_env.kinematics import quat_to_mat
 from go2_biped_env.robot import NOMINAL_JOINT_POS, SensorLayout
 from go2_biped_env.stance import balanced_stance, loaded_stance
 
@@ -122,8 +123,7 @@ def hold_time(
         targets = np.clip(targets + scales * rng.normal(0.0, action_noise, 12), low, high)
         data.ctrl[:] = targets
         mujoco.mj_step(model, data, nstep=settings.n_substeps)
-        w, x, y, z = data.qpos[3:7]
-        body_x_up = 2.0 * (x * z - w * y)
+        body_x_up = quat_to_mat(data.qpos[3:7])[2, 0]
         if body_x_up < settings.upright_threshold or data.qpos[2] < 0.3:
             return step * settings.control_dt
     return seconds

@@ -221,6 +221,18 @@ class TaskSettings:
     def control_dt(self) -> float:
         return self.sim_dt * self.n_substeps
 
+    def compile_robot(self, scene: SceneBuilder | None = None) -> mujoco.MjModel:
+        """The instrumented robot model of these settings (its gains, timestep, joint dynamics and physics)."""
+        return compile_go2(
+            self.robot_model,
+            kp=self.kp,
+            kd=self.kd,
+            sim_dt=self.sim_dt,
+            scene=scene,
+            joint_dynamics=self.joint_dynamics,
+            physics=self.physics,
+        )
+
     @property
     def actor_obs_dim(self) -> int:
         return PAPER_OBS_DIM + (2 if self.gait_clock else 0) + (3 if self.imu_gyro else 0)
@@ -381,15 +393,7 @@ class Go2BipedTask:
         if n_envs < 1:
             raise ValueError(f"n_envs={n_envs!r} must be >= 1")
         self.n_envs, self.settings = n_envs, settings
-        template = compile_go2(
-            settings.robot_model,
-            kp=settings.kp,
-            kd=settings.kd,
-            sim_dt=settings.sim_dt,
-            scene=scene,
-            joint_dynamics=settings.joint_dynamics,
-            physics=settings.physics,
-        )
+        template = settings.compile_robot(scene)
         self.models = [copy.copy(template) for _ in range(n_envs)] if n_envs > 1 else [template]
         self.datas = [mujoco.MjData(m) for m in self.models]
         self.layout = SensorLayout.from_model(template)

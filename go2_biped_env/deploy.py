@@ -39,7 +39,7 @@ from go2_biped_env.core import (
     termination_causes,
 )
 from go2_biped_env.kinematics import quat_to_mat, robot_state
-from go2_biped_env.robot import JOINT_NAMES, NOMINAL_BASE_HEIGHT, NOMINAL_JOINT_POS, SensorLayout, compile_go2
+from go2_biped_env.robot import JOINT_NAMES, NOMINAL_BASE_HEIGHT, NOMINAL_JOINT_POS, SensorLayout
 from go2_biped_env.stance import settled_four_legged_stand
 
 _ENCODER_POS, _ENCODER_VEL, _IMU_QUAT, _IMU_GYRO = "{joint}_encoder_pos", "{joint}_encoder_vel", "imu_quat", "imu_gyro"
@@ -170,15 +170,7 @@ class Deployment:
     ) -> None:
         # Kp 25, Kd 0.6, 5 ms x 4, action scales and joint dynamics of that version
         self.settings = TaskSettings.from_kwargs(robot_model=robot_model, task_version=task_version)
-        self.model = compile_go2(
-            robot_model,
-            kp=self.settings.kp,
-            kd=self.settings.kd,
-            sim_dt=self.settings.sim_dt,
-            scene=add_hardware_sensors,
-            joint_dynamics=self.settings.joint_dynamics,
-            physics=self.settings.physics,
-        )
+        self.model = self.settings.compile_robot(add_hardware_sensors)
         self.data = mujoco.MjData(self.model)
         self.sensors = HardwareSensors(self.model)
         self.layout = SensorLayout.from_model(self.model)  # ground truth, for the report only

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import copy
 from dataclasses import dataclass
 
 import mujoco
@@ -114,6 +115,15 @@ def apply_domain(model: mujoco.MjModel, nominal: NominalModel, params: DomainPar
     model.actuator_biasprm[:, 1] = nominal.biasprm[:, 1] * kp_scale
     model.actuator_biasprm[:, 2] = nominal.biasprm[:, 2] * params.motor_strength * params.kd_factor
     apply_gravity(model, params.gravity_offset)
+
+
+def randomized_copy(model: mujoco.MjModel, config: RandomizationConfig, rng: np.random.Generator) -> mujoco.MjModel:
+    """A copy of the instrumented ``model`` with one domain drawn from ``config`` written into it."""
+    base = model.body("base").id
+    robot = copy.copy(model)
+    params = sample_domain(rng, config, nominal_friction=model.geom_friction[0, 0])
+    apply_domain(robot, NominalModel.of(model, base), params, base)
+    return robot
 
 
 def apply_gravity(model: mujoco.MjModel, offset: tuple[float, float, float]) -> None:

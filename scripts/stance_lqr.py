@@ -14,16 +14,13 @@ with narrower ``--gravity-offset`` and ``--added-base-mass`` ranges; the LQR sta
 from __future__ import annotations
 
 import argparse
-import copy
 import dataclasses
 
-import mujoco
 import numpy as np
 
 from go2_biped_env import randomization
 from go2_biped_env.balance_lqr import hold_time, stance_lqr
 from go2_biped_env.core import TaskSettings
-from go2_biped_env.robot import SensorLayout, compile_go2
 
 
 def main(argv: list[str] | None = None) -> None:
@@ -39,14 +36,7 @@ def main(argv: list[str] | None = None) -> None:
     parser.add_argument("--added-base-mass", type=float, nargs=2, help="with --randomize: its range [kg]")
     args = parser.parse_args(argv)
     settings = TaskSettings.from_kwargs(robot_model=args.robot_model)
-    model = compile_go2(
-        settings.robot_model,
-        kp=settings.kp,
-        kd=settings.kd,
-        sim_dt=settings.sim_dt,
-        joint_dynamics=settings.joint_dynamics,
-        physics=settings.physics,
-    )
+    model = settings.compile_robot()
     controller = stance_lqr(model, settings, control_weight=args.control_weight)
     print(f"unstable modes per control step without feedback: |eigenvalue| {controller.unstable_eigenvalues}")
     models = [model] * args.episodes
@@ -56,7 +46,7 @@ def main(argv: list[str] | None = None) -> None:
             ranges = dataclasses.replace(ranges, gravity_offset=(-args.gravity_offset, args.gravity_offset))
         if args.added_base_mass is not None:
             ranges = dataclasses.replace(ranges, added_base_mass=tuple(args.added_base_mass))
-        models = [_randomized(model, ranges, seed) for seed in range(args.episodes)]
+        models = [randomization.randomized_copy(model, ranges, np.random.default_rng(seed)) for seed in range(args.episodes)]
         print(f"each episode's robot drawn from {ranges}")
 
     def report(label: str, feedback: bool, action_noise: float) -> None:
@@ -73,14 +63,6 @@ def main(argv: list[str] | None = None) -> None:
     for noise in args.action_noise:
         report("LQR", True, noise)
     report("PD targets held without feedback", False, 0.0)
-
-
-def _randomized(model: mujoco.MjModel, ranges: randomization.RandomizationConfig, seed: int) -> mujoco.MjModel:
-    robot = copy.copy(model)
-    base = SensorLayout.from_model(model).base_body
-    params = randomization.sample_domain(np.random.default_rng(seed), ranges, nominal_friction=model.geom_friction[0, 0])
-    randomization.apply_domain(robot, randomization.NominalModel.of(model, base), params, base)
-    return robot
 
 
 if __name__ == "__main__":

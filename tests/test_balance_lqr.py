@@ -7,15 +7,13 @@ import pytest
 
 from go2_biped_env.balance_lqr import hold_time, loaded_stance, stance_lqr
 from go2_biped_env.core import TaskSettings
-from go2_biped_env.robot import compile_go2
 
 SETTINGS = TaskSettings.from_kwargs()
 
 
 @pytest.fixture(scope="module")
 def model():
-    s = SETTINGS
-    return compile_go2(s.robot_model, kp=s.kp, kd=s.kd, sim_dt=s.sim_dt, joint_dynamics=s.joint_dynamics, physics=s.physics)
+    return SETTINGS.compile_robot()
 
 
 @pytest.fixture(scope="module")
