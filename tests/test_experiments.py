@@ -377,14 +377,14 @@ def test_command_curriculum_ramps_from_start_scale_to_full() -> None:
             curriculum_cls(**bad)
 
 
-def test_balance_assist_curriculum_follows_the_crash_rate_of_upright_starts() -> None:
+def test_balance_assist_curriculum_follows_the_crash_rate_of_upright_starts(tmp_path: Path) -> None:
     from stable_baselines3 import PPO
     from stable_baselines3.common.logger import configure
 
     from go2_biped_env.vec_env import make_go2_vec_env
 
     env = make_go2_vec_env(2, seed=0, upright_start_fraction=1.0)
-    model = PPO("MlpPolicy", env, n_steps=8, batch_size=16, n_epochs=1, policy_kwargs=dict(net_arch=[8]))
+    model = PPO("MlpPolicy", env, n_steps=8, batch_size=16, n_epochs=1, policy_kwargs=dict(net_arch=[8]), seed=0)
     model.set_logger(configure(None, []))
     curriculum = BalanceAssistCurriculum(start_stiffness=12.0, target_episode_s=5.0, factor=1.1, min_stiffness=10.0)
     curriculum.init_callback(model)
@@ -414,9 +414,22 @@ def test_balance_assist_curriculum_follows_the_crash_rate_of_upright_starts() ->
     rollout(steps=250, crashes=0)  # 12 / 1.1^2 < 10: the envs get none
     assert curriculum.stiffness == pytest.approx(12.0 / 1.21) and curriculum.applied_stiffness == 0.0
     assert env.task.balance_assist == pytest.approx([0.0, 0.0])
-    # in training: a policy that crashes at once keeps the spring at its start
-    model.learn(48, callback=BalanceAssistCurriculum(start_stiffness=800.0))
-    assert env.task.balance_assist == pytest.approx([800.0, 800.0])
+    assert model.balance_assist_stiffness == curriculum.stiffness  # saved with the model
+    # in training: a policy that falls within a second keeps the spring near its start, and the envs get it
+    in_training = BalanceAssistCurriculum(start_stiffness=800.0, resume=False)
+    model.learn(48, callback=in_training)
+    assert in_training.stiffness in (pytest.approx(800.0), pytest.approx(800.0 / 1.02))
+    assert env.task.balance_assist == pytest.approx([in_training.stiffness] * 2)
+    # the tracked stiffness is saved with the model: a resumed run continues from it, unless told to restart
+    model.balance_assist_stiffness = 200.0
+    model.save(tmp_path / "model")
+    resumed = PPO.load(tmp_path / "model", env=env)
+    resumed.set_logger(configure(None, []))
+    assert resumed.balance_assist_stiffness == 200.0
+    for resume, start in ((True, 200.0), (False, 800.0)):  # one rollout: one step of the rule from the start
+        resumed.balance_assist_stiffness = 200.0
+        resumed.learn(16, callback=BalanceAssistCurriculum(start_stiffness=800.0, resume=resume), reset_num_timesteps=False)
+        assert resumed.balance_assist_stiffness in (pytest.approx(min(800.0, start * 1.02)), pytest.approx(start / 1.02))
     for bad in (dict(start_stiffness=0.0), dict(target_episode_s=-1.0), dict(factor=1.0), dict(min_stiffness=2000.0)):
         with pytest.raises(ValueError, match=f"{next(iter(bad.values()))!r}"):
             BalanceAssistCurriculum(**bad)

@@ -143,8 +143,9 @@ class BalanceAssistCurriculum(BaseCallback):
 
     The envs' ``set_balance_assist`` takes the stiffness at the training start and at each rollout end. Logged:
     ``go2/balance_assist`` (what the envs get) and ``go2/upright_start_crash_interval_s`` (the rollout's seconds
-    of upright-start steps per crash, which the rule compares with ``target_episode_s``). A resumed run starts again
-    from ``start_stiffness``: pass the last logged value to continue where it was.
+    of upright-start steps per crash, which the rule compares with ``target_episode_s``). The tracked stiffness is
+    saved with the model (``model.balance_assist_stiffness``), so a resumed run continues where it was, capped at
+    ``start_stiffness``; ``resume=False`` starts again from ``start_stiffness`` (e.g. a branch onto a harder task).
     """
 
     def __init__(
@@ -153,6 +154,7 @@ class BalanceAssistCurriculum(BaseCallback):
         target_episode_s: float = 5.0,
         factor: float = 1.02,
         min_stiffness: float = 10.0,
+        resume: bool = True,
         verbose: int = 0,
     ) -> None:
         super().__init__(verbose)
@@ -165,7 +167,7 @@ class BalanceAssistCurriculum(BaseCallback):
         if not 0 <= min_stiffness < start_stiffness:
             raise ValueError(f"min_stiffness={min_stiffness!r} must be in [0, start_stiffness={start_stiffness!r})")
         self.start_stiffness, self.target_episode_s = float(start_stiffness), float(target_episode_s)
-        self.factor, self.min_stiffness = float(factor), float(min_stiffness)
+        self.factor, self.min_stiffness, self.resume = float(factor), float(min_stiffness), resume
         #: The stiffness the rule tracks [N/m]; the envs get it unless it is below ``min_stiffness``.
         self.stiffness = self.start_stiffness
 
@@ -175,6 +177,10 @@ class BalanceAssistCurriculum(BaseCallback):
         return self.stiffness if self.stiffness >= self.min_stiffness else 0.0
 
     def _on_training_start(self) -> None:
+        saved = getattr(self.model, "balance_assist_stiffness", None)
+        if self.resume and saved is not None:
+            self.stiffness = min(self.start_stiffness, float(saved))
+        self.model.balance_assist_stiffness = self.stiffness
         self._control_dt = float(self.training_env.get_attr("control_dt", indices=[0])[0])
         self.training_env.env_method("set_balance_assist", self.applied_stiffness)
 
@@ -194,5 +200,6 @@ class BalanceAssistCurriculum(BaseCallback):
             self.logger.record("go2/upright_start_crash_interval_s", interval_s)
             balances = self._crashes * self.target_episode_s < self._steps * self._control_dt
             self.stiffness = min(self.start_stiffness, self.stiffness * (1 / self.factor if balances else self.factor))
+            self.model.balance_assist_stiffness = self.stiffness
             self.training_env.env_method("set_balance_assist", self.applied_stiffness)
         self.logger.record("go2/balance_assist", self.applied_stiffness)
