@@ -176,6 +176,28 @@ def load_vecnormalize(path: str | Path) -> VecNormalize:
     return vec_normalize
 
 
+def widen_constant_statistics(vec_normalize: VecNormalize, min_var: float = 1e-6) -> dict[str, list[int]]:
+    """Sets to 1 the variance of every observation entry that the statistics never saw vary (``var < min_var``), and
+    returns those entries' indices by observation key (``""`` for a Box observation).
+
+    VecNormalize divides by ``sqrt(var + epsilon)``: an entry that was constant in a run (a fixed command, a
+    randomization switched off) is scaled by 1e4 and clipped as soon as a run continued from it on another task
+    varies it, which saturates inputs that the network never learned to read. Widened, such an entry passes
+    unscaled, centred on its old value, until the running statistics learn it; where it stays constant, its
+    normalized value stays 0.
+    """
+    if not min_var > 0:
+        raise ValueError(f"min_var={min_var!r} must be > 0")
+    by_key = vec_normalize.obs_rms.items() if isinstance(vec_normalize.obs_rms, dict) else [("", vec_normalize.obs_rms)]
+    widened = {}
+    for key, statistics in by_key:
+        constant = np.flatnonzero(statistics.var < min_var)
+        statistics.var[constant] = 1.0
+        if constant.size:
+            widened[key] = constant.tolist()
+    return widened
+
+
 def checkpoint_vecnormalize_path(zip_path: Path) -> Path | None:
     """``rl_model_vecnormalize_<steps>_steps.pkl`` of a checkpoint ``rl_model_<steps>_steps.zip``, if saved."""
     if not CHECKPOINT_NAME.fullmatch(zip_path.name):
@@ -380,18 +402,25 @@ class ResumableExperimentManager(ExperimentManager):
         self.callbacks.append(RunRecord(Path(self.params_path)))
 
     def _maybe_normalize(self, env: VecEnv, eval_env: bool) -> VecEnv:
-        """rl_zoo3's, except that continuing from a checkpoint loads that checkpoint's statistics.
+        """rl_zoo3's, except that continuing from a checkpoint loads that checkpoint's statistics, and that continuing
+        widens the entries those statistics saw constant (:func:`widen_constant_statistics`), which matters when the
+        run goes on with other env kwargs, e.g. a varying command after a fixed one.
 
         (rl_zoo3 looks only for ``<env_id>/vecnormalize.pkl`` beside the zip: the run's final statistics,
         or none if the run was cut short, and then it starts fresh ones.)
         """
         stats = checkpoint_vecnormalize_path(Path(self.trained_agent)) if self.continue_training else None
         if stats is None:
-            return super()._maybe_normalize(env, eval_env)
-        print(f"Loading VecNormalize stats of the checkpoint: {stats}")
-        env = VecNormalize.load(str(stats), env)
-        if eval_env:
-            env.training, env.norm_reward = False, False
+            env = super()._maybe_normalize(env, eval_env)
+        else:
+            print(f"Loading VecNormalize stats of the checkpoint: {stats}")
+            env = VecNormalize.load(str(stats), env)
+            if eval_env:
+                env.training, env.norm_reward = False, False
+        if self.continue_training and isinstance(env, VecNormalize):
+            widened = widen_constant_statistics(env)
+            if widened:
+                print(f"Observation entries constant so far, now normalized with variance 1: {widened}")
         return env
 
 

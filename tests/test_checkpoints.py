@@ -272,3 +272,31 @@ def test_resume_finds_the_total_steps_of_any_run(tmp_path: Path) -> None:
     with pytest.raises(ValueError, match="total steps are unknown"):
         resume_arguments(_fake_run(tmp_path / "warm_start", 300, trained_agent="old.zip"))
     assert resume_arguments(_fake_run(tmp_path / "done", -1, record={"total_timesteps": 100})) is None
+
+
+def test_continuing_widens_the_statistics_of_entries_that_never_varied() -> None:
+    from gymnasium.envs.classic_control import PendulumEnv
+    from stable_baselines3.common.vec_env import DummyVecEnv, VecNormalize
+
+    from go2_biped_env.vec_env import make_go2_vec_env
+    from sb3_dppo.zoo import widen_constant_statistics
+
+    box = VecNormalize(DummyVecEnv([PendulumEnv]))
+    box.obs_rms.mean[:], box.obs_rms.var[:] = [0.5, 0.0, 1.0], [0.0, 4.0, 1e-7]
+    assert widen_constant_statistics(box) == {"": [0, 2]}
+    assert box.obs_rms.var == pytest.approx([1.0, 4.0, 1.0])
+    # an entry that begins to vary passes unscaled instead of clipped at 10; one that stays constant stays 0
+    assert box.normalize_obs(np.array([0.8, 2.0, 1.0])) == pytest.approx([0.3, 1.0, 0.0], abs=1e-6)
+
+    batched = VecNormalize(make_go2_vec_env(2, seed=0, privileged_obs=True, command=(0.0, 0.0, 0.0)))
+    batched.reset()
+    for _ in range(100):  # the prior variance (1 at a count of 1e-4) fades below min_var
+        batched.step(np.zeros((2, 12)))
+    policy_before = batched.obs_rms["policy"].var.copy()
+    widened = widen_constant_statistics(batched)
+    assert 27 in widened["policy"] and 0 not in widened["policy"]  # the fixed command's vx; a joint angle varied
+    assert batched.obs_rms["policy"].var[widened["policy"]] == pytest.approx(1.0)
+    unchanged = np.setdiff1d(np.arange(policy_before.size), widened["policy"])
+    assert batched.obs_rms["policy"].var[unchanged] == pytest.approx(policy_before[unchanged])
+    with pytest.raises(ValueError, match="min_var=0"):
+        widen_constant_statistics(batched, min_var=0)

@@ -199,6 +199,7 @@ def test_continuing_a_run_resumes_it(trained: Path, tmp_path: Path) -> None:
         cwd=ROOT,
     )
     assert "VecNormalize stats of the checkpoint" in out
+    assert "constant so far, now normalized with variance 1: {'critic': [" in out  # e.g. the CoM shift, not drawn
     again = (
         pickle.loads((tmp_path / "again" / "dppo" / "Go2Biped-v0_1" / "Go2Biped-v0" / "vecnormalize.pkl").read_bytes())
         .obs_rms["policy"]
