@@ -82,7 +82,7 @@ PRIVILEGED_OBS_DIM = 29
 #: its run folder records ``task_version`` (zoo YAMLs set it), and a run folder without it is version 1.
 TASK_VERSION = 3
 TASK_REVISIONS: dict[int, dict[str, Any]] = {
-    # Sessions 1-3, the shipped models/dppo_adaptive: issue 20 changed all of these.
+    # Sessions 1-3, the first shipped policy (models/dppo_adaptive_v1): issue 20 changed all of these.
     1: {
         "rear_thigh_action_scale": 1.5,
         # each model's own joint dynamics (2.0, 0.01, 0.2 for ours and the official one)

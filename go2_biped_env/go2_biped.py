@@ -71,7 +71,7 @@ class Go2BipedEnv(gym.Env):
 
     Args:
         task_version: the task's revision (3, the default); 1 gives the defaults that
-            models/dppo_adaptive trained under, 2 those of sessions 4-5 (see
+            models/dppo_adaptive_v1 trained under, 2 those of sessions 4-5 (see
             :data:`go2_biped_env.core.TASK_REVISIONS`).
         robot_model: ``"primitive"`` (our own model), ``"menagerie"`` (the official one, through the
             ``mujoco-menagerie`` package, offline), or a path to a Go2 MJCF with the same joint names.

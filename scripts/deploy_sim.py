@@ -8,8 +8,8 @@ Usage::
 The loop (:class:`go2_biped_env.deploy.Deployment`) reads the encoders and the IMU, assembles the actor
 observation as Go2Biped-v0 does, runs the policy on onnxruntime and sends joint targets to the PD
 actuators, 4 physics steps of 5 ms per control step. The action scales and joint dynamics are those of
-the task version the policy was trained on (``--task-version``, the latest by default;
-models/dppo_adaptive is version 1); the robot starts from that version's four-legged stand, at rest.
+the task version the policy was trained on (``--task-version``, the latest by default; models/dppo_adaptive
+is version 3, models/dppo_adaptive_v1 version 1); the robot starts from that version's four-legged stand, at rest.
 
 The report gives the policy latency (median, p99), the velocity tracking RMSE in the heading frame (from
 the simulator's ground truth, which the policy never sees) and the first step at which the robot fell, if

@@ -505,8 +505,8 @@ def test_old_callback_names_map_to_the_moved_callbacks() -> None:
         "go2_biped_env.sb3.Go2TrainingCallback",
         {"go2_biped_env.sb3.CommandCurriculum": {"start_scale": 0.25}},
     ]
-    # the shipped run recorded the old names
-    shipped = yaml.unsafe_load((ROOT / "models" / "dppo_adaptive" / "Go2Biped-v0" / "config.yml").read_text())
+    # the first shipped run recorded the old names
+    shipped = yaml.unsafe_load((ROOT / "models" / "dppo_adaptive_v1" / "Go2Biped-v0" / "config.yml").read_text())
     assert "go2_zoo.Go2TrainingCallback" in shipped["callback"]
     assert "go2_biped_env.sb3.Go2TrainingCallback" in upgrade_callbacks(shipped["callback"])
 

@@ -17,7 +17,8 @@ from go2_biped_env.evaluation import evaluation_env_kwargs
 from go2_biped_env.vec_env import make_go2_vec_env
 from sb3_dppo.zoo import load_trained
 
-SHIPPED = Path(__file__).resolve().parents[1] / "models" / "dppo_adaptive"
+#: The policy shipped before session 10 (task version 1), kept as the fixture of a model that evaluates as trained.
+TASK_V1_MODEL = Path(__file__).resolve().parents[1] / "models" / "dppo_adaptive_v1"
 
 
 def _rollout(
@@ -65,9 +66,9 @@ def test_training_env_rollout_is_unchanged(task_version: int, expected: tuple[fl
     assert (rewards, obs_sum, obs_abs) == pytest.approx(expected[:3], rel=1e-9)
 
 
-def test_shipped_policy_rollout_in_the_evaluation_env_is_unchanged() -> None:
-    """The shipped model, loaded from its run folder (task version 1, its statistics), in the evaluation env."""
-    trained = load_trained(SHIPPED)
+def test_task_v1_policy_rollout_in_the_evaluation_env_is_unchanged() -> None:
+    """The first shipped model, loaded from its run folder (task version 1, its statistics), in the evaluation env."""
+    trained = load_trained(TASK_V1_MODEL)
     env_kwargs = evaluation_env_kwargs(trained.env_kwargs)
     assert env_kwargs == {
         "privileged_obs": True,

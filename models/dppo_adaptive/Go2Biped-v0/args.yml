@@ -8,7 +8,18 @@
   - - env
     - Go2Biped-v0
   - - env_kwargs
-    - null
+    - init_joint_noise: 0.02
+      privileged_obs: true
+      randomization:
+        added_base_mass: !!python/tuple
+        - -0.5
+        - 0.5
+        gravity_offset: !!python/tuple
+        - 0.0
+        - 0.0
+      task_version: 3
+      upright_start_fraction: 0.5
+      upright_start_pose: loaded_stance
   - - eval_env_kwargs
     - null
   - - eval_episodes
@@ -18,9 +29,20 @@
   - - gym_packages
     - []
   - - hyperparams
-    - null
+    - callback:
+      - sb3_dppo.RiskAdaptiveCallback:
+          alpha_0: 0.0
+          alpha_T: -0.2
+      - go2_biped_env.sb3.Go2TrainingCallback
+      - go2_biped_env.sb3.CommandCurriculum:
+          ramp_fraction: 0.5
+          start_scale: 0.0
+          total_timesteps: 30000000
+      - go2_biped_env.sb3.BalanceAssistCurriculum:
+          start_stiffness: 300.0
+          target_episode_s: 2.0
   - - log_folder
-    - runs/ft
+    - runs/fc
   - - log_interval
     - -1
   - - max_total_trials
@@ -34,13 +56,13 @@
   - - n_startup_trials
     - 10
   - - n_timesteps
-    - 14000000
+    - 12000000
   - - n_trials
     - 500
   - - no_optim_plots
     - false
   - - num_threads
-    - -1
+    - 1
   - - optimization_log_path
     - null
   - - optimize_hyperparameters
@@ -52,7 +74,7 @@
   - - sampler
     - tpe
   - - save_freq
-    - 1000000
+    - 500000
   - - save_replay_buffer
     - false
   - - seed
@@ -62,11 +84,11 @@
   - - study_name
     - null
   - - tensorboard_log
-    - runs/ft/tb
+    - runs/fc/tb
   - - track
     - false
   - - trained_agent
-    - models/dppo_adaptive_cpu_10M/Go2Biped-v0.zip
+    - runs/fc_src/rl_model_5297664_steps.zip
   - - trial_id
     - null
   - - truncate_last_trajectory
