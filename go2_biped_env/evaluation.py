@@ -141,6 +141,12 @@ def run_protocol(
     return tracking_metrics(errors, terminated, target_vx)
 
 
+def success_rate_drop(forced: float, free: float) -> float | None:
+    """Table IV's relative drop in %: the success rate under the forearm force against the one at the same speed
+    without it. None where there is no success without the force to drop from."""
+    return 100.0 * (1.0 - forced / free) if free > 0 else None
+
+
 def mean_std(results: Iterable[TrackingResult]) -> dict[str, tuple[float, float]]:
     """Mean and standard deviation of each metric over seeds or model files."""
     rows = list(results)

@@ -47,6 +47,7 @@ from go2_biped_env.evaluation import (
     mean_std,
     paper_tables,
     run_protocol,
+    success_rate_drop,
     trained_env_kwargs,
 )
 from go2_biped_env.scenarios import run_scenario_episodes
@@ -79,8 +80,10 @@ def evaluate_run(path: str, n_envs: int, n_steps: int, seed: int, bar: tqdm) -> 
 PAPER_TABLES = paper_tables()
 
 
-def fmt(mean_and_std: tuple[float, float] | float) -> str:
-    """``mean ± std``; a bare float is a percentage."""
+def fmt(mean_and_std: tuple[float, float] | float | None) -> str:
+    """``mean ± std``; a bare float is a percentage; None (undefined) is a dash."""
+    if mean_and_std is None:
+        return "–"
     if isinstance(mean_and_std, float):
         return f"{mean_and_std:.2f}%"
     return f"{mean_and_std[0]:.3f} ± {mean_and_std[1]:.3f}"
@@ -144,9 +147,7 @@ def tables(per_method: dict[str, list[list[tuple[str, TrackingResult]]]]) -> str
     for method, runs in per_method.items():
         forced = mean_std(select(runs, FOREARM, (FOREARM_TEST_VX,)))
         free = mean_std(select(runs, NO_FORCE, (FOREARM_TEST_VX,)))
-        # the paper's drop: relative to the success rate at the same speed without the force
-        free_success = free["success_rate"][0]
-        drop = 100.0 * (1.0 - forced["success_rate"][0] / free_success) if free_success else float("nan")
+        drop = success_rate_drop(forced["success_rate"][0], free["success_rate"][0])
         lines.append(
             f"| {method} | {fmt(forced['success_rate'])} | {fmt(drop)} | {fmt(forced['x_rmse'])} | {fmt(forced['y_rmse'])} |"
         )

@@ -78,6 +78,25 @@ def test_rate_adapts_is_logged_saved_and_resumes(algo: type, tmp_path: Path) -> 
 
 
 @pytest.mark.parametrize("algo", [DPPO, PPO])
+def test_bounds_are_a_hyperparameter_saved_with_the_model(algo: type, tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
+    # a synthetic KL, always above twice desired_kl, drives the rate down to the floor; one below half of it,
+    # up to the ceiling; 24 minibatches are enough to reach either bound (1.5^17 > 1000)
+    monkeypatch.setattr("sb3_dppo.common.adaptive_lr.mean_kl", lambda old, new: 1.0)
+    falling = algo(
+        "MlpPolicy", "Pendulum-v1", learning_rate=1e-3, desired_kl=0.01, learning_rate_bounds=(1e-6, 1e-2), **SMALL
+    ).learn(192)
+    assert falling.current_learning_rate == 1e-6  # rsl_rl's floor would have held it at 1e-5
+    monkeypatch.setattr("sb3_dppo.common.adaptive_lr.mean_kl", lambda old, new: 0.0)
+    rising = algo(
+        "MlpPolicy", "Pendulum-v1", learning_rate=1e-5, desired_kl=0.01, learning_rate_bounds=[1e-6, 1e-4], **SMALL
+    ).learn(192)
+    assert rising.current_learning_rate == 1e-4
+    falling.save(tmp_path / "model.zip")
+    assert tuple(algo.load(tmp_path / "model.zip", device="cpu").learning_rate_bounds) == (1e-6, 1e-2)
+    assert algo("MlpPolicy", "Pendulum-v1", desired_kl=0.01).learning_rate_bounds == (1e-5, 1e-2)  # rsl_rl's
+
+
+@pytest.mark.parametrize("algo", [DPPO, PPO])
 def test_rate_adapts_with_state_dependent_exploration(algo: type) -> None:
     # gSDE's std depends on the state; its policy cannot be deep-copied, so the rollout policy is rebuilt
     model = algo("MlpPolicy", "Pendulum-v1", use_sde=True, learning_rate=1e-2, desired_kl=1e-4, **SMALL).learn(128)
@@ -113,7 +132,13 @@ def test_a_schedule_gives_the_initial_rate() -> None:
 
 @pytest.mark.parametrize(
     "kwargs, bad",
-    [(dict(desired_kl=0.0), "desired_kl=0.0"), (dict(desired_kl=0.01, learning_rate=lambda p: -1.0), "learning_rate=")],
+    [
+        (dict(desired_kl=0.0), "desired_kl=0.0"),
+        (dict(desired_kl=0.01, learning_rate=lambda p: -1.0), "learning_rate="),
+        (dict(desired_kl=0.01, learning_rate_bounds=(1e-2, 1e-5)), r"learning_rate_bounds=\(0.01, 1e-05\)"),
+        (dict(desired_kl=0.01, learning_rate_bounds=(1e-5,)), r"learning_rate_bounds=\(1e-05,\)"),
+        (dict(desired_kl=0.01, learning_rate=0.1), "learning_rate=0.1 must lie in learning_rate_bounds"),
+    ],
 )
 def test_bad_arguments_are_named(kwargs: dict, bad: str) -> None:
     for algo in (DPPO, PPO):

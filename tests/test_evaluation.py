@@ -15,6 +15,7 @@ from go2_biped_env.evaluation import (
     mean_std,
     paper_tables,
     run_protocol,
+    success_rate_drop,
     tracking_metrics,
     trained_env_kwargs,
 )
@@ -53,6 +54,17 @@ def test_mean_std_over_seeds() -> None:
     agg = mean_std(rows)
     assert agg["success_rate"] == pytest.approx((0.75, 0.25))
     assert agg["x_rmse"] == pytest.approx((0.2, 0.1))
+
+
+def test_success_rate_drop_is_the_papers() -> None:
+    paper = paper_tables()
+    # Table IV's drop is relative to Table III's success at 1 m/s: it reproduces three of the paper's four rows
+    # (PPO's printed 89.77 % does not follow from its 0.029 and 0.929, which give 96.9 %)
+    for method in ("DPPO_adaptive", "DPPO_averse", "DPPO_neutral"):
+        forced, free = paper[method]["IV"][0][0], paper[method]["III"][0][0]
+        assert success_rate_drop(forced, free) == pytest.approx(paper[method]["IV"][1], abs=0.02)
+    assert success_rate_drop(0.5, 0.5) == 0.0
+    assert success_rate_drop(0.3, 0.0) is None  # nothing to drop from: undefined, not nan or infinite
 
 
 def test_protocol_on_the_env_with_a_still_policy() -> None:

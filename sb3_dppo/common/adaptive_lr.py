@@ -3,14 +3,15 @@
 Before every minibatch's gradient step, the mean KL divergence between the policy that collected the
 rollout and the current policy is computed analytically on the minibatch. Above ``2 * desired_kl``
 the learning rate is divided by ``factor``; below ``desired_kl / 2`` it is multiplied by it; it
-stays in ``[min_lr, max_lr]``. rsl_rl uses desired_kl 0.01, factor 1.5, [1e-5, 1e-2], starting at
+stays in ``learning_rate_bounds``. rsl_rl uses desired_kl 0.01, factor 1.5, [1e-5, 1e-2], starting at
 1e-3. SB3's ``target_kl`` early stop is independent of it and stays available.
 
 rsl_rl's policies output actions in units of about one standard deviation (std 1.0, scaled by 0.25 rad in
 the env). A policy whose std is smaller in network units (ours: 0.165, scaled by 1.5-2.2 rad) makes a larger
 KL for the same Adam step, by the square of the ratio, so the shared rate is pushed down to where the critic
 barely learns. ``critic_learning_rate`` gives the critic's parameters a fixed rate of their own, and the KL
-rule then sets the actor's alone.
+rule then sets the actor's alone. The same scale makes rsl_rl's floor of 1e-5 bind on our Go2 runs (RESULTS.md,
+issue 13), so the bounds are a hyperparameter.
 """
 
 from __future__ import annotations
@@ -22,9 +23,17 @@ from stable_baselines3.common.distributions import Distribution
 from stable_baselines3.common.utils import update_learning_rate
 from torch.distributions import kl_divergence
 
+#: rsl_rl's range for the adapted rate.
+DEFAULT_LEARNING_RATE_BOUNDS = (1e-5, 1e-2)
+
 
 def adapted_learning_rate(
-    learning_rate: float, kl: float, desired_kl: float, factor: float = 1.5, min_lr: float = 1e-5, max_lr: float = 1e-2
+    learning_rate: float,
+    kl: float,
+    desired_kl: float,
+    factor: float = 1.5,
+    min_lr: float = DEFAULT_LEARNING_RATE_BOUNDS[0],
+    max_lr: float = DEFAULT_LEARNING_RATE_BOUNDS[1],
 ) -> float:
     """The learning rate after a minibatch whose KL from the rollout policy was ``kl`` (rsl_rl's rule)."""
     if kl > 2.0 * desired_kl:
@@ -71,20 +80,32 @@ class KLAdaptiveLearningRate:
     The algorithm calls :meth:`_adapt_learning_rate` with each minibatch's observations before its gradient
     step. The rate starts at ``learning_rate`` (a number, or a schedule's value at progress 1), is logged as
     ``train/learning_rate`` (and the KLs it saw, averaged over the update, as ``train/policy_kl``), and is saved
-    with the model as ``current_learning_rate``, so a loaded model resumes with it.
+    with the model as ``current_learning_rate``, so a loaded model resumes with it. It stays within
+    ``learning_rate_bounds`` (low, high).
     """
 
     desired_kl: float | None
     current_learning_rate: float | None
     critic_learning_rate: float | None
+    learning_rate_bounds: tuple[float, float]
     _rollout_policy: Any
 
     def _check_desired_kl(
-        self, desired_kl: float | None, learning_rate: Any, critic_learning_rate: float | None = None
+        self,
+        desired_kl: float | None,
+        learning_rate: Any,
+        critic_learning_rate: float | None = None,
+        learning_rate_bounds: tuple[float, float] = DEFAULT_LEARNING_RATE_BOUNDS,
     ) -> None:
         self.desired_kl = desired_kl
         self.current_learning_rate = None
         self.critic_learning_rate = critic_learning_rate
+        bounds = tuple(learning_rate_bounds)
+        if not (len(bounds) == 2 and all(isinstance(b, (int, float)) for b in bounds) and 0 < bounds[0] <= bounds[1]):
+            raise ValueError(
+                f"learning_rate_bounds={learning_rate_bounds!r} must be two numbers (low, high) with 0 < low <= high"
+            )
+        self.learning_rate_bounds = (float(bounds[0]), float(bounds[1]))
         if critic_learning_rate is not None:
             if desired_kl is None:
                 raise ValueError(
@@ -100,6 +121,11 @@ class KLAdaptiveLearningRate:
             initial = learning_rate(1.0) if callable(learning_rate) else learning_rate
             if not (isinstance(initial, (int, float)) and initial > 0):
                 raise ValueError(f"with desired_kl, learning_rate={learning_rate!r} must give a positive initial rate")
+            if not self.learning_rate_bounds[0] <= initial <= self.learning_rate_bounds[1]:
+                raise ValueError(
+                    f"with desired_kl, the initial learning_rate={initial!r} must lie in "
+                    f"learning_rate_bounds={self.learning_rate_bounds!r}"
+                )
             self.current_learning_rate = float(initial)
 
     def _setup_rollout_policy(self) -> None:
@@ -147,5 +173,8 @@ class KLAdaptiveLearningRate:
         with th.no_grad():
             kl = mean_kl(self._rollout_policy.get_distribution(observations), self.policy.get_distribution(observations))  # type: ignore[attr-defined]
         self.logger.record_mean("train/policy_kl", kl)  # type: ignore[attr-defined]
-        self._set_learning_rate(adapted_learning_rate(self.current_learning_rate, kl, self.desired_kl))
+        low, high = self.learning_rate_bounds
+        self._set_learning_rate(
+            adapted_learning_rate(self.current_learning_rate, kl, self.desired_kl, min_lr=low, max_lr=high)
+        )
         return kl

@@ -5,6 +5,15 @@ the update is trained together with its mirror image: the mirrored observations 
 same advantages, returns (or quantile targets), old values and old log-probabilities, as rsl_rl does.
 A minibatch thus holds ``2 * batch_size`` samples, and the number of gradient steps is unchanged.
 
+A mirrored sample's ratio is then ``pi(a'|s') / pi_old(a|s)``: it is 1 before any update only for a policy that
+is itself symmetric. A trained Go2 policy is symmetric to about 0.1-0.2 of its small std per joint, and that is
+enough to put half to three quarters of its mirrored samples outside the clip range before the first step
+(RESULTS.md, issue 13).
+So DPPO measures the policy's change (``train/clip_fraction``, ``train/approx_kl`` and with it the ``target_kl``
+early stop) on the collected samples alone, and logs the mirrored ones' as ``train/mirror_clip_fraction``, an
+index of the policy's asymmetry. SB3's PPO loop cannot tell them apart, so ``sb3_dppo.PPO`` refuses ``target_kl``
+together with the augmentation.
+
 The mirror function works on NumPy arrays (a dict of them for Dict observations) of the environment's
 own observations, so that it knows nothing of the algorithm: with ``VecNormalize``, the minibatch is
 unnormalized before the mirror and normalized again after it, with the current statistics, so a mirror
@@ -94,6 +103,18 @@ class SymmetryAugmentation:
 
     def _excluded_save_params(self) -> list[str]:
         return [*super()._excluded_save_params(), "_mirror"]  # type: ignore[misc]
+
+    def _n_collected(self, n_samples: int) -> int:
+        """How many of a minibatch's ``n_samples`` were collected: the first half when augmenting, else all."""
+        return n_samples // 2 if self._mirror is not None else n_samples
+
+    def _clip_fractions(self, ratio: th.Tensor, clip_range: float) -> tuple[float, float]:
+        """The fractions of a minibatch's collected samples, and of their mirror images (nan without), whose
+        ratio lies outside ``1 +- clip_range``."""
+        clipped = (th.abs(ratio - 1) > clip_range).float()
+        n_collected = self._n_collected(len(clipped))
+        mirrored = th.mean(clipped[n_collected:]).item() if n_collected < len(clipped) else float("nan")
+        return th.mean(clipped[:n_collected]).item(), mirrored
 
     def _with_mirrors(self, minibatches: Iterable[NamedTuple]) -> Generator[NamedTuple, None, None]:
         """Each minibatch, with its mirror image appended when augmenting."""

@@ -11,7 +11,7 @@ from stable_baselines3.common.type_aliases import GymEnv, MaybeCallback, Schedul
 from stable_baselines3.common.utils import FloatSchedule, explained_variance, obs_as_tensor
 from stable_baselines3.common.vec_env import VecEnv
 
-from sb3_dppo.common.adaptive_lr import KLAdaptiveLearningRate
+from sb3_dppo.common.adaptive_lr import DEFAULT_LEARNING_RATE_BOUNDS, KLAdaptiveLearningRate
 from sb3_dppo.common.buffers import QuantileDictRolloutBuffer, QuantileRolloutBuffer
 from sb3_dppo.common.risk_measures import DistortionRiskMeasure, distorted_expectation, get_risk_measure
 from sb3_dppo.common.symmetry import Mirror, SymmetryAugmentation
@@ -75,13 +75,16 @@ class DPPO(KLAdaptiveLearningRate, SymmetryAugmentation, OnPolicyAlgorithm):
     :param target_kl: Limit the KL divergence between updates,
         because the clipping is not enough to prevent large update
         see issue #213 (cf https://github.com/hill-a/stable-baselines/issues/213)
-        By default, there is no limit on the kl div.
+        By default, there is no limit on the kl div. With ``symmetry_augmentation``, the KL is measured on the
+        collected samples only.
     :param desired_kl: With a value, the learning rate adapts before every minibatch step to keep the analytic
         KL between the rollout policy and the current one near it (rsl_rl and walk-these-ways, who use 0.01),
         see ``sb3_dppo.common.adaptive_lr``. None (default) follows ``learning_rate``.
     :param critic_learning_rate: With ``desired_kl``, a fixed learning rate for the critic's own parameters
         (quantile head, critic MLP, critic features), so that the KL rule sets the actor's rate alone.
         None (default): one adapted rate for all, as rsl_rl.
+    :param learning_rate_bounds: With ``desired_kl``, the range (low, high) the adapted rate stays in; rsl_rl's
+        (1e-5, 1e-2) by default.
     :param symmetry_augmentation: A mirror ``f(observations, actions) -> (observations, actions)`` on NumPy
         batches, or its import path (``"go2_biped_env.symmetry.mirror_batch"``): every minibatch is trained
         together with its mirror image (rsl_rl's data augmentation), see ``sb3_dppo.common.symmetry``.
@@ -141,6 +144,7 @@ class DPPO(KLAdaptiveLearningRate, SymmetryAugmentation, OnPolicyAlgorithm):
         target_kl: float | None = None,
         desired_kl: float | None = None,
         critic_learning_rate: float | None = None,
+        learning_rate_bounds: tuple[float, float] = DEFAULT_LEARNING_RATE_BOUNDS,
         symmetry_augmentation: Mirror | str | None = None,
         n_quantiles: int = 64,
         risk_measure: str | DistortionRiskMeasure = "wang",
@@ -211,7 +215,7 @@ class DPPO(KLAdaptiveLearningRate, SymmetryAugmentation, OnPolicyAlgorithm):
         self.clip_range_vf = clip_range_vf
         self.normalize_advantage = normalize_advantage
         self.target_kl = target_kl
-        self._check_desired_kl(desired_kl, learning_rate, critic_learning_rate)
+        self._check_desired_kl(desired_kl, learning_rate, critic_learning_rate, learning_rate_bounds)
         self.symmetry_augmentation = symmetry_augmentation
         self.n_quantiles = n_quantiles
         self.risk_measure = get_risk_measure(risk_measure)
@@ -377,7 +381,7 @@ class DPPO(KLAdaptiveLearningRate, SymmetryAugmentation, OnPolicyAlgorithm):
 
         entropy_losses = []
         pg_losses, quantile_losses = [], []
-        clip_fractions = []
+        clip_fractions, mirror_clip_fractions = [], []
 
         continue_training = True
         # train for n_epochs epochs
@@ -407,10 +411,11 @@ class DPPO(KLAdaptiveLearningRate, SymmetryAugmentation, OnPolicyAlgorithm):
                 policy_loss_2 = advantages * th.clamp(ratio, 1 - clip_range, 1 + clip_range)
                 policy_loss = -th.min(policy_loss_1, policy_loss_2).mean()
 
-                # Logging
+                # Logging; the policy's change is measured on the collected samples, not on their mirror images
                 pg_losses.append(policy_loss.item())
-                clip_fraction = th.mean((th.abs(ratio - 1) > clip_range).float()).item()
-                clip_fractions.append(clip_fraction)
+                collected_clip_fraction, mirror_clip_fraction = self._clip_fractions(ratio, clip_range)
+                clip_fractions.append(collected_clip_fraction)
+                mirror_clip_fractions.append(mirror_clip_fraction)
 
                 if self.clip_range_vf is None:
                     quantiles_pred = quantiles
@@ -437,7 +442,7 @@ class DPPO(KLAdaptiveLearningRate, SymmetryAugmentation, OnPolicyAlgorithm):
                 # Approximate reverse KL divergence for early stopping, see SB3 issue #417
                 # and Schulman blog: http://joschu.net/blog/kl-approx.html
                 with th.no_grad():
-                    log_ratio = log_prob - rollout_data.old_log_prob
+                    log_ratio = (log_prob - rollout_data.old_log_prob)[: self._n_collected(len(log_prob))]
                     approx_kl_div = th.mean((th.exp(log_ratio) - 1) - log_ratio).cpu().numpy()
                     approx_kl_divs.append(approx_kl_div)
 
@@ -472,6 +477,8 @@ class DPPO(KLAdaptiveLearningRate, SymmetryAugmentation, OnPolicyAlgorithm):
         self.logger.record("train/quantile_spread", np.mean(rollout_quantiles.max(axis=-1) - rollout_quantiles.min(axis=-1)))
         self.logger.record("train/approx_kl", np.mean(approx_kl_divs))
         self.logger.record("train/clip_fraction", np.mean(clip_fractions))
+        if self._mirror is not None:
+            self.logger.record("train/mirror_clip_fraction", np.mean(mirror_clip_fractions))
         self.logger.record("train/loss", loss.item())
         self.logger.record("train/explained_variance", explained_var)
         if hasattr(self.policy, "log_std"):
