@@ -122,22 +122,23 @@ def test_the_import_path_is_saved_and_resolved_again(tmp_path: Path) -> None:
     assert loaded._mirror(np.ones((1, 1)), np.ones((1, 1)))[0][0, 0] == -1.0
 
 
-def test_the_policy_change_is_measured_on_the_collected_samples() -> None:
+@pytest.mark.parametrize("algo", [DPPO, PPO])
+def test_the_policy_change_is_measured_on_the_collected_samples(algo: type) -> None:
     """A policy that is not symmetric (its mean is 0.5 everywhere) gives its mirror images a ratio far from 1
-    before any update; the clip fraction, the approx KL and the target_kl stop must not count them."""
-    model = DPPO(
+    before any update; the clip fraction, the approx KL and DPPO's target_kl stop must not count them."""
+    model = algo(
         "MlpPolicy",
         make_vec_env(GoToZero, n_envs=2, seed=0),
         symmetry_augmentation=negate,
         learning_rate=1e-8,  # the policy barely moves: only the mirror images could trip the early stop
-        target_kl=0.01,
+        target_kl=0.01 if algo is DPPO else None,
         **{**KWARGS, "n_epochs": 3, "policy_kwargs": dict(net_arch=[16], log_std_init=np.log(0.1))},
     )
     with th.no_grad():
         model.policy.action_net.bias.fill_(0.5)
     model.learn(64)
     logged = model.logger.name_to_value
-    assert model._n_updates == 3  # all epochs ran; counting the mirror images stops after the first
+    assert model._n_updates == 3  # all epochs ran; counting the mirror images, DPPO would stop after the first
     assert logged["train/clip_fraction"] == 0.0 and abs(logged["train/approx_kl"]) < 1e-6
     assert logged["train/mirror_clip_fraction"] > 0.9  # a mirrored action is 10 stds from the policy's mean
 

@@ -11,8 +11,8 @@ enough to put half to three quarters of its mirrored samples outside the clip ra
 (RESULTS.md, issue 13).
 So DPPO measures the policy's change (``train/clip_fraction``, ``train/approx_kl`` and with it the ``target_kl``
 early stop) on the collected samples alone, and logs the mirrored ones' as ``train/mirror_clip_fraction``, an
-index of the policy's asymmetry. SB3's PPO loop cannot tell them apart, so ``sb3_dppo.PPO`` refuses ``target_kl``
-together with the augmentation.
+index of the policy's asymmetry; ``sb3_dppo.PPO`` logs the same. Its early stop is SB3's, which cannot tell the two
+halves apart, so it refuses ``target_kl`` together with the augmentation.
 
 The mirror function works on NumPy arrays (a dict of them for Dict observations) of the environment's
 own observations, so that it knows nothing of the algorithm: with ``VecNormalize``, the minibatch is
@@ -108,13 +108,18 @@ class SymmetryAugmentation:
         """How many of a minibatch's ``n_samples`` were collected: the first half when augmenting, else all."""
         return n_samples // 2 if self._mirror is not None else n_samples
 
-    def _clip_fractions(self, ratio: th.Tensor, clip_range: float) -> tuple[float, float]:
-        """The fractions of a minibatch's collected samples, and of their mirror images (nan without), whose
-        ratio lies outside ``1 +- clip_range``."""
-        clipped = (th.abs(ratio - 1) > clip_range).float()
-        n_collected = self._n_collected(len(clipped))
-        mirrored = th.mean(clipped[n_collected:]).item() if n_collected < len(clipped) else float("nan")
-        return th.mean(clipped[:n_collected]).item(), mirrored
+    def _policy_change(self, log_prob: th.Tensor, old_log_prob: th.Tensor, clip_range: float) -> tuple[float, float, float]:
+        """How far the policy has moved on a minibatch: SB3's approximate KL and clip fraction, both on the collected
+        samples; and the clip fraction of their mirror images (nan without augmentation), which the policy's
+        asymmetry sets."""
+        with th.no_grad():
+            log_ratio = log_prob - old_log_prob
+            clipped = (th.abs(th.exp(log_ratio) - 1) > clip_range).float()
+            n_collected = self._n_collected(len(log_ratio))
+            collected = log_ratio[:n_collected]
+            approx_kl = th.mean(th.exp(collected) - 1 - collected).item()
+            mirrored = th.mean(clipped[n_collected:]).item() if n_collected < len(clipped) else float("nan")
+        return approx_kl, th.mean(clipped[:n_collected]).item(), mirrored
 
     def _with_mirrors(self, minibatches: Iterable[NamedTuple]) -> Generator[NamedTuple, None, None]:
         """Each minibatch, with its mirror image appended when augmenting."""

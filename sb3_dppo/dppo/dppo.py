@@ -411,11 +411,8 @@ class DPPO(KLAdaptiveLearningRate, SymmetryAugmentation, OnPolicyAlgorithm):
                 policy_loss_2 = advantages * th.clamp(ratio, 1 - clip_range, 1 + clip_range)
                 policy_loss = -th.min(policy_loss_1, policy_loss_2).mean()
 
-                # Logging; the policy's change is measured on the collected samples, not on their mirror images
+                # Logging
                 pg_losses.append(policy_loss.item())
-                collected_clip_fraction, mirror_clip_fraction = self._clip_fractions(ratio, clip_range)
-                clip_fractions.append(collected_clip_fraction)
-                mirror_clip_fractions.append(mirror_clip_fraction)
 
                 if self.clip_range_vf is None:
                     quantiles_pred = quantiles
@@ -439,12 +436,14 @@ class DPPO(KLAdaptiveLearningRate, SymmetryAugmentation, OnPolicyAlgorithm):
 
                 loss = policy_loss + self.ent_coef * entropy_loss + self.vf_coef * quantile_loss
 
-                # Approximate reverse KL divergence for early stopping, see SB3 issue #417
-                # and Schulman blog: http://joschu.net/blog/kl-approx.html
-                with th.no_grad():
-                    log_ratio = (log_prob - rollout_data.old_log_prob)[: self._n_collected(len(log_prob))]
-                    approx_kl_div = th.mean((th.exp(log_ratio) - 1) - log_ratio).cpu().numpy()
-                    approx_kl_divs.append(approx_kl_div)
+                # Approximate reverse KL divergence for early stopping (SB3 issue #417, http://joschu.net/blog/kl-approx.html)
+                # and the clip fraction, on the collected samples: a mirror image's ratio is not 1 before any step
+                approx_kl_div, clip_fraction, mirror_clip_fraction = self._policy_change(
+                    log_prob, rollout_data.old_log_prob, clip_range
+                )
+                approx_kl_divs.append(approx_kl_div)
+                clip_fractions.append(clip_fraction)
+                mirror_clip_fractions.append(mirror_clip_fraction)
 
                 if self.target_kl is not None and approx_kl_div > 1.5 * self.target_kl:
                     continue_training = False

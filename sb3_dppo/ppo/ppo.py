@@ -4,6 +4,7 @@ from __future__ import annotations
 
 from typing import Any
 
+import numpy as np
 import stable_baselines3
 from stable_baselines3.common.type_aliases import GymEnv, Schedule
 
@@ -25,7 +26,7 @@ class PPO(KLAdaptiveLearningRate, SymmetryAugmentation, stable_baselines3.PPO):
     :param symmetry_augmentation: A mirror of observation and action batches (or its import path): each minibatch
         is trained with its mirror image, as in DPPO (see ``sb3_dppo.common.symmetry``). Not together with
         ``target_kl``: SB3's loop would count the mirror images, whose ratio is not 1 before any update, in the
-        KL of its early stop. Its logged ``train/clip_fraction`` and ``train/approx_kl`` count them too.
+        KL of its early stop. The logged ``train/clip_fraction`` and ``train/approx_kl`` leave them out, as DPPO's.
     """
 
     def __init__(
@@ -63,24 +64,45 @@ class PPO(KLAdaptiveLearningRate, SymmetryAugmentation, stable_baselines3.PPO):
         ``symmetry_augmentation``, each minibatch comes with its mirror image.
 
         SB3's loop evaluates every minibatch once, before its gradient step, so the adaptation runs there; its
-        minibatches come from ``rollout_buffer.get``, so the mirror images are appended there.
+        minibatches come from ``rollout_buffer.get``, so the mirror images are appended there. SB3 logs its clip
+        fraction and approx KL over the whole minibatch, mirror images included; with the augmentation they are
+        logged again as DPPO measures them, on the collected samples (``SymmetryAugmentation._policy_change``),
+        together with ``train/mirror_clip_fraction``.
         """
-        patched: list[tuple[Any, str]] = []
-        if self.desired_kl is not None:
-            evaluate_actions = self.policy.evaluate_actions
+        evaluate_actions = self.policy.evaluate_actions
+        clip_range = self.clip_range(self._current_progress_remaining)  # type: ignore[operator]
+        epochs: list[list[tuple[float, float, float]]] = []  # each epoch's (approx KL, clip fraction, mirrors')
+        minibatch: list[Any] = [None]
 
-            def adapt_then_evaluate(observations: Any, actions: Any) -> Any:
+        def get_with_mirrors(batch_size: int | None = None) -> Any:
+            epochs.append([])
+            for samples in self._with_mirrors(get(batch_size)):
+                minibatch[0] = samples
+                yield samples
+
+        def evaluate(observations: Any, actions: Any) -> Any:
+            if self.desired_kl is not None:
                 self._adapt_learning_rate(observations)
-                return evaluate_actions(observations, actions)
+            values, log_prob, entropy = evaluate_actions(observations, actions)
+            if self._mirror is not None:
+                epochs[-1].append(self._policy_change(log_prob, minibatch[0].old_log_prob, clip_range))
+            return values, log_prob, entropy
 
-            self.policy.evaluate_actions = adapt_then_evaluate  # type: ignore[method-assign]
+        patched: list[tuple[Any, str]] = []
+        if self.desired_kl is not None or self._mirror is not None:
+            self.policy.evaluate_actions = evaluate  # type: ignore[method-assign]
             patched.append((self.policy, "evaluate_actions"))
         if self._mirror is not None:
             get = self.rollout_buffer.get
-            self.rollout_buffer.get = lambda batch_size=None: self._with_mirrors(get(batch_size))  # type: ignore[method-assign]
+            self.rollout_buffer.get = get_with_mirrors  # type: ignore[method-assign]
             patched.append((self.rollout_buffer, "get"))
         try:
             super().train()
         finally:
             for owner, name in patched:
                 delattr(owner, name)
+        if self._mirror is not None:
+            changes = np.array([change for epoch in epochs for change in epoch])
+            self.logger.record("train/approx_kl", float(np.mean([change[0] for change in epochs[-1]])))
+            self.logger.record("train/clip_fraction", float(np.mean(changes[:, 1])))
+            self.logger.record("train/mirror_clip_fraction", float(np.mean(changes[:, 2])))
