@@ -18,8 +18,23 @@ T = TypeVar("T")
 
 
 def _check_range(owner: str, name: str, value: Range, low: float = -math.inf, high: float = math.inf) -> None:
-    if len(value) != 2 or not (low <= value[0] <= value[1] <= high):
-        raise ValueError(f"{owner}.{name}={value!r} must be a (min, max) pair with {low} <= min <= max <= {high}")
+    message = f"{owner}.{name}={value!r} must be a (min, max) pair with {low} <= min <= max <= {high}"
+    try:
+        if len(value) != 2 or not (low <= value[0] <= value[1] <= high):
+            raise ValueError(message)
+    except TypeError:  # a number, or something that does not compare with numbers
+        raise ValueError(message) from None
+
+
+def _check_vector(owner: str, name: str, value: Any, size: int | None = None) -> None:
+    """``value`` is a sequence of numbers (of ``size`` of them, if given)."""
+    try:
+        numbers = [float(v) for v in value]
+    except (TypeError, ValueError):
+        numbers = None
+    if numbers is None or (size is not None and len(numbers) != size):
+        count = f"{size} numbers" if size is not None else "a sequence of numbers"
+        raise ValueError(f"{owner}.{name}={value!r} must be {count}")
 
 
 def merge(cls: type[T], value: T | Mapping[str, Any] | None) -> T:
@@ -173,12 +188,12 @@ class PerturbationConfig:
                 raise ValueError(f"PerturbationConfig.{name}={getattr(self, name)!r} must be > 0")
         if self.push_duration_s > self.push_interval_s or self.scheduled_push_duration_s > self.scheduled_push_period_s:
             raise ValueError("PerturbationConfig: a push must not last longer than its period")
+        _check_vector("PerturbationConfig", "scheduled_push_forces", self.scheduled_push_forces)
+        _check_vector("PerturbationConfig", "forearm_force", self.forearm_force, 3)
         if self.push_force_max < 0 or any(f < 0 for f in self.scheduled_push_forces):
             raise ValueError(
                 f"PerturbationConfig: push forces must be >= 0, got {self.push_force_max!r}, {self.scheduled_push_forces!r}"
             )
-        if len(self.forearm_force) != 3:
-            raise ValueError(f"PerturbationConfig.forearm_force={self.forearm_force!r} must have 3 components")
 
 
 def check_balance_assist(stiffness: float) -> float:

@@ -10,7 +10,9 @@ early (a crash); :func:`run_scenario_episodes` runs K episodes of a policy and r
 Scenario defaults that differ from Go2Biped-v0 (:data:`SCENARIO_DEFAULTS`): episodes start upright
 (``upright_start_fraction=1``), with the fixed command "walk forward at 0.3 m/s", without domain
 randomization and without random pushes. Any of them, and every other Go2Biped-v0 keyword,
-can be passed; a passed keyword replaces the default as a whole.
+can be passed; a passed keyword replaces the default as a whole. A trained run's scenario env is
+:func:`scenario_env_kwargs`: its task as it trained (task version, observations, rewards), with these defaults on top
+of its training curriculum.
 """
 
 from __future__ import annotations
@@ -23,7 +25,7 @@ import gymnasium as gym
 import mujoco
 import numpy as np
 
-from go2_biped_env.evaluation import tracking_metrics
+from go2_biped_env.evaluation import tracking_metrics, trained_env_kwargs
 from go2_biped_env.go2_biped import Go2BipedEnv
 
 SCENARIO_DEFAULTS: Mapping[str, Any] = {
@@ -53,6 +55,13 @@ def _yaw_quat(heading: np.ndarray) -> np.ndarray:
     """Unit quaternion (w, x, y, z) of the yaw that turns world x onto the unit ``heading`` (2,)."""
     yaw = math.atan2(heading[1], heading[0])
     return np.array([math.cos(yaw / 2), 0.0, 0.0, math.sin(yaw / 2)])
+
+
+def scenario_env_kwargs(recorded: Mapping[str, Any] | None, **overrides: Any) -> dict[str, Any]:
+    """The scenario env of a trained run: the settings it trained on (``trained_env_kwargs`` of its ``config.yml``)
+    with :data:`SCENARIO_DEFAULTS` in place of its training starts, command, randomization and pushes, then
+    ``overrides``."""
+    return {**trained_env_kwargs(recorded), **SCENARIO_DEFAULTS, **overrides}
 
 
 class ScenarioEnv(Go2BipedEnv):

@@ -1,6 +1,6 @@
 """`make demo-train`: a short risk-adaptive DPPO training run on Go2Biped-v0 that reports what it did.
 
-    python scripts/demo.py                    # about 2 minutes on 2 cores
+    python scripts/demo.py                    # 1-2 minutes on 2 cores
     python scripts/demo.py --timesteps 200000
 
 It trains DPPO_adaptive exactly as ``scripts/train.py --conf-file zoo_hyperparams/dppo_adaptive.yml``

@@ -18,7 +18,8 @@ Writes ``results.csv``, ``results.json``, ``tables.md`` and ``fig5_tracking.png`
 ``--scenario cart|probe|payload`` instead runs ``--n-episodes`` episodes of that loco-manipulation
 scenario (Go2BipedCart-v0, Go2BipedProbe-v0, Go2BipedPayload-v0; paper section V-D) and reports
 its metrics (success, tracking, and the scenario's own, e.g. cart displacement or contact force)
-in ``scenario_<name>.md`` and ``.json``.
+in ``scenario_<name>.md`` and ``.json``. The env is the run's task with the scenario's defaults (upright starts,
+0.3 m/s, no randomization, no pushes; :func:`go2_biped_env.scenarios.scenario_env_kwargs`).
 """
 
 from __future__ import annotations
@@ -48,9 +49,8 @@ from go2_biped_env.evaluation import (
     paper_tables,
     run_protocol,
     success_rate_drop,
-    trained_env_kwargs,
 )
-from go2_biped_env.scenarios import run_scenario_episodes
+from go2_biped_env.scenarios import run_scenario_episodes, scenario_env_kwargs
 from go2_biped_env.vec_env import make_go2_vec_env
 from sb3_dppo.zoo import load_trained
 
@@ -196,7 +196,7 @@ def evaluate_scenario(name: str, methods: dict[str, list[str]], n_episodes: int,
                     n_episodes,
                     seed=seed,
                     max_episode_steps=n_steps,
-                    **trained_env_kwargs(trained.env_kwargs),
+                    **scenario_env_kwargs(trained.env_kwargs),
                 )
             )
         per_method[method] = runs
@@ -219,12 +219,14 @@ def evaluate_scenario(name: str, methods: dict[str, list[str]], n_episodes: int,
 
 
 def parse_models(specs: list[str]) -> dict[str, list[str]]:
+    """``--model METHOD=PATH[,PATH...]`` arguments as {method: paths}; a method given twice gets the paths of both."""
     methods: dict[str, list[str]] = {}
     for spec in specs:
-        if "=" not in spec:
+        method, _, paths = spec.partition("=")
+        runs = [p for p in paths.split(",") if p]
+        if not method or not runs:
             raise SystemExit(f"--model {spec!r}: expected METHOD=PATH[,PATH...]")
-        method, paths = spec.split("=", 1)
-        methods[method] = [p for p in paths.split(",") if p]
+        methods.setdefault(method, []).extend(runs)
     return methods
 
 

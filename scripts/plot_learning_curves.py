@@ -64,6 +64,8 @@ def main(argv: list[str] | None = None) -> None:
     fig, axes = plt.subplots(1, len(PANELS), figsize=(5 * len(PANELS), 4))
     for spec in args.runs:
         method, _, paths = spec.partition("=")
+        if not method or not paths:
+            raise SystemExit(f"--runs {spec!r}: expected METHOD=DIR[,DIR...]")
         run_dirs = expand(paths)
         for ax, (tag, title, sign) in zip(axes, PANELS, strict=True):
             curves = [c for c in (read_scalars(d, tag) for d in run_dirs) if c is not None]

@@ -2,7 +2,7 @@
 
     python scripts/plot_uncertainty.py --model logs/dppo/Go2Biped-v0_1 --out fig7_uncertainty.png
 
-A trained DPPO policy holds the command 0 m/s while the base is pushed for 0.5 s every 2 s (the
+A trained DPPO policy stands up from four legs, then holds the command 0 m/s while the base is pushed for 0.5 s every 2 s (the
 scheduled-push defaults of ``PerturbationConfig``) with
 forces of 20, 40, 60, 80 and 100 N (``--forces``) in random horizontal directions, over
 ``--n-envs`` envs. Plotted against time: the coefficient of variation sigma/|mu| of the critic's
@@ -25,7 +25,7 @@ from tqdm import trange
 
 from go2_biped_env.config import PerturbationConfig
 from go2_biped_env.core import TaskSettings
-from go2_biped_env.evaluation import trained_env_kwargs
+from go2_biped_env.evaluation import evaluation_env_kwargs
 from go2_biped_env.vec_env import make_go2_vec_env
 from sb3_dppo import DPPO
 from sb3_dppo.common.utils import coefficient_of_variation
@@ -50,13 +50,11 @@ def main(argv: list[str] | None = None) -> None:
     # Schedule: pushes start one period in; quiet ones (0 N) fill the settling time.
     n_quiet = max(0, round(args.settle_s / period) - 1)
     forces = (0.0,) * n_quiet + tuple(args.forces)
-    env_kwargs = {
-        **trained_env_kwargs(trained.env_kwargs),
-        "command": (0.0, 0.0, 0.0),
-        "perturbations": dict(
-            scheduled_push_forces=forces, scheduled_push_period_s=period, scheduled_push_duration_s=duration
-        ),
-    }
+    env_kwargs = evaluation_env_kwargs(  # the evaluation's env: every episode starts on four legs
+        trained.env_kwargs,
+        command=(0.0, 0.0, 0.0),
+        perturbations=dict(scheduled_push_forces=forces, scheduled_push_period_s=period, scheduled_push_duration_s=duration),
+    )
     control_dt = TaskSettings.from_kwargs(**env_kwargs).control_dt  # the run's
     n_steps = round((len(forces) + 1) * period / control_dt)
     env = make_go2_vec_env(args.n_envs, seed=args.seed, max_episode_steps=n_steps, **env_kwargs)

@@ -5,7 +5,8 @@
 
 Each ``--segment vx,vy,wyaw,seconds`` holds a command for that long; the default program is
 stand still 4 s (the stand-up), forward 0.5 m/s 4 s, backward 0.5 m/s 4 s, turn 0.8 rad/s 4 s.
-The episode goes on after a crash, so the video shows it. The zoo's recorder works too:
+Every episode starts on four legs; a crash shows, then a new episode starts within the same segment (on four
+legs again), and the crashes are counted at the end. The zoo's recorder works too:
 ``scripts/train.py record_video --algo dppo --env Go2Biped-v0 -f logs``.
 """
 

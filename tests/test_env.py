@@ -214,6 +214,10 @@ def test_nan_action_raises() -> None:
         (dict(reward_scales={"no_such_term": 1.0}), ValueError),
         (dict(commands={"lin_vel_x": (1.0, -1.0)}), ValueError),
         (dict(randomization={"frictoin": (0.1, 1.0)}), ValueError),
+        (dict(randomization={"friction": 0.5}), ValueError),  # a number where a (min, max) range belongs
+        (dict(commands={"lin_vel_x": "fast"}), ValueError),
+        (dict(perturbations={"forearm_force": -10.0}), ValueError),
+        (dict(perturbations={"scheduled_push_forces": 20.0}), ValueError),
         (dict(command=(0.5, 0.0)), ValueError),
         (dict(render_mode="window"), ValueError),
     ],

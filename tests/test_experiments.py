@@ -312,6 +312,25 @@ def test_plots_write_pngs(trained: Path, tmp_path: Path) -> None:
     assert len((tmp_path / "fig7.csv").read_text().splitlines()) == 1 + 300
 
 
+@pytest.mark.parametrize(
+    "script, args, message",
+    [
+        ("evaluate.py", ("--model", "DPPO_adaptive="), "--model 'DPPO_adaptive=': expected METHOD=PATH"),
+        ("plot_learning_curves.py", ("--runs", "logs/tb/x"), "--runs 'logs/tb/x': expected METHOD=DIR"),
+    ],
+)
+def test_a_method_without_runs_is_named(script: str, args: tuple[str, ...], message: str, tmp_path: Path) -> None:
+    result = subprocess.run(
+        [sys.executable, str(SCRIPTS / script), *args, "--out", str(tmp_path / "out")],
+        cwd=ROOT,
+        capture_output=True,
+        text=True,
+        timeout=600,
+    )
+    assert result.returncode != 0 and message in result.stderr
+    assert not (tmp_path / "out").exists()  # nothing written before the error
+
+
 def test_stance_report(trained: Path) -> None:
     out = run(
         "stance_report.py", "--model", str(trained / "dppo" / "Go2Biped-v0_1"), "--n-envs", "2", "--seconds", "2.5", cwd=ROOT

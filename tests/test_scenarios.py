@@ -11,7 +11,14 @@ from stable_baselines3.common.env_checker import check_env as sb3_check_env
 
 import go2_biped_env  # noqa: F401  (registers the envs)
 from go2_biped_env.robot import SensorLayout, compile_go2
-from go2_biped_env.scenarios import CartPushEnv, ObstacleProbeEnv, PayloadEnv, run_scenario_episodes
+from go2_biped_env.scenarios import (
+    SCENARIO_DEFAULTS,
+    CartPushEnv,
+    ObstacleProbeEnv,
+    PayloadEnv,
+    run_scenario_episodes,
+    scenario_env_kwargs,
+)
 
 SCENARIOS = ("Go2BipedCart-v0", "Go2BipedProbe-v0", "Go2BipedPayload-v0")
 
@@ -131,6 +138,22 @@ def test_payload_rejects_bad_settings(kwargs: dict, bad: str) -> None:
 def test_scenarios_reject_bad_settings(env_id: str, kwargs: dict, bad: str) -> None:
     with pytest.raises(ValueError, match=bad):
         gym.make(env_id, **kwargs)
+
+
+def test_a_trained_run_keeps_its_task_but_not_its_curriculum() -> None:
+    # what a run of the zoo YAMLs records: half the starts upright, its own randomization, a stage's fixed command
+    recorded = {
+        "task_version": 3,
+        "privileged_obs": True,
+        "upright_start_fraction": 0.5,
+        "randomization": {"added_base_mass": (-0.5, 0.5)},
+        "command": (0.0, 0.0, 0.0),
+        "backend": "warp",
+    }
+    settings = scenario_env_kwargs(recorded)
+    assert settings == {"task_version": 3, "privileged_obs": True, **SCENARIO_DEFAULTS}
+    assert scenario_env_kwargs(None)["task_version"] == 1  # a run that recorded no version trained on version 1
+    assert scenario_env_kwargs(recorded, payload_mass=2.0)["payload_mass"] == 2.0
 
 
 def test_run_scenario_episodes_reports_success_and_metrics() -> None:
