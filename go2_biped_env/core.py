@@ -408,8 +408,13 @@ class Go2BipedTask:
         self.push_period, self.push_duration = pert.push_window(settings.perturbations, self.control_dt)
         self.forearm_force = np.asarray(settings.perturbations.forearm_force, dtype=np.float64)
         self.upright_height = self._upright_start_height(template)
-        #: The nominal robot's balanced stance at rest under load (``upright_start_pose="loaded_stance"``), or None.
-        self.loaded_stance = loaded_stance(template, settings.kp) if settings.upright_start_pose == "loaded_stance" else None
+        #: The nominal robot's balanced stance at rest under load (``upright_start_pose="loaded_stance"``), or None: the
+        #: qpos of the robot alone, settled without the scene (whose bodies come after the robot's in qpos).
+        self.loaded_stance = (
+            loaded_stance(template if scene is None else settings.compile_robot(), settings.kp)
+            if settings.upright_start_pose == "loaded_stance"
+            else None
+        )
         self.four_legged_start = (
             settled_four_legged_stand(
                 settings.robot_model, settings.kp, settings.kd, settings.sim_dt, settings.joint_dynamics, settings.physics
@@ -507,7 +512,7 @@ class Go2BipedTask:
             self._start_drawn[index] = True
         turn = np.array([math.cos(yaw / 2), 0.0, 0.0, math.sin(yaw / 2)])
         if self.starts_upright[index] and self.loaded_stance is not None:
-            data.qpos[:] = self.loaded_stance
+            data.qpos[: self.loaded_stance.size] = self.loaded_stance
             mujoco.mju_mulQuat(data.qpos[3:7], turn, self.loaded_stance[3:7])
         elif self.starts_upright[index]:
             self._set_upright_pose(data, self.upright_height, yaw)

@@ -10,6 +10,7 @@ from gymnasium.utils.env_checker import check_env as gym_check_env
 from stable_baselines3.common.env_checker import check_env as sb3_check_env
 
 import go2_biped_env  # noqa: F401  (registers the envs)
+from go2_biped_env import Go2BipedEnv
 from go2_biped_env.robot import SensorLayout, compile_go2
 from go2_biped_env.scenarios import (
     SCENARIO_DEFAULTS,
@@ -138,6 +139,17 @@ def test_payload_rejects_bad_settings(kwargs: dict, bad: str) -> None:
 def test_scenarios_reject_bad_settings(env_id: str, kwargs: dict, bad: str) -> None:
     with pytest.raises(ValueError, match=bad):
         gym.make(env_id, **kwargs)
+
+
+@pytest.mark.parametrize("env_id", ["Go2BipedCart-v0", "Go2BipedProbe-v0", "Go2BipedPayload-v0"])
+def test_the_loaded_stance_is_the_robots_alone(env_id: str) -> None:
+    # settled with the scene, the cart at the origin knocked the robot over and the wall kept it moving
+    scenario = gym.make(env_id, upright_start_pose="loaded_stance").unwrapped
+    plain = Go2BipedEnv(upright_start_pose="loaded_stance")
+    np.testing.assert_array_equal(scenario.task.loaded_stance, plain.task.loaded_stance)
+    scenario.reset(seed=0)
+    robot = scenario.data.qpos[: plain.task.loaded_stance.size]
+    assert robot[2] == pytest.approx(plain.task.loaded_stance[2])  # starts at the stance's height, upright
 
 
 def test_a_trained_run_keeps_its_task_but_not_its_curriculum() -> None:
