@@ -10,8 +10,9 @@ termination term alone is added after that combination, as walk-these-ways does,
 costs something although r+ * exp(r- / sigma-) is never negative (:func:`add_termination`). This is
 walk-these-ways' rule (it splits by the sign of each term's batch sum), taken per env so that a
 batched env and N single envs give the same rewards. With ``scale_by_dt`` every weight is
-multiplied by the control dt first, as walk-these-ways does; the paper's "exp(c r-), c = 0.02"
-is the same form with the constant written as a factor, and we follow the code (dividing).
+multiplied by the control dt first, as walk-these-ways does. The paper's text writes "exp(c r-), c = 0.02",
+which is sigma- = 50, a penalty 2500 times weaker in the exponent; we follow walk-these-ways' code, on which
+the paper builds (``negative_sigma`` sets it).
 The frames (heading frame, pitch, "is upright") are defined in :mod:`go2_biped_env.kinematics`.
 """
 
