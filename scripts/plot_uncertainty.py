@@ -4,9 +4,10 @@
 
 A trained DPPO policy stands up from four legs, then holds the command 0 m/s while the base is pushed for
 0.5 s every 2 s (the scheduled-push defaults of ``PerturbationConfig``) with forces of 20, 40, 60, 80 and
-100 N (``--forces``) in random horizontal directions, over ``--n-envs`` envs. Plotted against time: the coefficient of variation sigma/|mu| of the critic's
-predicted return distribution (the quantity that drives the adaptive risk, eq. (8)), the
-velocity deviation |v_xy - 0|, and the push magnitude. Writes the PNG and a CSV of the curves.
+100 N (``--forces``) in random horizontal directions, over ``--n-envs`` envs. Plotted against time: the
+coefficient of variation sigma/|mu| of the critic's predicted return distribution (the quantity that drives
+the adaptive risk, eq. (8)), the velocity deviation |v_xy - 0|, and the push magnitude. Writes the PNG and a
+CSV of the curves.
 """
 
 from __future__ import annotations
