@@ -1,10 +1,16 @@
 """The KL-adaptive learning rate of rsl_rl and walk-these-ways, for SB3's on-policy algorithms.
 
 Before every minibatch's gradient step, the mean KL divergence between the policy that collected the
-rollout and the current policy is computed analytically on the minibatch. Above ``2 * desired_kl``
-the learning rate is divided by ``factor``; below ``desired_kl / 2`` it is multiplied by it; it
+rollout and the current policy is computed analytically on the minibatch's collected samples. Above
+``2 * desired_kl`` the learning rate is divided by ``factor``; below ``desired_kl / 2`` it is multiplied by it; it
 stays in ``learning_rate_bounds``. rsl_rl uses desired_kl 0.01, factor 1.5, [1e-5, 1e-2], starting at
 1e-3. SB3's ``target_kl`` early stop is independent of it and stays available.
+
+The KL costs no extra forward pass, as in rsl_rl: the rollout buffer keeps the collection policy's distribution
+parameters (``DistributionRolloutBuffer``; one actor pass over the rollout at the start of ``train()``, before
+the policy has moved, fills them), and the current distribution is the one the loss's own forward pass builds.
+With symmetry augmentation, only the collected half of a minibatch counts: the collection policy was never
+evaluated on the mirror images.
 
 rsl_rl's policies output actions in units of about one standard deviation (std 1.0, scaled by 0.25 rad in
 the env). A policy whose std is smaller in network units (ours: 0.165, scaled by 1.5-2.2 rad) makes a larger
@@ -18,10 +24,11 @@ from __future__ import annotations
 
 from typing import Any
 
+import numpy as np
 import torch as th
 from stable_baselines3.common.distributions import Distribution
 from stable_baselines3.common.utils import update_learning_rate
-from torch.distributions import kl_divergence
+from torch.distributions import Bernoulli, Categorical, Normal, kl_divergence
 
 #: rsl_rl's range for the adapted rate.
 DEFAULT_LEARNING_RATE_BOUNDS = (1e-5, 1e-2)
@@ -43,13 +50,40 @@ def adapted_learning_rate(
     return learning_rate
 
 
-def mean_kl(old: Distribution, new: Distribution) -> float:
-    """Mean over the batch of KL(old || new), summed over action dimensions; analytic for SB3's distributions."""
-    old_d, new_d = old.distribution, new.distribution
-    if isinstance(old_d, list):  # MultiCategorical: one Categorical per action dimension
-        per_sample = sum(kl_divergence(o, n) for o, n in zip(old_d, new_d, strict=True))
+def distribution_parameters(distribution: Distribution) -> th.Tensor:
+    """The parameters of an SB3 action distribution, one row per sample: a Gaussian's mean and std (gSDE's and the
+    squashed Gaussian's included: those of the Gaussian before the squash), a categorical's or Bernoulli's logits,
+    a multi-categorical's logits side by side."""
+    d = distribution.distribution
+    if isinstance(d, list):
+        return th.cat([component.logits for component in d], dim=-1)
+    if isinstance(d, Normal):
+        return th.cat([d.loc, d.scale], dim=-1)
+    if isinstance(d, (Categorical, Bernoulli)):
+        return d.logits
+    raise TypeError(f"the KL-adaptive rate knows no parameters of {type(distribution).__name__} ({type(d).__name__})")
+
+
+def _torch_distribution(parameters: th.Tensor, like: Distribution) -> Any:
+    """The torch distribution of ``like``'s family with the given ``distribution_parameters``."""
+    d = like.distribution
+    if isinstance(d, list):
+        chunks = th.split(parameters, [component.logits.shape[-1] for component in d], dim=-1)
+        return [Categorical(logits=chunk, validate_args=False) for chunk in chunks]
+    if isinstance(d, Normal):
+        loc, scale = parameters.chunk(2, dim=-1)
+        return Normal(loc, scale, validate_args=False)
+    return type(d)(logits=parameters, validate_args=False)
+
+
+def mean_kl(old_parameters: th.Tensor, new_parameters: th.Tensor, like: Distribution) -> float:
+    """Mean over the batch of KL(old || new), summed over action dimensions, analytic; the parameters are
+    ``distribution_parameters`` rows of ``like``'s family."""
+    old, new = _torch_distribution(old_parameters, like), _torch_distribution(new_parameters, like)
+    if isinstance(old, list):  # MultiCategorical: one Categorical per action dimension
+        per_sample = sum(kl_divergence(o, n) for o, n in zip(old, new, strict=True))
     else:
-        per_sample = kl_divergence(old_d, new_d)
+        per_sample = kl_divergence(old, new)
         if per_sample.dim() > 1:  # Normal and Bernoulli: one value per action dimension
             per_sample = per_sample.sum(dim=-1)
     return float(per_sample.mean())
@@ -77,18 +111,20 @@ def actor_and_critic_parameters(policy: th.nn.Module) -> tuple[list[th.nn.Parame
 class KLAdaptiveLearningRate:
     """Mixin for an SB3 on-policy algorithm: with ``desired_kl`` set, the learning rate adapts (rsl_rl's rule).
 
-    The algorithm calls :meth:`_adapt_learning_rate` with each minibatch's observations before its gradient
-    step. The rate starts at ``learning_rate`` (a number, or a schedule's value at progress 1), is logged as
-    ``train/learning_rate`` (and the KLs it saw, averaged over the update, as ``train/policy_kl``), and is saved
-    with the model as ``current_learning_rate``, so a loaded model resumes with it. It stays within
-    ``learning_rate_bounds`` (low, high).
+    The algorithm's rollout buffer is a ``DistributionRolloutBuffer``. At the start of ``train()``,
+    :meth:`_update_learning_rate` stores the collection policy's distribution in it; after the loss's forward pass
+    on each minibatch, the algorithm calls :meth:`_adapt_learning_rate` with the minibatch's ``old_distribution``
+    and the policy's current distribution, before the gradient step (SB3's policies build every distribution in
+    their one ``action_dist`` object, so after a forward pass it holds that pass's). The rate starts at ``learning_rate`` (a
+    number, or a schedule's value at progress 1), is logged as ``train/learning_rate`` (and the KLs it saw,
+    averaged over the update, as ``train/policy_kl``), and is saved with the model as ``current_learning_rate``,
+    so a loaded model resumes with it. It stays within ``learning_rate_bounds`` (low, high).
     """
 
     desired_kl: float | None
     current_learning_rate: float | None
     critic_learning_rate: float | None
     learning_rate_bounds: tuple[float, float]
-    _rollout_policy: Any
 
     def _check_desired_kl(
         self,
@@ -128,16 +164,8 @@ class KLAdaptiveLearningRate:
                 )
             self.current_learning_rate = float(initial)
 
-    def _setup_rollout_policy(self) -> None:
-        """A frozen copy of the policy, refreshed at each update, that holds the rollout's distribution; with
-        ``critic_learning_rate``, the optimizer gets two parameter groups, the actor's first."""
-        self._rollout_policy = None
-        if self.desired_kl is not None:
-            # rebuilt rather than deep-copied: a gSDE policy holds non-leaf tensors that cannot be copied
-            policy = self.policy  # type: ignore[attr-defined]
-            self._rollout_policy = type(policy)(**policy._get_constructor_parameters()).to(policy.device)
-            self._rollout_policy.load_state_dict(policy.state_dict())
-            self._rollout_policy.set_training_mode(False)
+    def _setup_critic_learning_rate(self) -> None:
+        """With ``critic_learning_rate``, the optimizer gets two parameter groups, the actor's first."""
         if self.critic_learning_rate is not None:
             policy = self.policy  # type: ignore[attr-defined]
             actor, critic = actor_and_critic_parameters(policy)
@@ -147,16 +175,41 @@ class KLAdaptiveLearningRate:
                 **policy.optimizer_kwargs,
             )
 
-    def _excluded_save_params(self) -> list[str]:
-        return [*super()._excluded_save_params(), "_rollout_policy"]  # type: ignore[misc]
-
     def _update_learning_rate(self, optimizers: list[th.optim.Optimizer] | th.optim.Optimizer) -> None:
-        """At the start of ``train()``: the schedule's rate, or with ``desired_kl`` the adapted one, and a fresh
-        copy of the rollout policy."""
+        """At the start of ``train()``: the schedule's rate, or with ``desired_kl`` the adapted one, and the
+        collection policy's distribution stored in the rollout buffer."""
         if self.desired_kl is None:
             return super()._update_learning_rate(optimizers)  # type: ignore[misc]
-        self._rollout_policy.load_state_dict(self.policy.state_dict())  # type: ignore[attr-defined]
+        self._store_rollout_distribution()
         self._set_learning_rate(self.current_learning_rate)
+
+    def _store_rollout_distribution(self) -> None:
+        """The distribution parameters of every sample of the rollout, under the policy that collected it (it has not
+        moved since), in ``batch_size`` chunks of one actor pass each. A second ``train()`` on the same rollout keeps
+        what the first stored: that was the collection policy."""
+        buffer = self.rollout_buffer  # type: ignore[attr-defined]
+        if buffer.generator_ready:
+            return
+        policy = self.policy  # type: ignore[attr-defined]
+        n_samples = buffer.buffer_size * buffer.n_envs
+
+        def flat(array: np.ndarray) -> np.ndarray:
+            return array.reshape(n_samples, *array.shape[2:])
+
+        observations = buffer.observations
+        observations = (
+            {key: flat(v) for key, v in observations.items()} if isinstance(observations, dict) else flat(observations)
+        )
+        chunk = self.batch_size or n_samples  # type: ignore[attr-defined]
+        parameters = []
+        with th.no_grad():
+            for start in range(0, n_samples, chunk):
+                if isinstance(observations, dict):
+                    batch = {key: buffer.to_torch(v[start : start + chunk]) for key, v in observations.items()}
+                else:
+                    batch = buffer.to_torch(observations[start : start + chunk])
+                parameters.append(distribution_parameters(policy.get_distribution(batch)).cpu().numpy())
+        buffer.store_distribution(np.concatenate(parameters).reshape(buffer.buffer_size, buffer.n_envs, -1))
 
     def _set_learning_rate(self, learning_rate: float) -> None:
         self.current_learning_rate = learning_rate
@@ -168,10 +221,19 @@ class KLAdaptiveLearningRate:
             self.logger.record("train/critic_learning_rate", self.critic_learning_rate)  # type: ignore[attr-defined]
         self.logger.record("train/learning_rate", learning_rate)  # type: ignore[attr-defined]
 
-    def _adapt_learning_rate(self, observations: Any) -> float:
-        """Adapts the rate to the KL between the rollout policy and the current one on ``observations``."""
+    def _adapt_learning_rate(self, old_distribution: th.Tensor, distribution: Distribution) -> float:
+        """Adapts the rate to the KL between the collection policy (a minibatch's ``old_distribution``) and the
+        current one (``distribution``, the loss's forward pass on the same minibatch), on the collected samples:
+        with symmetry augmentation those are the first half (``SymmetryAugmentation._n_collected``)."""
+        n_collected = self._n_collected(len(old_distribution))  # type: ignore[attr-defined]
         with th.no_grad():
-            kl = mean_kl(self._rollout_policy.get_distribution(observations), self.policy.get_distribution(observations))  # type: ignore[attr-defined]
+            current = distribution_parameters(distribution).detach()
+            if len(current) != len(old_distribution):
+                raise RuntimeError(
+                    f"the current distribution has {len(current)} rows for a minibatch of {len(old_distribution)}: "
+                    "it is not the loss's forward pass on this minibatch"
+                )
+            kl = mean_kl(old_distribution[:n_collected], current[:n_collected], distribution)
         self.logger.record_mean("train/policy_kl", kl)  # type: ignore[attr-defined]
         low, high = self.learning_rate_bounds
         self._set_learning_rate(

@@ -1,4 +1,4 @@
-"""Rollout buffers storing the quantiles of a distributional critic."""
+"""Rollout buffers: the action distribution that collected each sample, and the quantiles of a distributional critic."""
 
 from collections.abc import Generator
 from typing import NamedTuple
@@ -15,6 +15,16 @@ from sb3_dppo.common.risk_measures import distorted_expectation
 TARGET_MODES = ("td_lambda", "sr_lambda")
 
 
+class DistributionRolloutBufferSamples(NamedTuple):
+    observations: th.Tensor | TensorDict
+    actions: th.Tensor
+    old_values: th.Tensor
+    old_log_prob: th.Tensor
+    advantages: th.Tensor
+    returns: th.Tensor
+    old_distribution: th.Tensor
+
+
 class QuantileRolloutBufferSamples(NamedTuple):
     observations: th.Tensor | TensorDict
     actions: th.Tensor
@@ -22,15 +32,61 @@ class QuantileRolloutBufferSamples(NamedTuple):
     old_log_prob: th.Tensor
     advantages: th.Tensor
     returns: th.Tensor
+    old_distribution: th.Tensor
     old_quantiles: th.Tensor
     quantile_targets: th.Tensor
 
 
-class QuantileRolloutBuffer(RolloutBuffer):
+class DistributionRolloutBuffer(RolloutBuffer):
+    """
+    SB3's ``RolloutBuffer`` that also keeps the parameters of the action distribution that collected each sample
+    (``sb3_dppo.common.adaptive_lr.distribution_parameters``: a Gaussian's mean and std, a categorical's logits),
+    shape ``(T, E, P)``, and hands them out with each minibatch as ``old_distribution``.
+
+    The KL-adaptive learning rate reads them to measure how far the policy has moved without evaluating the
+    collection policy again. The algorithm fills them with :meth:`store_distribution` before the first ``get``;
+    until then they have no columns (``P = 0``).
+    """
+
+    old_distribution: np.ndarray
+
+    def reset(self) -> None:
+        self.old_distribution = np.zeros((self.buffer_size, self.n_envs, 0), dtype=np.float32)
+        super().reset()
+
+    def store_distribution(self, parameters: np.ndarray) -> None:
+        """:param parameters: The collection policy's distribution parameters of every sample, shape ``(T, E, P)``"""
+        if self.generator_ready:
+            raise RuntimeError("store_distribution() after get(): the buffer is already flattened")
+        expected = (self.buffer_size, self.n_envs)
+        if parameters.shape[:2] != expected:
+            raise ValueError(f"distribution parameters of shape {parameters.shape}; the buffer holds {expected} samples")
+        self.old_distribution = np.asarray(parameters, dtype=np.float32)
+
+    def get(self, batch_size: int | None = None) -> Generator[DistributionRolloutBufferSamples, None, None]:  # type: ignore[override]
+        if not self.generator_ready:
+            self.old_distribution = self.swap_and_flatten(self.old_distribution)
+        yield from super().get(batch_size)  # type: ignore[misc]
+
+    def _get_samples(  # type: ignore[override]
+        self,
+        batch_inds: np.ndarray,
+        env: VecNormalize | None = None,
+    ) -> DistributionRolloutBufferSamples:
+        samples = super()._get_samples(batch_inds, env)
+        return DistributionRolloutBufferSamples(*samples, old_distribution=self.to_torch(self.old_distribution[batch_inds]))
+
+
+class DistributionDictRolloutBuffer(DistributionRolloutBuffer, DictRolloutBuffer):
+    """``DistributionRolloutBuffer`` for ``Dict`` observation spaces."""
+
+
+class QuantileRolloutBuffer(DistributionRolloutBuffer):
     """
     Rollout buffer for distributional PPO.
 
-    Besides PPO's data it stores the ``N`` predicted quantiles ``theta_j(s_t)`` of every state, shape ``(T, E, N)``,
+    Besides PPO's data and the collection policy's distribution (``DistributionRolloutBuffer``), it stores the ``N``
+    predicted quantiles ``theta_j(s_t)`` of every state, shape ``(T, E, N)``,
     and computes
 
     - the scalar GAE(lambda) advantages from the distorted values ``V_alpha(s_t)`` (as ``RolloutBuffer`` does),

@@ -79,7 +79,9 @@ class DPPO(KLAdaptiveLearningRate, SymmetryAugmentation, OnPolicyAlgorithm):
         collected samples only.
     :param desired_kl: With a value, the learning rate adapts before every minibatch step to keep the analytic
         KL between the rollout policy and the current one near it (rsl_rl and walk-these-ways, who use 0.01),
-        see ``sb3_dppo.common.adaptive_lr``. None (default) follows ``learning_rate``.
+        measured on the minibatch's collected samples from the distribution parameters that the rollout buffer
+        keeps and the loss's own forward pass, see ``sb3_dppo.common.adaptive_lr``. None (default) follows
+        ``learning_rate``.
     :param critic_learning_rate: With ``desired_kl``, a fixed learning rate for the critic's own parameters
         (quantile head, critic MLP, critic features), so that the KL rule sets the actor's rate alone.
         None (default): one adapted rate for all, as rsl_rl.
@@ -241,7 +243,7 @@ class DPPO(KLAdaptiveLearningRate, SymmetryAugmentation, OnPolicyAlgorithm):
             "target_mode": self.target_mode,
         }
         super()._setup_model()
-        self._setup_rollout_policy()
+        self._setup_critic_learning_rate()
         self._setup_symmetry()
 
         # Initialize schedules for policy/critic clipping
@@ -389,14 +391,15 @@ class DPPO(KLAdaptiveLearningRate, SymmetryAugmentation, OnPolicyAlgorithm):
             approx_kl_divs = []
             # Do a complete pass on the rollout buffer
             for rollout_data in self._with_mirrors(self.rollout_buffer.get(self.batch_size)):
-                if self.desired_kl is not None:
-                    self._adapt_learning_rate(rollout_data.observations)
                 actions = rollout_data.actions
                 if isinstance(self.action_space, spaces.Discrete):
                     # Convert discrete action from float to long
                     actions = rollout_data.actions.long().flatten()
 
                 quantiles, log_prob, entropy = self.policy.evaluate_actions(rollout_data.observations, actions)
+                if self.desired_kl is not None:
+                    # the rate of this minibatch's step, from the distribution the forward pass just built
+                    self._adapt_learning_rate(rollout_data.old_distribution, self.policy.action_dist)
                 # Normalize advantage
                 advantages = rollout_data.advantages
                 # Normalization does not make sense if mini batchsize == 1, see GH issue #325

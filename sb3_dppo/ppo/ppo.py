@@ -6,9 +6,12 @@ from typing import Any
 
 import numpy as np
 import stable_baselines3
+from gymnasium import spaces
+from stable_baselines3.common.buffers import DictRolloutBuffer, RolloutBuffer
 from stable_baselines3.common.type_aliases import GymEnv, Schedule
 
 from sb3_dppo.common.adaptive_lr import DEFAULT_LEARNING_RATE_BOUNDS, KLAdaptiveLearningRate
+from sb3_dppo.common.buffers import DistributionDictRolloutBuffer, DistributionRolloutBuffer
 from sb3_dppo.common.symmetry import Mirror, SymmetryAugmentation
 
 
@@ -19,7 +22,8 @@ class PPO(KLAdaptiveLearningRate, SymmetryAugmentation, stable_baselines3.PPO):
 
     :param desired_kl: With a value, the learning rate adapts before every minibatch step to keep the analytic
         KL between the rollout policy and the current one near it, exactly as ``DPPO(desired_kl=...)`` does
-        (see ``sb3_dppo.common.adaptive_lr``); ``learning_rate`` is then the initial rate. None (default) is
+        (see ``sb3_dppo.common.adaptive_lr``); ``learning_rate`` is then the initial rate, and the rollout buffer
+        is a ``DistributionRolloutBuffer``, which keeps the collection policy's distribution. None (default) is
         SB3's PPO unchanged.
     :param critic_learning_rate: With ``desired_kl``, a fixed rate for the critic's own parameters, as in DPPO.
     :param learning_rate_bounds: With ``desired_kl``, the range (low, high) of the adapted rate, as in DPPO.
@@ -55,35 +59,51 @@ class PPO(KLAdaptiveLearningRate, SymmetryAugmentation, stable_baselines3.PPO):
             self._setup_model()
 
     def _setup_model(self) -> None:
+        if self.desired_kl is not None:
+            self.rollout_buffer_class = self._distribution_buffer_class()
         super()._setup_model()
-        self._setup_rollout_policy()
+        self._setup_critic_learning_rate()
         self._setup_symmetry()
 
-    def train(self) -> None:
-        """SB3's update; with ``desired_kl``, each minibatch first adapts the learning rate; with
-        ``symmetry_augmentation``, each minibatch comes with its mirror image.
+    def _distribution_buffer_class(self) -> type[DistributionRolloutBuffer]:
+        """The KL rule's buffer, which keeps the collection policy's distribution: SB3's default buffer (chosen
+        here, or recorded by a model saved before the KL rule kept it) becomes its ``Distribution`` version."""
+        given = self.rollout_buffer_class
+        if given is None or given in (RolloutBuffer, DictRolloutBuffer):
+            is_dict = isinstance(self.observation_space, spaces.Dict)
+            return DistributionDictRolloutBuffer if is_dict else DistributionRolloutBuffer
+        if not issubclass(given, DistributionRolloutBuffer):
+            raise ValueError(
+                f"desired_kl needs a rollout buffer that keeps the collection policy's distribution: "
+                f"rollout_buffer_class={given.__name__} is no sb3_dppo.common.buffers.DistributionRolloutBuffer"
+            )
+        return given
 
-        SB3's loop evaluates every minibatch once, before its gradient step, so the adaptation runs there; its
-        minibatches come from ``rollout_buffer.get``, so the mirror images are appended there. SB3 logs its clip
-        fraction and approx KL over the whole minibatch, mirror images included; with the augmentation they are
-        logged again as DPPO measures them, on the collected samples (``SymmetryAugmentation._policy_change``),
-        together with ``train/mirror_clip_fraction``.
+    def train(self) -> None:
+        """SB3's update; with ``desired_kl``, each minibatch adapts the learning rate after its forward pass and
+        before its gradient step; with ``symmetry_augmentation``, each minibatch comes with its mirror image.
+
+        SB3's loop evaluates every minibatch once, before its gradient step, so the adaptation runs there, on the
+        distribution that the evaluation built; its minibatches come from ``rollout_buffer.get``, so the mirror
+        images are appended there. SB3 logs its clip fraction and approx KL over the whole minibatch, mirror images
+        included; with the augmentation they are logged again as DPPO measures them, on the collected samples
+        (``SymmetryAugmentation._policy_change``), together with ``train/mirror_clip_fraction``.
         """
         evaluate_actions = self.policy.evaluate_actions
         clip_range = self.clip_range(self._current_progress_remaining)  # type: ignore[operator]
         epochs: list[list[tuple[float, float, float]]] = []  # each epoch's (approx KL, clip fraction, mirrors')
         minibatch: list[Any] = [None]
 
-        def get_with_mirrors(batch_size: int | None = None) -> Any:
+        def get_minibatches(batch_size: int | None = None) -> Any:
             epochs.append([])
             for samples in self._with_mirrors(get(batch_size)):
                 minibatch[0] = samples
                 yield samples
 
         def evaluate(observations: Any, actions: Any) -> Any:
-            if self.desired_kl is not None:
-                self._adapt_learning_rate(observations)
             values, log_prob, entropy = evaluate_actions(observations, actions)
+            if self.desired_kl is not None:
+                self._adapt_learning_rate(minibatch[0].old_distribution, self.policy.action_dist)
             if self._mirror is not None:
                 epochs[-1].append(self._policy_change(log_prob, minibatch[0].old_log_prob, clip_range))
             return values, log_prob, entropy
@@ -91,11 +111,9 @@ class PPO(KLAdaptiveLearningRate, SymmetryAugmentation, stable_baselines3.PPO):
         patched: list[tuple[Any, str]] = []
         if self.desired_kl is not None or self._mirror is not None:
             self.policy.evaluate_actions = evaluate  # type: ignore[method-assign]
-            patched.append((self.policy, "evaluate_actions"))
-        if self._mirror is not None:
             get = self.rollout_buffer.get
-            self.rollout_buffer.get = get_with_mirrors  # type: ignore[method-assign]
-            patched.append((self.rollout_buffer, "get"))
+            self.rollout_buffer.get = get_minibatches  # type: ignore[method-assign]
+            patched += [(self.policy, "evaluate_actions"), (self.rollout_buffer, "get")]
         try:
             super().train()
         finally:
