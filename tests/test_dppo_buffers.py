@@ -123,3 +123,64 @@ def test_samples_and_dict_buffer():
         assert batch.old_quantiles.shape[1] == 5 and batch.quantile_targets.shape[1] == 5
         # Quantiles stay aligned with their observations
         th.testing.assert_close(batch.old_quantiles[:, 0] // 10, batch.observations["critic"][:, 0])
+
+
+def fixed_point_of_the_targets(target_mode: str, n_envs: int = 16, n_steps: int = 1024, iterations: int = 40) -> np.ndarray:
+    """A tabular critic of one state, rewards drawn from N(1, 1), gamma 0.99, lambda 0.95, 64 quantiles, iterated
+    on the buffer's own targets: each iteration collects a rollout, builds its targets and sets the 64 quantiles
+    to the quantile-regression minimiser over them (their empirical quantiles at the midpoint levels).
+
+    :return: (mean, std) of the critic's distribution over the last 20 iterations, shape ``(20, 2)``
+    """
+    n_quantiles, gamma = 64, 0.99
+    np.random.seed(0)  # SR(lambda)'s replacement draws
+    rewards = np.random.default_rng(0)
+    buffer = QuantileRolloutBuffer(
+        n_steps,
+        spaces.Box(-1, 1, (1,)),
+        spaces.Box(-1, 1, (1,)),
+        device="cpu",
+        gae_lambda=0.95,
+        gamma=gamma,
+        n_envs=n_envs,
+        n_quantiles=n_quantiles,
+        target_mode=target_mode,
+    )
+    levels = (np.arange(n_quantiles) + 0.5) / n_quantiles
+    theta = np.full(n_quantiles, 1.0 / (1.0 - gamma))  # the true mean, no spread
+    moments = []
+    for _ in range(iterations):
+        buffer.reset()
+        quantiles = th.as_tensor(np.tile(theta, (n_envs, 1)), dtype=th.float32)
+        buffer.rewards[:] = rewards.normal(1.0, 1.0, (n_steps, n_envs))
+        buffer.quantiles[:] = quantiles.numpy()
+        buffer.values[:] = float(theta.mean())
+        buffer.compute_returns_and_advantage(
+            last_values=quantiles.mean(-1, keepdim=True),
+            dones=np.zeros(n_envs),
+            last_quantiles=quantiles,
+            risk_weights=th.full((n_quantiles,), 1.0 / n_quantiles),
+        )
+        theta = np.quantile(buffer.quantile_targets.ravel(), levels)
+        moments.append((theta.mean(), theta.std()))
+    return np.array(moments[-20:])
+
+
+@pytest.mark.parametrize("target_mode, calibrated", [("sr_lambda", True), ("td_lambda", False)])
+def test_the_default_targets_keep_the_spread_of_the_return(target_mode: str, calibrated: bool) -> None:
+    """The return of the reward stream N(1, 1) discounted by 0.99 has mean 100 and std 1 / sqrt(1 - 0.99^2) = 7.09.
+    SR(lambda), the default, settles within 3 % of that std (issue 36 measured 6.99); TD(lambda)'s quantile-wise
+    average of n-step quantile functions settles near 5.2, 27 % too narrow. Both keep the mean."""
+    true_std = 1.0 / np.sqrt(1.0 - 0.99**2)
+    mean, std = fixed_point_of_the_targets(target_mode).mean(axis=0)
+    assert mean == pytest.approx(100.0, abs=0.5)
+    assert (abs(std / true_std - 1.0) < 0.03) == calibrated
+    if not calibrated:
+        assert std == pytest.approx(5.2, abs=0.2)
+
+
+def test_the_default_target_mode_is_sr_lambda() -> None:
+    from sb3_dppo import DPPO
+
+    assert DPPO("MlpPolicy", "CartPole-v1", n_steps=8, batch_size=8).target_mode == "sr_lambda"
+    assert QuantileRolloutBuffer(2, spaces.Box(-1, 1, (1,)), spaces.Discrete(2)).target_mode == "sr_lambda"

@@ -110,8 +110,32 @@ def test_schedule_during_learning():
     th.testing.assert_close(model.policy.risk_weights, expected_weights)
 
 
+@pytest.mark.parametrize("reduction, robust", [("median", True), ("ratio_of_means", True), ("mean", False)])
+def test_one_state_near_mu_zero_does_not_set_the_default_cv(reduction: str, robust: bool):
+    """A state just before a fall (predicted mean return near 0) among 99 ordinary ones: the default CV, and the
+    pooled one, move by less than 10 %; the paper's literal mean of ratios is taken over by it."""
+    model = make_model()
+    rng = np.random.default_rng(0)
+    sigmas = rng.uniform(1.0, 3.0, size=99)
+    ordinary = np.stack([10.0 - sigmas, 10.0 + sigmas], axis=-1)  # mu = 10, CV 0.1-0.3
+    before_a_fall = np.array([[-0.5 + 1e-3, 0.5 + 1e-3]])  # mu = 1e-3, CV 500
+    callback = RiskAdaptiveCallback(alpha_0=ALPHA_0, alpha_T=ALPHA_T, cv_reduction=reduction)
+    callback.init_callback(model)
+    end_rollout(callback, model, ordinary, 500, 1000)
+    calm = model.logger.name_to_value["train/cv_raw"]
+    end_rollout(callback, model, np.concatenate([ordinary, before_a_fall]), 500, 1000)
+    moved = model.logger.name_to_value["train/cv_raw"] / calm - 1.0
+    assert 0.1 < calm < 0.3
+    assert (abs(moved) < 0.1) == robust
+    # the per-state CVs' statistics are logged whatever the reduction
+    assert model.logger.name_to_value["train/cv_p99"] > 4.0 and model.logger.name_to_value["train/cv_mean"] > 4.0
+    assert model.logger.name_to_value["train/cv_median"] < 0.3
+
+
 def test_invalid_arguments():
     with pytest.raises(ValueError, match="cv_min"):
         RiskAdaptiveCallback(cv_min=0.0)
     with pytest.raises(ValueError, match="mu_floor"):
         RiskAdaptiveCallback(mu_floor=0.0)
+    with pytest.raises(ValueError, match="'average'"):
+        RiskAdaptiveCallback(cv_reduction="average")

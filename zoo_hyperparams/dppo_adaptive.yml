@@ -29,11 +29,13 @@ Go2Biped-v0:
   n_quantiles: 64                 # [paper]
   risk_measure: wang              # [paper] Wang's distortion
   quantile_loss: quantile         # [paper] eq. (3), plain quantile regression
+  target_mode: sr_lambda          # [ours] Schneider et al.'s SR(lambda): calibrated spread (TD(lambda) is 27 % narrow, issue 36)
   alpha: 0.0                      # [paper] alpha_0; the callback schedules it
   callback:
     - sb3_dppo.RiskAdaptiveCallback:
         alpha_0: 0.0              # [paper]
         alpha_T: -0.2             # [paper]
+        cv_reduction: median      # [ours] the paper's "average over batch" of CV, robust to states near mu = 0 (issue 36)
     - go2_biped_env.sb3.Go2TrainingCallback
     - go2_biped_env.sb3.CommandCurriculum: # [ours] velocity command ranges from 1/4 to full over the first half of T
         start_scale: 0.25

@@ -29,6 +29,7 @@ Go2Biped-v0:
   n_quantiles: 64                 # [paper]
   risk_measure: wang              # [paper] Wang's distortion
   quantile_loss: quantile         # [paper] eq. (3), plain quantile regression
+  target_mode: sr_lambda          # [ours] Schneider et al.'s SR(lambda): calibrated spread (TD(lambda) is 27 % narrow, issue 36)
   alpha: -0.2                     # [paper]
   callback:
     - go2_biped_env.sb3.Go2TrainingCallback

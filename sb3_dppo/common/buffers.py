@@ -129,7 +129,7 @@ class QuantileRolloutBuffer(DistributionRolloutBuffer):
         gamma: float = 0.99,
         n_envs: int = 1,
         n_quantiles: int = 64,
-        target_mode: str = "td_lambda",
+        target_mode: str = "sr_lambda",
     ):
         if target_mode not in TARGET_MODES:
             raise ValueError(f"Unknown target_mode {target_mode!r}, expected one of {TARGET_MODES}")

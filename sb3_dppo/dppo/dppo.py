@@ -100,8 +100,13 @@ class DPPO(KLAdaptiveLearningRate, SymmetryAugmentation, OnPolicyAlgorithm):
     :param quantile_loss: Critic loss: ``"quantile"`` for the L1 quantile-regression loss (as in the paper)
         or ``"huber"`` for the quantile Huber loss of QR-DQN
     :param huber_kappa: Threshold of the quantile Huber loss (only used with ``quantile_loss="huber"``)
-    :param target_mode: Quantile targets: ``"td_lambda"`` (quantile-wise TD(lambda), default) or ``"sr_lambda"``
-        (sample replacement of Schneider et al.), see ``QuantileRolloutBuffer``
+    :param target_mode: Quantile targets: ``"sr_lambda"`` (default: sample replacement SR(lambda), Nam et al. 2021,
+        as in Schneider et al.'s DPPO) or ``"td_lambda"`` (quantile-wise TD(lambda), the default before issue 36),
+        see ``QuantileRolloutBuffer``. TD(lambda) averages the n-step returns' sorted quantiles index by index,
+        which keeps the mean but is not the lambda-mixture of their distributions: on one state with N(1, 1)
+        rewards and gamma 0.99 its fixed point has a std of 5.2 for a true 7.09 (SR(lambda): 6.9,
+        ``tests/test_dppo_buffers.py``), so CV comes out about 27 % low and a fixed ``alpha`` acts as about 0.73 of
+        itself. A loaded model keeps the mode it was saved with.
     :param stats_window_size: Window size for the rollout logging, specifying the number of episodes to average
         the reported success rate, mean episode length, and mean reward over
     :param tensorboard_log: the log location for tensorboard (if None, no logging)
@@ -153,7 +158,7 @@ class DPPO(KLAdaptiveLearningRate, SymmetryAugmentation, OnPolicyAlgorithm):
         alpha: float = 0.0,
         quantile_loss: str = "quantile",
         huber_kappa: float = 1.0,
-        target_mode: str = "td_lambda",
+        target_mode: str = "sr_lambda",
         stats_window_size: int = 100,
         tensorboard_log: str | None = None,
         policy_kwargs: dict[str, Any] | None = None,
