@@ -11,6 +11,7 @@ export MUJOCO_GL ?= egl
 
 # The shipped policy that `make demo` evaluates and films.
 DEMO_MODEL ?= models/dppo_adaptive
+# The demo's evaluation: 48 episodes per velocity and randomization condition (a comparison's default is 1000).
 # Options passed on to the demos' scripts, e.g. `make demo-train DEMO_TRAIN_ARGS="--timesteps 500000"`.
 DEMO_EVALUATE_ARGS ?=
 DEMO_VIDEO_ARGS ?=
@@ -32,7 +33,7 @@ $(STAMP): setup.cfg pyproject.toml
 install: $(STAMP)
 
 demo: $(STAMP)
-	$(PY) scripts/evaluate.py --model DPPO_adaptive=$(DEMO_MODEL) --out results/demo $(DEMO_EVALUATE_ARGS)
+	$(PY) scripts/evaluate.py --model DPPO_adaptive=$(DEMO_MODEL) --n-envs 48 --out results/demo $(DEMO_EVALUATE_ARGS)
 	$(PY) scripts/record_video.py --model $(DEMO_MODEL) --out videos/demo.mp4 $(DEMO_VIDEO_ARGS)
 
 demo-train: $(STAMP)

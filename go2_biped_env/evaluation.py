@@ -1,33 +1,56 @@
-"""The paper's evaluation protocol (section V-B), for any policy: success rate and tracking RMSE.
+"""The paper's evaluation protocol (section V-B), for any policy: success rate and tracking RMSE, judged alike.
 
-For each target velocity, ``n_envs`` envs run one episode of ``n_steps`` steps with the fixed
-command (vx, 0, 0). An episode succeeds when it does not terminate early (a crash).
-x_RMSE and y_RMSE are taken over all envs and all *live* steps: every step from the first
-action up to and including the step that ends the episode, so a crash still counts the error
-it made while falling and no step after it counts. Errors are those of the base velocity in the
-heading frame against the command; the stand-up phase is part of the episode and counts too.
+For each target velocity, ``n_envs`` envs run one episode of ``n_steps`` steps with the fixed command (vx, 0, 0),
+every episode starting on four legs. The paper counts an episode a success when it "does not terminate early due
+to the robot crashing". Its task is bipedal locomotion, so here (issue 37) **an episode succeeds only if it stands up
+within** :data:`STAND_UP_DEADLINE_S` **and then lives to the time limit on its hind legs** (no early termination,
+no front foot on the floor from its first upright step on). A policy that never stands, which terminates nothing
+on four legs, scores 0, not 1. The paper's literal definition stays as ``survival_rate``.
 
-Also the presets that every evaluation shares: the settings of a trained run's env
-(:func:`trained_env_kwargs`), the evaluation env (:func:`evaluation_env_kwargs`), and the paper's
-Tables II-IV (:func:`paper_tables`, from ``paper_tables.json`` beside this file).
+x_RMSE and y_RMSE are taken over all envs and all *live* steps (the paper's "all evaluation environments and
+episode steps"): every step from the first action up to and including the step that ends the episode, so a crash
+still counts the error it made while falling and no step after it counts; the four-legged phase and the stand-up
+count too. ``x_rmse_upright`` and ``y_rmse_upright`` start at each episode's first upright step instead (episodes
+that never stand add nothing). Errors are those of the base velocity in the heading frame against the command.
+Beside them: the fraction of live steps upright, the median stand-up time, and 95 % intervals: Wilson's for a
+success rate, a bootstrap over episodes for an RMSE.
+
+**One judge for every method** (:data:`PAPER_PROTOCOL`, :func:`judged_env_kwargs`): every model of a comparison is
+scored in the same settings, whatever curriculum, randomization, observation noise or termination rules its run
+trained with; a model keeps only what its policy's interface needs (observation layout, robot model, actuators).
+The randomization is a condition of the protocol, reported on (the task's ranges, the zoo YAMLs') and off.
+
+Also the presets that other tools share: the settings of a trained run's env (:func:`trained_env_kwargs`), its own
+evaluation env for videos and plots (:func:`evaluation_env_kwargs`), and the paper's Tables II-IV
+(:func:`paper_tables`, from ``paper_tables.json`` beside this file).
 """
 
 from __future__ import annotations
 
 import json
+import math
 from collections.abc import Callable, Iterable, Mapping
 from dataclasses import asdict, dataclass
 from importlib.resources import files
 from typing import Any
 
 import numpy as np
+from scipy import stats
 
 #: Paper section V-B: in-distribution and out-of-distribution target velocities [m/s].
 IN_DISTRIBUTION_VX = (-0.8, -0.5, -0.2, 0.0, 0.2, 0.5, 0.8)
 OUT_OF_DISTRIBUTION_VX = (-1.0, 1.0)
-#: Table IV: 10 N downward on each forearm (front calf), at vx = 1 m/s.
+#: Table IV: 10 N downward on each forearm (front calf), at vx = 1 m/s. The force is world-frame, at each front
+#: calf's centre of mass, constant from the episode's first step (through the four-legged phase and the stand-up).
 FOREARM_TEST_FORCE = (0.0, 0.0, -10.0)
 FOREARM_TEST_VX = 1.0
+#: Success requires a stand-up within this time of the episode's start [s]; the paper's robot stands in about 1 s
+#: and the shipped policy's median stand-up is 0.3 s.
+STAND_UP_DEADLINE_S = 2.0
+#: The control period of Go2Biped [s] (50 Hz), for times from step counts.
+CONTROL_DT = 0.02
+#: The confidence level of every interval the evaluation reports.
+CONFIDENCE = 0.95
 
 #: The task version of a run that recorded none: runs from before versions existed trained on version 1.
 UNRECORDED_TASK_VERSION = 1
@@ -40,6 +63,91 @@ NO_PUSHES: dict[str, Any] = {"perturbations": {"push_force_max": 0.0}}
 FOUR_LEGGED_START: dict[str, Any] = {"upright_start_fraction": 0.0}
 #: The evaluation env: the training env's settings (randomization included) without pushes, started on four legs.
 EVALUATION_OVERRIDES: dict[str, Any] = {**NO_PUSHES, **FOUR_LEGGED_START}
+
+#: The settings the judge decides for every model: the run's own values of these are dropped. The rest of what a run
+#: recorded (observation layout, robot model, actuators, action scales) is its policy's interface and stays.
+JUDGED_SETTINGS = (
+    "randomization",
+    "perturbations",
+    "noise",
+    "init_joint_noise",
+    "upright_start_fraction",
+    "upright_start_pose",
+    "settled_start",
+    "command",
+    "commands",
+    "reward",
+    "reward_scales",
+    "upright_threshold",
+    "min_base_height",
+    "flip_threshold",
+    "thigh_contact_terminates",
+    "front_leg_contact_terminates",
+    "stand_deadline_s",
+    "stand_min_height_fraction",
+)
+
+
+@dataclass(frozen=True)
+class EvaluationProtocol:
+    """A named evaluation preset: the task every model is scored on, as we read the paper's section V-B.
+
+    :param name: Its name, recorded in every results file
+    :param task_version: The task (``go2_biped_env.core.TASK_REVISIONS``) whose defaults set every judged setting:
+        termination rules, observation noise, the initial joint noise and, with the randomization on, its ranges
+    :param episodes_per_velocity: The default number of episodes per target velocity and condition
+    """
+
+    name: str
+    task_version: int
+    episodes_per_velocity: int
+
+    def env_kwargs(self, randomized: bool) -> dict[str, Any]:
+        """The judged settings: four-legged starts, no pushes, the task's randomization on or off."""
+        kwargs: dict[str, Any] = {"task_version": self.task_version, **EVALUATION_OVERRIDES}
+        if not randomized:
+            kwargs["randomization"] = {"enabled": False}
+        return kwargs
+
+
+#: The paper's protocol as we read it: task version 3 (a front foot down after standing ends the episode), its own
+#: randomization ranges (the zoo YAMLs') on and off, no pushes, four-legged starts, 1000 episodes per velocity
+#: (the paper: 4000; at 64 a success rate's standard error is 0.02-0.06, more than the gaps between its methods).
+PAPER_PROTOCOL = EvaluationProtocol(name="paper_v3", task_version=3, episodes_per_velocity=1000)
+
+
+def judged_env_kwargs(
+    recorded: Mapping[str, Any] | None,
+    randomized: bool,
+    protocol: EvaluationProtocol = PAPER_PROTOCOL,
+    allow_other_task: bool = False,
+) -> dict[str, Any]:
+    """The env a model is judged in: the ``protocol``'s settings, with the run's interface settings
+    (everything it recorded but :data:`JUDGED_SETTINGS`).
+
+    :param recorded: The run's recorded ``env_kwargs``; None or empty (a bare ``.zip``) is refused: the judge
+        cannot tell the model's observation layout
+    :param randomized: The randomization condition, the task's ranges (True) or off
+    :param allow_other_task: Evaluate a model trained on another task version in its own version (its results are
+        then not comparable, and :func:`judged_task_mismatch` says so); by default it is refused
+    """
+    if not recorded:
+        raise ValueError(
+            "the model records no env settings (a bare .zip?): the judge cannot tell its observation layout; "
+            'give them (scripts/evaluate.py --env-kwargs \'{"task_version": 3, "privileged_obs": true}\')'
+        )
+    interface = {k: v for k, v in trained_env_kwargs(recorded).items() if k not in JUDGED_SETTINGS}
+    version = interface.pop("task_version")
+    kwargs = {**interface, **protocol.env_kwargs(randomized)}
+    if version != protocol.task_version:
+        if not allow_other_task:
+            raise ValueError(
+                f"the model trained on task version {version}, the protocol {protocol.name!r} judges version "
+                f"{protocol.task_version}: its scores would not be comparable (allow it with --allow-other-task)"
+            )
+        kwargs["task_version"] = version
+    return kwargs
+
 
 Policy = Callable[[Any], np.ndarray]
 Cell = tuple[float, float] | float
@@ -74,7 +182,7 @@ def paper_tables() -> dict[str, dict[str, tuple[Cell, ...]]]:
 
 @dataclass(frozen=True)
 class TrackingResult:
-    """Metrics of one target velocity."""
+    """Metrics of one target velocity (one condition), with 95 % intervals (``*_low``, ``*_high``)."""
 
     target_vx: float
     success_rate: float
@@ -82,30 +190,112 @@ class TrackingResult:
     y_rmse: float
     n_envs: int
     n_steps: int
+    survival_rate: float = math.nan
+    x_rmse_upright: float = math.nan
+    y_rmse_upright: float = math.nan
+    upright_fraction: float = math.nan
+    stand_up_time_s: float = math.nan
+    success_low: float = math.nan
+    success_high: float = math.nan
+    x_rmse_low: float = math.nan
+    x_rmse_high: float = math.nan
 
     def as_dict(self) -> dict[str, float]:
         return asdict(self)
 
 
-def tracking_metrics(errors: np.ndarray, terminated: np.ndarray, target_vx: float) -> TrackingResult:
+#: The metrics of a TrackingResult that tables average over velocities and runs.
+METRICS = ("success_rate", "x_rmse", "y_rmse", "survival_rate", "x_rmse_upright", "y_rmse_upright", "upright_fraction")
+
+
+def wilson_interval(successes: int, n: int, confidence: float = CONFIDENCE) -> tuple[float, float]:
+    """Wilson's score interval of a binomial proportion (it stays inside [0, 1] at 0 and n successes)."""
+    if n == 0:
+        return math.nan, math.nan
+    z = float(stats.norm.ppf(0.5 + confidence / 2))
+    p = successes / n
+    centre = (p + z * z / (2 * n)) / (1 + z * z / n)
+    half = z * math.sqrt(p * (1 - p) / n + z * z / (4 * n * n)) / (1 + z * z / n)
+    return max(0.0, centre - half), min(1.0, centre + half)
+
+
+def bootstrap_rmse_interval(
+    squared_error_sums: np.ndarray, step_counts: np.ndarray, n_resamples: int = 1000, confidence: float = CONFIDENCE
+) -> tuple[float, float]:
+    """Percentile bootstrap interval of an RMSE pooled over episodes (resampling whole episodes), seeded."""
+    counts = np.asarray(step_counts, dtype=np.float64)
+    if counts.sum() == 0:
+        return math.nan, math.nan
+    rng = np.random.default_rng(0)
+    picks = rng.integers(0, len(counts), size=(n_resamples, len(counts)))
+    rmse = np.sqrt(squared_error_sums[picks].sum(axis=1) / np.maximum(counts[picks].sum(axis=1), 1))
+    low, high = np.quantile(rmse, [(1 - confidence) / 2, (1 + confidence) / 2])
+    return float(low), float(high)
+
+
+def tracking_metrics(
+    errors: np.ndarray,
+    terminated: np.ndarray,
+    target_vx: float,
+    upright: np.ndarray | None = None,
+    front_feet_down: np.ndarray | None = None,
+    control_dt: float = CONTROL_DT,
+    stand_up_deadline_s: float = STAND_UP_DEADLINE_S,
+) -> TrackingResult:
     """Metrics from per-step tracking errors (T, N, 2) and termination flags (T, N) of one episode per env.
 
-    Live steps are those up to and including each env's first termination.
+    Live steps are those up to and including each env's first termination. With ``upright`` (T, N), whether the
+    base was upright at each step, success requires the stand-up within ``stand_up_deadline_s`` and, with
+    ``front_feet_down`` (T, N), no front foot on the floor from the first upright step on; without ``upright``
+    (scenarios), success is survival.
     """
     errors, terminated = np.asarray(errors, dtype=np.float64), np.asarray(terminated, dtype=bool)
     if errors.ndim != 3 or errors.shape[2] != 2 or terminated.shape != errors.shape[:2]:
         raise ValueError(f"errors must be (T, N, 2) and terminated (T, N); got {errors.shape} and {terminated.shape}")
+    n_steps, n_envs = terminated.shape
     ended_before = np.cumsum(terminated, axis=0) - terminated  # terminations strictly before step t
     live = ended_before == 0
-    n_live = live.sum()
-    x_rmse, y_rmse = (np.sqrt(np.sum(np.where(live, errors[:, :, k], 0.0) ** 2) / n_live) for k in (0, 1))
+    survived = ~terminated.any(axis=0)
+    squared = np.where(live[..., None], errors, 0.0) ** 2
+    sse, n_live = squared.sum(axis=0), live.sum(axis=0)  # per episode: (N, 2), (N,)
+    x_rmse, y_rmse = np.sqrt(sse.sum(axis=0) / n_live.sum())
+    x_low, x_high = bootstrap_rmse_interval(sse[:, 0], n_live)
+    metrics: dict[str, float] = {}
+    success = survived
+    if upright is not None:
+        upright = np.asarray(upright, dtype=bool) & live
+        stood = upright.any(axis=0)
+        first_upright = np.where(stood, np.argmax(upright, axis=0), n_steps)
+        since_standing = np.arange(n_steps)[:, None] >= first_upright[None, :]
+        on_hind_legs = np.ones(n_envs, dtype=bool)
+        if front_feet_down is not None:
+            on_hind_legs = ~(np.asarray(front_feet_down, dtype=bool) & since_standing & live).any(axis=0)
+        stood_in_time = stood & ((first_upright + 1) * control_dt <= stand_up_deadline_s + 1e-9)
+        success = survived & stood_in_time & on_hind_legs
+        after = live & since_standing
+        sse_upright = (np.where(after[..., None], errors, 0.0) ** 2).sum(axis=(0, 1))
+        n_after = after.sum()
+        x_up, y_up = np.sqrt(sse_upright / n_after) if n_after else (math.nan, math.nan)
+        metrics = {
+            "x_rmse_upright": float(x_up),
+            "y_rmse_upright": float(y_up),
+            "upright_fraction": float(np.mean(upright.sum(axis=0) / n_live)),
+            "stand_up_time_s": float(np.median((first_upright[stood] + 1) * control_dt)) if stood.any() else math.nan,
+        }
+    low, high = wilson_interval(int(success.sum()), n_envs)
     return TrackingResult(
         target_vx=float(target_vx),
-        success_rate=float(1.0 - terminated.any(axis=0).mean()),
+        success_rate=float(success.mean()),
         x_rmse=float(x_rmse),
         y_rmse=float(y_rmse),
-        n_envs=errors.shape[1],
-        n_steps=errors.shape[0],
+        n_envs=n_envs,
+        n_steps=n_steps,
+        survival_rate=float(survived.mean()),
+        success_low=low,
+        success_high=high,
+        x_rmse_low=x_low,
+        x_rmse_high=x_high,
+        **metrics,
     )
 
 
@@ -130,15 +320,19 @@ def run_protocol(
         obs = env.reset()
         errors = np.zeros((n_steps, n_envs, 2))
         terminated = np.zeros((n_steps, n_envs), dtype=bool)
+        upright = np.zeros((n_steps, n_envs), dtype=bool)
+        front_feet_down = np.zeros((n_steps, n_envs), dtype=bool)
         for t in range(n_steps):
             obs, _, dones, infos = env.step(policy(obs))
             errors[t] = [info["tracking_error"] for info in infos]
             terminated[t] = dones & ~np.array([info.get("TimeLimit.truncated", False) for info in infos])
+            upright[t] = [info["is_upright"] for info in infos]
+            front_feet_down[t] = [info["front_feet_contacts"] > 0 for info in infos]
             if progress is not None:
                 progress(1)
     finally:
         env.close()
-    return tracking_metrics(errors, terminated, target_vx)
+    return tracking_metrics(errors, terminated, target_vx, upright, front_feet_down)
 
 
 def success_rate_drop(forced: float, free: float) -> float | None:
@@ -147,10 +341,12 @@ def success_rate_drop(forced: float, free: float) -> float | None:
     return 100.0 * (1.0 - forced / free) if free > 0 else None
 
 
-def mean_std(results: Iterable[TrackingResult]) -> dict[str, tuple[float, float]]:
-    """Mean and standard deviation of each metric over seeds or model files."""
+def mean_std(results: Iterable[TrackingResult]) -> dict[str, tuple[float, float | None]]:
+    """Mean and sample standard deviation (ddof 1) of each metric over seeds or model files; the std is None
+    for one run, which has no spread to show."""
     rows = list(results)
-    return {
-        key: (float(np.mean([getattr(r, key) for r in rows])), float(np.std([getattr(r, key) for r in rows])))
-        for key in ("success_rate", "x_rmse", "y_rmse")
-    }
+    summary = {}
+    for key in METRICS:
+        values = np.array([getattr(r, key) for r in rows], dtype=np.float64)
+        summary[key] = (float(np.mean(values)), float(np.std(values, ddof=1)) if len(values) > 1 else None)
+    return summary

@@ -1,17 +1,24 @@
-"""The paper's evaluation (section V-B): Tables II, III and IV, and Fig. 5, for trained models.
+"""The paper's evaluation (section V-B): Tables II, III and IV, and Fig. 5, for trained models, judged alike.
 
     python scripts/evaluate.py --model DPPO_adaptive=logs/dppo/Go2Biped-v0_1
     python scripts/evaluate.py --model DPPO_adaptive=logs/dppo/Go2Biped-v0_1,logs/dppo/Go2Biped-v0_2 \\
         --model PPO=logs/ppo/Go2Biped-v0_1 --n-envs 4000 --out results/
 
 Each ``--model METHOD=PATH[,PATH...]`` names a method and its runs (zoo run folders or model
-zips, as every script takes a trained model); several runs of a method (seeds) are aggregated as mean +- std.
-For every target velocity vx in {0, +-0.2, +-0.5, +-0.8} (in distribution) and +-1.0 (out of distribution), with
-vy = wyaw = 0, ``--n-envs`` envs run one episode of ``--n-steps`` steps; then the same at 1 m/s
-with 10 N down on each forearm. Metrics are defined in :mod:`go2_biped_env.evaluation`.
-The env is the training env (its saved ``env_kwargs``, randomization included) without pushes
-and with every episode starting on four legs (:func:`go2_biped_env.evaluation.evaluation_env_kwargs`).
-Writes ``results.csv``, ``results.json``, ``tables.md`` and ``fig5_tracking.png`` to ``--out``.
+zips, as every script takes a trained model); several runs of a method (seeds) are aggregated as mean +- std
+(ddof 1) with a t interval over runs; one run gets the interval of its episodes (Wilson's for success, a bootstrap
+for RMSE). For every target velocity vx in {0, +-0.2, +-0.5, +-0.8} (in distribution) and +-1.0 (out of
+distribution), with vy = wyaw = 0, ``--n-envs`` episodes (default 1000) run ``--n-steps`` steps each, every one
+starting on four legs; then the same at 1 m/s with 10 N down on each forearm. Success requires standing up
+within 2 s and living to the time limit on the hind legs; metrics are defined in :mod:`go2_biped_env.evaluation`.
+
+Every model is judged in the same env, the protocol ``paper_v3``
+(:data:`go2_biped_env.evaluation.PAPER_PROTOCOL`): task version 3's terminations, observation noise and
+initial joint noise, no pushes, and the randomization on (the task's ranges, the zoo YAMLs'; the headline) and off
+(``--randomization``). A run keeps only its policy's interface from its recorded settings. A model trained on
+another task version is refused unless ``--allow-other-task``; a bare ``.zip`` needs ``--env-kwargs``. Each run's
+envs draw their own seeds (from ``--seed`` and the run's path). Writes ``results.csv``, ``results.json``,
+``tables.md`` and ``fig5_tracking.png`` to ``--out``.
 
     python scripts/evaluate.py --scenario cart --model DPPO_adaptive=logs/dppo/Go2Biped-v0_1
 
@@ -27,7 +34,9 @@ from __future__ import annotations
 import argparse
 import csv
 import json
+import math
 import sys
+import zlib
 from collections import defaultdict
 from pathlib import Path
 
@@ -36,6 +45,7 @@ import matplotlib
 matplotlib.use("Agg")
 import matplotlib.pyplot as plt
 import numpy as np
+from scipy import stats
 from tqdm import tqdm
 
 from go2_biped_env.evaluation import (
@@ -43,8 +53,10 @@ from go2_biped_env.evaluation import (
     FOREARM_TEST_VX,
     IN_DISTRIBUTION_VX,
     OUT_OF_DISTRIBUTION_VX,
+    PAPER_PROTOCOL,
+    STAND_UP_DEADLINE_S,
     TrackingResult,
-    evaluation_env_kwargs,
+    judged_env_kwargs,
     mean_std,
     paper_tables,
     run_protocol,
@@ -56,76 +68,122 @@ from sb3_dppo.zoo import load_trained
 
 NO_FORCE, FOREARM = "none", "forearm_10N"
 SCENARIOS = {"cart": "Go2BipedCart-v0", "probe": "Go2BipedProbe-v0", "payload": "Go2BipedPayload-v0"}
+#: The randomization conditions, the headline first.
+RANDOMIZATIONS = {"on": True, "off": False}
+Run = list[tuple[str, str, TrackingResult]]  # (randomization, force condition, result) of one model
 
 
-def evaluate_run(path: str, n_envs: int, n_steps: int, seed: int, bar: tqdm) -> list[tuple[str, TrackingResult]]:
-    """All protocol conditions for one model: [(force condition, result)]."""
+def run_seed(base_seed: int, path: str) -> int:
+    """The seed of a run's evaluation envs: its own, so that runs' evaluation noise is independent."""
+    return base_seed + zlib.crc32(str(path).encode()) % 1_000_000
+
+
+def evaluate_run(
+    path: str,
+    n_envs: int,
+    n_steps: int,
+    seed: int,
+    bar: tqdm,
+    randomizations: list[str],
+    allow_other_task: bool = False,
+    env_kwargs: dict | None = None,
+) -> Run:
+    """All protocol conditions for one model: [(randomization, force condition, result)]."""
     trained = load_trained(path)
-    env_kwargs = evaluation_env_kwargs(trained.env_kwargs)
+    recorded = trained.env_kwargs or env_kwargs
+    results: Run = []
+    for randomization in randomizations:
+        judged = judged_env_kwargs(recorded, RANDOMIZATIONS[randomization], allow_other_task=allow_other_task)
 
-    def run(vx: float, forearm_force: tuple[float, float, float] | None = None) -> TrackingResult:
-        kwargs = dict(env_kwargs)
-        if forearm_force is not None:
-            kwargs["perturbations"] = {**kwargs["perturbations"], "forearm_force": forearm_force}
-        return run_protocol(
-            trained.act, make_go2_vec_env, vx, n_envs=n_envs, n_steps=n_steps, seed=seed, progress=bar.update, **kwargs
-        )
+        def run(vx: float, forearm_force: tuple[float, float, float] | None = None, judged: dict = judged) -> TrackingResult:
+            kwargs = dict(judged)
+            if forearm_force is not None:
+                kwargs["perturbations"] = {**kwargs["perturbations"], "forearm_force": forearm_force}
+            return run_protocol(
+                trained.act, make_go2_vec_env, vx, n_envs=n_envs, n_steps=n_steps, seed=seed, progress=bar.update, **kwargs
+            )
 
-    results = [(NO_FORCE, run(vx)) for vx in sorted(IN_DISTRIBUTION_VX + OUT_OF_DISTRIBUTION_VX)]
-    results.append((FOREARM, run(FOREARM_TEST_VX, FOREARM_TEST_FORCE)))
+        results += [(randomization, NO_FORCE, run(vx)) for vx in sorted(IN_DISTRIBUTION_VX + OUT_OF_DISTRIBUTION_VX)]
+        results.append((randomization, FOREARM, run(FOREARM_TEST_VX, FOREARM_TEST_FORCE)))
     return results
 
 
 #: The paper's Tables II-IV, printed beside ours.
 PAPER_TABLES = paper_tables()
+#: Our Tables II-IV are the paper's Tables II-IV of its PDF, which its LaTeX source numbers III-V.
+PAPER_LABELS = {"II": "tab: average", "III": "tab: robustness_ood_vel", "IV": "tab: robustness_force"}
 
 
-def fmt(mean_and_std: tuple[float, float] | float | None) -> str:
-    """``mean ± std``; a bare float is a percentage; None (undefined) is a dash."""
+def fmt(mean_and_std: tuple[float, float | None] | float | None) -> str:
+    """``mean ± std`` (no spread for one run); a bare float is a percentage; None (undefined) is a dash."""
     if mean_and_std is None:
         return "–"
     if isinstance(mean_and_std, float):
         return f"{mean_and_std:.2f}%"
-    return f"{mean_and_std[0]:.3f} ± {mean_and_std[1]:.3f}"
+    mean, std = mean_and_std
+    return f"{mean:.3f}" if std is None else f"{mean:.3f} ± {std:.3f}"
+
+
+def cell(runs_results: list[list[TrackingResult]], key: str) -> str:
+    """One table cell over runs, each a list of per-velocity results averaged: the mean, ± std over runs (ddof 1),
+    and a 95 % interval: over runs (t) with several, else from the run's episodes."""
+    per_run = [float(np.mean([getattr(r, key) for r in results])) for results in runs_results]
+    mean = float(np.mean(per_run))
+    if len(per_run) > 1:
+        std = float(np.std(per_run, ddof=1))
+        half = float(stats.t.ppf(0.975, len(per_run) - 1)) * std / math.sqrt(len(per_run))
+        return f"{mean:.3f} ± {std:.3f} [{mean - half:.3f}, {mean + half:.3f}]"
+    results = runs_results[0]
+    bounds = {"success_rate": "success", "x_rmse": "x_rmse"}.get(key)
+    if bounds is None:
+        return f"{mean:.3f}"
+    if len(results) == 1:
+        low, high = getattr(results[0], f"{bounds}_low"), getattr(results[0], f"{bounds}_high")
+    else:  # independent velocities: the half-widths of their intervals add in quadrature in the average
+        halves = [(getattr(r, f"{bounds}_high") - getattr(r, f"{bounds}_low")) / 2 for r in results]
+        half = math.sqrt(sum(h * h for h in halves)) / len(halves)
+        low, high = mean - half, mean + half
+        if key == "success_rate":
+            low, high = max(0.0, low), min(1.0, high)
+    return f"{mean:.3f} [{low:.3f}, {high:.3f}]"
 
 
 def paper_rows(table: str, methods: list[str]) -> list[str]:
     """The paper's rows of ``table`` for the methods evaluated here (all of them when none is a paper method)."""
     shown = [m for m in PAPER_TABLES if m in methods] or list(PAPER_TABLES)
-    return [f"| {m} (paper) | " + " | ".join(fmt(cell) for cell in PAPER_TABLES[m][table]) + " |" for m in shown]
+    return [f"| {m} (paper) | " + " | ".join(fmt(c) for c in PAPER_TABLES[m][table]) + " |" for m in shown]
 
 
-def tables(per_method: dict[str, list[list[tuple[str, TrackingResult]]]]) -> str:
-    """Markdown tables laid out like the paper's Tables II, III and IV, with the paper's rows below ours."""
+def tables(per_method: dict[str, list[Run]], n_episodes: int, randomization: str) -> str:
+    """Markdown tables laid out like the paper's Tables II, III and IV, for one randomization condition, with the
+    paper's rows below ours and what each row averages said above it."""
 
-    def select(runs, force: str, vxs: tuple[float, ...]) -> list[TrackingResult]:
-        """One result per run: the mean over the target velocities ``vxs``."""
-        rows = []
-        for run in runs:
-            chosen = [r for f, r in run if f == force and r.target_vx in vxs]
-            rows.append(
-                TrackingResult(
-                    float("nan"),
-                    *(float(np.mean([getattr(r, k) for r in chosen])) for k in ("success_rate", "x_rmse", "y_rmse")),
-                    chosen[0].n_envs,
-                    chosen[0].n_steps,
-                )
-            )
-        return rows
+    def select(runs: list[Run], force: str, vxs: tuple[float, ...]) -> list[list[TrackingResult]]:
+        return [[r for rnd, f, r in run if rnd == randomization and f == force and r.target_vx in vxs] for run in runs]
 
+    n_runs = ", ".join(f"{method} {len(runs)}" for method, runs in per_method.items())
+    headline = "the headline" if randomization == "on" else "beside the headline"
     lines = [
-        "Table II: mean over the in-distribution target velocities",
+        f"Protocol {PAPER_PROTOCOL.name}, randomization {randomization} ({headline}); {n_episodes} episodes per "
+        f"velocity and run, each starting on four legs; runs per row: {n_runs}.",
+        f"Success: stood up within {STAND_UP_DEADLINE_S:.0f} s, then lived to the time limit on the hind legs. RMSE over "
+        "whole episodes (the paper's); brackets: 95 % intervals (over runs with several, else over episodes).",
         "",
-        "| Method | Success Rate ↑ | x_RMSE ↓ | y_RMSE ↓ |",
-        "|---|---|---|---|",
+        f"Table II (the paper's \\label{{{PAPER_LABELS['II']}}}): mean over the in-distribution velocities "
+        f"{', '.join(f'{v:g}' for v in IN_DISTRIBUTION_VX)} m/s",
+        "",
+        "| Method | Success Rate ↑ | x_RMSE ↓ | y_RMSE ↓ | survival (paper's literal success) | x_RMSE from standing | "
+        "upright fraction |",
+        "|---|---|---|---|---|---|---|",
     ]
     for method, runs in per_method.items():
-        agg = mean_std(select(runs, NO_FORCE, IN_DISTRIBUTION_VX))
-        lines.append(f"| {method} | {fmt(agg['success_rate'])} | {fmt(agg['x_rmse'])} | {fmt(agg['y_rmse'])} |")
+        chosen = select(runs, NO_FORCE, IN_DISTRIBUTION_VX)
+        keys = ("success_rate", "x_rmse", "y_rmse", "survival_rate", "x_rmse_upright", "upright_fraction")
+        lines.append(f"| {method} | " + " | ".join(cell(chosen, k) for k in keys) + " |")
     lines += paper_rows("II", list(per_method))
     lines += [
         "",
-        "Table III: out-of-distribution target velocities",
+        f"Table III (the paper's \\label{{{PAPER_LABELS['III']}}}): out-of-distribution target velocities",
         "",
         "| Method | 1 m/s Success ↑ | x_RMSE ↓ | y_RMSE ↓ | -1 m/s Success ↑ | x_RMSE ↓ | y_RMSE ↓ |",
         "|---|---|---|---|---|---|---|",
@@ -133,44 +191,48 @@ def tables(per_method: dict[str, list[list[tuple[str, TrackingResult]]]]) -> str
     for method, runs in per_method.items():
         cells = []
         for vx in (1.0, -1.0):
-            agg = mean_std(select(runs, NO_FORCE, (vx,)))
-            cells += [fmt(agg["success_rate"]), fmt(agg["x_rmse"]), fmt(agg["y_rmse"])]
+            chosen = select(runs, NO_FORCE, (vx,))
+            cells += [cell(chosen, k) for k in ("success_rate", "x_rmse", "y_rmse")]
         lines.append(f"| {method} | " + " | ".join(cells) + " |")
     lines += paper_rows("III", list(per_method))
     lines += [
         "",
-        f"Table IV: {abs(FOREARM_TEST_FORCE[2]):.0f} N down on each forearm at {FOREARM_TEST_VX} m/s",
+        f"Table IV (the paper's \\label{{{PAPER_LABELS['IV']}}}): {abs(FOREARM_TEST_FORCE[2]):.0f} N down on each "
+        f"forearm at {FOREARM_TEST_VX} m/s, from the first step; the drop is against Table III's {FOREARM_TEST_VX} m/s",
         "",
         "| Method | Success Rate ↑ | Success Rate Drop ↓ | x_RMSE ↓ | y_RMSE ↓ |",
         "|---|---|---|---|---|",
     ]
     for method, runs in per_method.items():
-        forced = mean_std(select(runs, FOREARM, (FOREARM_TEST_VX,)))
-        free = mean_std(select(runs, NO_FORCE, (FOREARM_TEST_VX,)))
-        drop = success_rate_drop(forced["success_rate"][0], free["success_rate"][0])
-        lines.append(
-            f"| {method} | {fmt(forced['success_rate'])} | {fmt(drop)} | {fmt(forced['x_rmse'])} | {fmt(forced['y_rmse'])} |"
+        forced, free = select(runs, FOREARM, (FOREARM_TEST_VX,)), select(runs, NO_FORCE, (FOREARM_TEST_VX,))
+        drop = success_rate_drop(
+            float(np.mean([r[0].success_rate for r in forced])), float(np.mean([r[0].success_rate for r in free]))
         )
+        cells = [cell(forced, "success_rate"), fmt(drop), cell(forced, "x_rmse"), cell(forced, "y_rmse")]
+        lines.append(f"| {method} | " + " | ".join(cells) + " |")
     lines += paper_rows("IV", list(per_method))
     return "\n".join(lines) + "\n"
 
 
-def plot_fig5(per_method: dict[str, list[list[tuple[str, TrackingResult]]]], path: Path) -> None:
+def plot_fig5(per_method: dict[str, list[Run]], path: Path, randomization: str) -> None:
     """Success rate and x error against the target velocity, one line (mean +- std over runs) per method."""
     fig, axes = plt.subplots(1, 2, figsize=(10, 4))
     for method, runs in per_method.items():
         by_vx: dict[float, list[TrackingResult]] = defaultdict(list)
         for run in runs:
-            for force, result in run:
-                if force == NO_FORCE:
+            for rnd, force, result in run:
+                if rnd == randomization and force == NO_FORCE:
                     by_vx[result.target_vx].append(result)
         vxs = sorted(by_vx)
         for ax, key in zip(axes, ("success_rate", "x_rmse"), strict=True):
-            stats = [mean_std(by_vx[vx])[key] for vx in vxs]
-            mean, std = np.array([s[0] for s in stats]), np.array([s[1] for s in stats])
+            summary = [mean_std(by_vx[vx])[key] for vx in vxs]
+            mean = np.array([m for m, _ in summary])
+            std = np.array([0.0 if s is None else s for _, s in summary])
             ax.plot(vxs, mean, marker="o", label=method)
             ax.fill_between(vxs, mean - std, mean + std, alpha=0.2)
-    axes[0].set(xlabel="target velocity [m/s]", ylabel="success rate", title="(a) Success rate")
+    axes[0].set(
+        xlabel="target velocity [m/s]", ylabel="success rate", title=f"(a) Success rate, randomization {randomization}"
+    )
     axes[1].set(xlabel="target velocity [m/s]", ylabel="x_RMSE [m/s]", title="(b) X tracking error")
     for ax in axes:
         ax.grid(alpha=0.3)
@@ -208,7 +270,10 @@ def evaluate_scenario(name: str, methods: dict[str, list[str]], n_episodes: int,
         "|---" * (len(keys) + 1) + "|",
     ]
     for method, runs in per_method.items():
-        cells = [fmt((float(np.mean([r[k] for r in runs])), float(np.std([r[k] for r in runs])))) for k in keys]
+        cells = [
+            fmt((float(np.mean([r[k] for r in runs])), float(np.std([r[k] for r in runs], ddof=1)) if len(runs) > 1 else None))
+            for k in keys
+        ]
         lines.append(f"| {method} | " + " | ".join(cells) + " |")
     report = "\n".join(lines) + "\n"
     out.mkdir(parents=True, exist_ok=True)
@@ -231,11 +296,21 @@ def parse_models(specs: list[str]) -> dict[str, list[str]]:
 
 
 def main(argv: list[str] | None = None) -> None:
-    parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    parser = argparse.ArgumentParser(
+        description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter, allow_abbrev=False
+    )
     parser.add_argument("--model", action="append", required=True, metavar="METHOD=PATH[,PATH...]")
-    parser.add_argument("--n-envs", type=int, default=64, help="envs per target velocity (the paper: 4000)")
+    parser.add_argument(
+        "--n-envs",
+        type=int,
+        default=PAPER_PROTOCOL.episodes_per_velocity,
+        help="episodes per target velocity and condition (the paper: 4000)",
+    )
     parser.add_argument("--n-steps", type=int, default=1000, help="episode length (the paper: 1000)")
-    parser.add_argument("--seed", type=int, default=0)
+    parser.add_argument("--seed", type=int, default=0, help="base seed; each run's envs add their own")
+    parser.add_argument("--randomization", choices=("both", "on", "off"), default="both", help="on is the headline")
+    parser.add_argument("--allow-other-task", action="store_true", help="judge a model of another task version too")
+    parser.add_argument("--env-kwargs", type=json.loads, default=None, help="settings (JSON) for a bare .zip")
     parser.add_argument("--out", type=Path, default=Path("results"))
     parser.add_argument("--scenario", choices=sorted(SCENARIOS), help="evaluate a loco-manipulation scenario instead")
     parser.add_argument("--n-episodes", type=int, default=10, help="episodes per model, with --scenario")
@@ -246,32 +321,54 @@ def main(argv: list[str] | None = None) -> None:
     if args.scenario:
         evaluate_scenario(args.scenario, methods, args.n_episodes, args.n_steps, args.seed, args.out)
         return
-    n_conditions = len(IN_DISTRIBUTION_VX) + len(OUT_OF_DISTRIBUTION_VX) + 1
+    randomizations = list(RANDOMIZATIONS) if args.randomization == "both" else [args.randomization]
+    n_conditions = (len(IN_DISTRIBUTION_VX) + len(OUT_OF_DISTRIBUTION_VX) + 1) * len(randomizations)
     total = sum(len(paths) for paths in methods.values()) * n_conditions * args.n_steps
-    per_method: dict[str, list[list[tuple[str, TrackingResult]]]] = {}
+    per_method: dict[str, list[Run]] = {}
     # On a terminal, a live bar; in a log (stderr not a terminal), no bar and one line per evaluated model.
     with tqdm(total=total, desc="evaluating", unit="step", disable=None) as bar:
         for method, paths in methods.items():
             per_method[method] = []
             for path in paths:
-                per_method[method].append(evaluate_run(path, args.n_envs, args.n_steps, args.seed, bar))
+                try:
+                    run = evaluate_run(
+                        path,
+                        args.n_envs,
+                        args.n_steps,
+                        run_seed(args.seed, path),
+                        bar,
+                        randomizations,
+                        args.allow_other_task,
+                        args.env_kwargs,
+                    )
+                except ValueError as error:
+                    raise SystemExit(f"--model {method}={path}: {error}") from error
+                per_method[method].append(run)
                 if bar.disable:
                     print(f"evaluated {method} = {path}", file=sys.stderr, flush=True)
     args.out.mkdir(parents=True, exist_ok=True)
     rows = [
-        {"method": method, "model": path, "force": force, **result.as_dict()}
+        {
+            "method": method,
+            "model": path,
+            "protocol": PAPER_PROTOCOL.name,
+            "seed": run_seed(args.seed, path),
+            "randomization": randomization,
+            "force": force,
+            **result.as_dict(),
+        }
         for method, runs in per_method.items()
         for path, run in zip(methods[method], runs, strict=True)
-        for force, result in run
+        for randomization, force, result in run
     ]
     with open(args.out / "results.csv", "w", newline="") as f:
         writer = csv.DictWriter(f, fieldnames=list(rows[0]))
         writer.writeheader()
         writer.writerows(rows)
     (args.out / "results.json").write_text(json.dumps(rows, indent=1))
-    report = tables(per_method)
+    report = "\n".join(tables(per_method, args.n_envs, randomization) for randomization in randomizations)
     (args.out / "tables.md").write_text(report)
-    plot_fig5(per_method, args.out / "fig5_tracking.png")
+    plot_fig5(per_method, args.out / "fig5_tracking.png", randomizations[0])
     print(report)
     print(f"wrote {args.out}/results.csv, results.json, tables.md, fig5_tracking.png")
 

@@ -35,6 +35,7 @@ import sys
 from collections import defaultdict
 from pathlib import Path
 
+from go2_biped_env.evaluation import PAPER_PROTOCOL
 from sb3_dppo.grid import FORWARDED_ENV, Grid, GridRun, Method, report, run_environment, run_sequentially, run_with_ray
 
 ROOT = Path(__file__).resolve().parent.parent
@@ -112,7 +113,7 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--num-cpus", type=int, help="CPUs of a local Ray (default: the machine's)")
     parser.add_argument("--no-ray", action="store_true", help="run the grid one run after another, without Ray")
     parser.add_argument("--no-evaluate", action="store_true", help="no tables and plots at the end")
-    parser.add_argument("--eval-n-envs", type=int, default=64, help="evaluate.py's --n-envs")
+    parser.add_argument("--eval-n-envs", type=int, default=PAPER_PROTOCOL.episodes_per_velocity, help="evaluate.py's --n-envs")
     parser.add_argument("--eval-n-steps", type=int, default=1000, help="evaluate.py's --n-steps")
     args = parser.parse_args(argv)
     if args.cpus_per_run < 1:

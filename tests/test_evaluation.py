@@ -10,14 +10,17 @@ import pytest
 
 from go2_biped_env import Go2BipedEnv
 from go2_biped_env.evaluation import (
+    PAPER_PROTOCOL,
     TrackingResult,
     evaluation_env_kwargs,
+    judged_env_kwargs,
     mean_std,
     paper_tables,
     run_protocol,
     success_rate_drop,
     tracking_metrics,
     trained_env_kwargs,
+    wilson_interval,
 )
 from go2_biped_env.vec_env import make_go2_vec_env
 
@@ -52,8 +55,80 @@ def test_bad_shapes_are_named() -> None:
 def test_mean_std_over_seeds() -> None:
     rows = [TrackingResult(0.5, 1.0, 0.1, 0.05, 4, 10), TrackingResult(0.5, 0.5, 0.3, 0.05, 4, 10)]
     agg = mean_std(rows)
-    assert agg["success_rate"] == pytest.approx((0.75, 0.25))
-    assert agg["x_rmse"] == pytest.approx((0.2, 0.1))
+    # the sample std (ddof 1) of two runs is |a - b| / sqrt(2)
+    assert agg["success_rate"] == pytest.approx((0.75, 0.5 / np.sqrt(2)))
+    assert agg["x_rmse"] == pytest.approx((0.2, 0.2 / np.sqrt(2)))
+    assert mean_std(rows[:1])["success_rate"] == (1.0, None)  # one run has no spread to show
+
+
+def test_success_requires_standing_up_in_time_and_staying_on_the_hind_legs() -> None:
+    """Five episodes of 200 steps (4 s), none terminated: only those that stand within 2 s and keep their front
+    feet up from then on succeed; the paper's literal success (survival) counts all five."""
+    n_steps, dt = 200, 0.02
+    upright = np.zeros((n_steps, 5), bool)
+    upright[20:, 0] = True  # stands at 0.42 s and stays up: success
+    upright[99:, 1] = True  # stands at exactly 2.0 s: success
+    upright[100:, 2] = True  # 2.02 s: too late
+    # episode 3 never stands (a policy that stays on four legs)
+    upright[10:, 4] = True  # stands, then a front foot comes down at 3 s
+    front_feet = np.zeros((n_steps, 5), bool)
+    front_feet[:10, :] = True  # on four legs before standing: allowed
+    front_feet[150, 4] = True
+    errors = np.zeros((n_steps, 5, 2))
+    errors[:50, :, 0] = 1.0  # the first second tracks badly, the rest perfectly
+    result = tracking_metrics(errors, np.zeros((n_steps, 5), bool), 0.0, upright, front_feet, control_dt=dt)
+    assert result.survival_rate == 1.0
+    assert result.success_rate == pytest.approx(2 / 5)
+    assert result.success_low < 0.4 < result.success_high
+    assert result.stand_up_time_s == pytest.approx(np.median([0.42, 2.0, 2.02, 0.22]))
+    assert result.upright_fraction == pytest.approx(np.mean([180, 101, 100, 0, 190]) / n_steps)
+    assert result.x_rmse == pytest.approx(np.sqrt(50 / 200))
+    # from the first upright step on: episode 0 has 30 bad steps of 180, 4 has 40 of 190, the others none
+    assert result.x_rmse_upright == pytest.approx(np.sqrt(70 / (180 + 101 + 100 + 190)))
+    assert result.x_rmse_low == result.x_rmse == result.x_rmse_high  # every episode alike: no spread to resample
+
+
+def test_a_policy_that_stays_on_four_legs_scores_zero() -> None:
+    """Zero actions keep the robot on four legs: nothing terminates, so the paper's literal success would be 1."""
+    quiet = dict(randomization={"enabled": False}, perturbations={"push_force_max": 0}, init_joint_noise=0.0)
+    result = run_protocol(lambda obs: np.zeros((len(obs), 12), np.float32), make_go2_vec_env, 0.0, 2, 120, **quiet)
+    assert result.survival_rate == 1.0 and result.success_rate == 0.0 and result.upright_fraction == 0.0
+
+
+def test_wilson_interval() -> None:
+    assert wilson_interval(0, 10)[0] == 0.0 and wilson_interval(10, 10)[1] == pytest.approx(1.0)
+    low, high = wilson_interval(50, 100)
+    assert low == pytest.approx(0.4038, abs=1e-3) and high == pytest.approx(0.5962, abs=1e-3)
+
+
+def test_the_judge_scores_every_model_in_the_same_env() -> None:
+    narrowed = {
+        "task_version": 3,
+        "privileged_obs": True,
+        "upright_start_fraction": 0.5,
+        "init_joint_noise": 0.02,
+        "randomization": {"gravity_offset": (0.0, 0.0), "added_base_mass": (-0.5, 0.5)},
+        "perturbations": {"balance_assist": 300.0},
+        "thigh_contact_terminates": "never",
+    }
+    full = {"task_version": 3, "privileged_obs": True, "reward_scales": {"gait": 5.0}}
+    for randomized in (True, False):
+        assert judged_env_kwargs(narrowed, randomized) == judged_env_kwargs(full, randomized)
+    judged = judged_env_kwargs(narrowed, True)
+    assert judged == {
+        "privileged_obs": True,
+        "task_version": 3,
+        "perturbations": {"push_force_max": 0.0},
+        "upright_start_fraction": 0.0,
+    }
+    assert judged_env_kwargs(narrowed, False)["randomization"] == {"enabled": False}
+    assert Go2BipedEnv(**judged).settings.randomization.added_base_mass == (-1.0, 3.0)  # the task's ranges
+    with pytest.raises(ValueError, match="task version 1, the protocol 'paper_v3' judges version 3"):
+        judged_env_kwargs({"privileged_obs": True}, True)
+    assert judged_env_kwargs({"privileged_obs": True}, True, allow_other_task=True)["task_version"] == 1
+    with pytest.raises(ValueError, match=r"bare \.zip"):
+        judged_env_kwargs({}, True)
+    assert PAPER_PROTOCOL.episodes_per_velocity >= 1000
 
 
 def test_success_rate_drop_is_the_papers() -> None:
@@ -77,7 +152,7 @@ def test_protocol_on_the_env_with_a_still_policy() -> None:
         )
         for vx in (-0.5, 0.0, 0.5)
     }
-    assert all(r.success_rate == 1.0 for r in results.values())
+    assert all(r.survival_rate == 1.0 and r.success_rate == 0.0 for r in results.values())  # alive, never stood
     assert results[0.5].x_rmse ** 2 + results[-0.5].x_rmse ** 2 == pytest.approx(2 * results[0.0].x_rmse ** 2 + 0.5)
     assert results[0.0].y_rmse < 0.01
 

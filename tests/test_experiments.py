@@ -252,8 +252,10 @@ def test_evaluate_writes_paper_tables(trained: Path, tmp_path: Path) -> None:
     assert "| PPO (paper) | 0.029 ± 0.003 | 89.77% | 0.300 ± 0.001 | 0.118 ± 0.004 |" in tables
     assert tables in out
     rows = (tmp_path / "results.csv").read_text().splitlines()
-    assert rows[0] == "method,model,force,target_vx,success_rate,x_rmse,y_rmse,n_envs,n_steps"
-    assert len(rows) == 1 + 2 * 10  # 2 methods x (9 velocities + the forearm test)
+    assert rows[0].startswith("method,model,protocol,seed,randomization,force,target_vx,success_rate,x_rmse,y_rmse,")
+    assert "survival_rate" in rows[0] and "x_rmse_upright" in rows[0] and "success_low" in rows[0]
+    assert len(rows) == 1 + 2 * 2 * 10  # 2 methods x randomization on and off x (9 velocities + the forearm test)
+    assert "randomization on (the headline)" in tables and "randomization off" in tables
     assert (tmp_path / "fig5_tracking.png").stat().st_size > 10_000
 
 
