@@ -26,6 +26,7 @@ Go2Biped-v0:
   ent_coef: 0.0                   # [ours] SB3 default; wtw's 0.01 drove the policy std from 0.17 to 0.81 in 2.5M steps here
   vf_coef: 1.0                    # [wtw]
   max_grad_norm: 1.0              # [wtw]
+  clip_grad_separately: true      # [ours] the actor's and the critic's gradients clipped apart: DPPO's critic norm grows to 5, PPO's stays < 0.1 (issue 36)
   policy_kwargs: "dict(net_arch=dict(pi=[512, 256, 128], vf=[512, 256, 128]), activation_fn=nn.ELU, log_std_init=-1.8)"  # [paper] nets, [wtw] ELU; [ours] std 0.165 x action scale 1.5 rad = 0.25 rad, wtw's effective exploration
   policy: MultiInputPolicy        # sb3_dppo's asymmetric quantile actor-critic
   n_quantiles: 64                 # [paper]

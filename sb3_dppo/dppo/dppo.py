@@ -13,6 +13,7 @@ from stable_baselines3.common.vec_env import VecEnv
 
 from sb3_dppo.common.adaptive_lr import DEFAULT_LEARNING_RATE_BOUNDS, KLAdaptiveLearningRate
 from sb3_dppo.common.buffers import QuantileDictRolloutBuffer, QuantileRolloutBuffer
+from sb3_dppo.common.gradient_clipping import GradientClipping
 from sb3_dppo.common.risk_measures import DistortionRiskMeasure, distorted_expectation, get_risk_measure
 from sb3_dppo.common.symmetry import Mirror, SymmetryAugmentation
 from sb3_dppo.common.utils import quantile_regression_loss
@@ -23,7 +24,7 @@ SelfDPPO = TypeVar("SelfDPPO", bound="DPPO")
 QUANTILE_LOSSES = ("quantile", "huber")
 
 
-class DPPO(KLAdaptiveLearningRate, SymmetryAugmentation, OnPolicyAlgorithm):
+class DPPO(KLAdaptiveLearningRate, SymmetryAugmentation, GradientClipping, OnPolicyAlgorithm):
     """
     Risk-aware Distributional Proximal Policy Optimization (DPPO).
 
@@ -64,6 +65,9 @@ class DPPO(KLAdaptiveLearningRate, SymmetryAugmentation, OnPolicyAlgorithm):
         scale, and with it DPPO learns as PPO does on SB3's identity envs, CartPole and Pendulum at PPO's
         settings and budgets (``tests/test_dppo_parity.py``, ``tests/test_dppo_learning.py``).
     :param max_grad_norm: The maximum value for the gradient clipping
+    :param clip_grad_separately: Clip the actor's and the critic's gradients to ``max_grad_norm`` each, so that the
+        actor's step does not depend on the critic's loss scale (see ``sb3_dppo.common.gradient_clipping``); False
+        (default): one norm over all parameters, as SB3 and rsl_rl
     :param use_sde: Whether to use generalized State Dependent Exploration (gSDE)
         instead of action noise exploration (default: False)
     :param sde_sample_freq: Sample a new noise matrix every n steps when using gSDE
@@ -144,6 +148,7 @@ class DPPO(KLAdaptiveLearningRate, SymmetryAugmentation, OnPolicyAlgorithm):
         ent_coef: float = 0.0,
         vf_coef: float = 0.5,
         max_grad_norm: float = 0.5,
+        clip_grad_separately: bool = False,
         use_sde: bool = False,
         sde_sample_freq: int = -1,
         rollout_buffer_class: type[QuantileRolloutBuffer] | None = None,
@@ -222,6 +227,7 @@ class DPPO(KLAdaptiveLearningRate, SymmetryAugmentation, OnPolicyAlgorithm):
         self.clip_range_vf = clip_range_vf
         self.normalize_advantage = normalize_advantage
         self.target_kl = target_kl
+        self.clip_grad_separately = clip_grad_separately
         self._check_desired_kl(desired_kl, learning_rate, critic_learning_rate, learning_rate_bounds)
         self.symmetry_augmentation = symmetry_augmentation
         self.n_quantiles = n_quantiles
@@ -462,8 +468,8 @@ class DPPO(KLAdaptiveLearningRate, SymmetryAugmentation, OnPolicyAlgorithm):
                 # Optimization step
                 self.policy.optimizer.zero_grad()
                 loss.backward()
-                # Clip grad norm
-                th.nn.utils.clip_grad_norm_(self.policy.parameters(), self.max_grad_norm)
+                # Clip grad norm: jointly, or the actor's and the critic's apart
+                self._clip_gradients()
                 self.policy.optimizer.step()
 
             self._n_updates += 1

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import math
 from typing import Any
 
 import numpy as np
@@ -12,13 +13,14 @@ from stable_baselines3.common.type_aliases import GymEnv, Schedule
 
 from sb3_dppo.common.adaptive_lr import DEFAULT_LEARNING_RATE_BOUNDS, KLAdaptiveLearningRate
 from sb3_dppo.common.buffers import DistributionDictRolloutBuffer, DistributionRolloutBuffer
+from sb3_dppo.common.gradient_clipping import GradientClipping
 from sb3_dppo.common.symmetry import Mirror, SymmetryAugmentation
 
 
-class PPO(KLAdaptiveLearningRate, SymmetryAugmentation, stable_baselines3.PPO):
+class PPO(KLAdaptiveLearningRate, SymmetryAugmentation, GradientClipping, stable_baselines3.PPO):
     """
     Stable-Baselines3's PPO (every argument is SB3's), plus DPPO's ``desired_kl``, ``critic_learning_rate``,
-    ``learning_rate_bounds`` and ``symmetry_augmentation``.
+    ``learning_rate_bounds``, ``symmetry_augmentation`` and ``clip_grad_separately``.
 
     :param desired_kl: With a value, the learning rate adapts before every minibatch step to keep the analytic
         KL between the rollout policy and the current one near it, exactly as ``DPPO(desired_kl=...)`` does
@@ -31,6 +33,8 @@ class PPO(KLAdaptiveLearningRate, SymmetryAugmentation, stable_baselines3.PPO):
         is trained with its mirror image, as in DPPO (see ``sb3_dppo.common.symmetry``). Not together with
         ``target_kl``: SB3's loop would count the mirror images, whose ratio is not 1 before any update, in the
         KL of its early stop. The logged ``train/clip_fraction`` and ``train/approx_kl`` leave them out, as DPPO's.
+    :param clip_grad_separately: Clip the actor's and the critic's gradients to ``max_grad_norm`` each, as in DPPO
+        (see ``sb3_dppo.common.gradient_clipping``); False (default): SB3's one norm over all parameters.
     """
 
     def __init__(
@@ -43,6 +47,7 @@ class PPO(KLAdaptiveLearningRate, SymmetryAugmentation, stable_baselines3.PPO):
         critic_learning_rate: float | None = None,
         learning_rate_bounds: tuple[float, float] = DEFAULT_LEARNING_RATE_BOUNDS,
         symmetry_augmentation: Mirror | str | None = None,
+        clip_grad_separately: bool = False,
         _init_setup_model: bool = True,
         **kwargs: Any,
     ) -> None:
@@ -55,6 +60,7 @@ class PPO(KLAdaptiveLearningRate, SymmetryAugmentation, stable_baselines3.PPO):
                 "DPPO, which measures the KL on the collected samples"
             )
         self.symmetry_augmentation = symmetry_augmentation
+        self.clip_grad_separately = clip_grad_separately
         if _init_setup_model:
             self._setup_model()
 
@@ -83,6 +89,9 @@ class PPO(KLAdaptiveLearningRate, SymmetryAugmentation, stable_baselines3.PPO):
         """SB3's update; with ``desired_kl``, each minibatch adapts the learning rate after its forward pass and
         before its gradient step; with ``symmetry_augmentation``, each minibatch comes with its mirror image.
 
+        SB3's own gradient clip is disabled for the update; :meth:`_clip_gradients` clips just before each optimizer
+        step instead, jointly as SB3 does or the actor's and the critic's apart.
+
         SB3's loop evaluates every minibatch once, before its gradient step, so the adaptation runs there, on the
         distribution that the evaluation built; its minibatches come from ``rollout_buffer.get``, so the mirror
         images are appended there. SB3 logs its clip fraction and approx KL over the whole minibatch, mirror images
@@ -108,15 +117,24 @@ class PPO(KLAdaptiveLearningRate, SymmetryAugmentation, stable_baselines3.PPO):
                 epochs[-1].append(self._policy_change(log_prob, minibatch[0].old_log_prob, clip_range))
             return values, log_prob, entropy
 
-        patched: list[tuple[Any, str]] = []
+        optimizer_step, max_grad_norm = self.policy.optimizer.step, self.max_grad_norm
+
+        def clip_and_step(*args: Any, **kwargs: Any) -> Any:
+            self._clip_gradients(max_grad_norm)
+            return optimizer_step(*args, **kwargs)
+
+        patched: list[tuple[Any, str]] = [(self.policy.optimizer, "step")]
+        self.policy.optimizer.step = clip_and_step  # type: ignore[method-assign]
         if self.desired_kl is not None or self._mirror is not None:
             self.policy.evaluate_actions = evaluate  # type: ignore[method-assign]
             get = self.rollout_buffer.get
             self.rollout_buffer.get = get_minibatches  # type: ignore[method-assign]
             patched += [(self.policy, "evaluate_actions"), (self.rollout_buffer, "get")]
+        self.max_grad_norm = math.inf  # SB3's own clip: a no-op; ours clips
         try:
             super().train()
         finally:
+            self.max_grad_norm = max_grad_norm
             for owner, name in patched:
                 delattr(owner, name)
         if self._mirror is not None:
