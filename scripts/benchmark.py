@@ -63,7 +63,7 @@ from sb3_dppo import DPPO
 PAPER_NETS = dict(net_arch=dict(pi=[512, 256, 128], vf=[512, 256, 128]), activation_fn=torch.nn.ELU)
 #: The CPU training preset's candidate nets (issue 12): a third of the paper's multiply-adds per sample.
 CPU_NETS = dict(net_arch=dict(pi=[256, 128, 64], vf=[256, 128, 64]), activation_fn=torch.nn.ELU)
-#: The recipe options of issue 13 that cost time: the KL-adaptive rate (a frozen copy's forward pass per minibatch)
+#: The recipe options of issue 13 that cost time: the KL-adaptive rate (one actor pass over the rollout per update)
 #: with the critic's own rate, and symmetry augmentation (minibatches of twice the samples).
 RECIPE = dict(
     learning_rate=1e-3, desired_kl=0.01, critic_learning_rate=1e-3, symmetry_augmentation="go2_biped_env.symmetry.mirror_batch"
@@ -127,6 +127,23 @@ class PhaseTimer:
         setattr(owner, method, timed)
 
 
+def matmul_ceiling(seconds: float) -> float:
+    """GFLOP/s of a (768 x 512) @ (512 x 256) float32 product on torch's threads: the paper's nets' largest layer on
+    a minibatch of 384 samples with their mirror images, the ceiling that train() can approach."""
+    x, w = torch.randn(768, 512), torch.randn(512, 256)
+    n_calls = max(1, int(rate(lambda: torch.mm(x, w), 1, seconds)))  # calls per second
+    return n_calls * 2 * 768 * 512 * 256 / 1e9
+
+
+def training_flops_per_env_step(model: BaseAlgorithm) -> float:
+    """FLOP of ``train()`` per collected env step, counting the linear layers only: each layer's multiply-adds per
+    sample, x 2 (a multiply-add is two FLOP), x 3 (forward, and backward for inputs and weights), x ``n_epochs``,
+    x 2 with symmetry augmentation (each minibatch with its mirror)."""
+    macs = sum(m.in_features * m.out_features for m in model.policy.modules() if isinstance(m, torch.nn.Linear))
+    mirror = 2 if getattr(model, "symmetry_augmentation", None) is not None else 1
+    return 2 * 3 * macs * model.n_epochs * mirror
+
+
 def learn_rate(
     algo: type[BaseAlgorithm],
     n_envs: int,
@@ -135,9 +152,10 @@ def learn_rate(
     profile: bool = False,
     nets: dict[str, Any] = PAPER_NETS,
     **algo_kwargs: Any,
-) -> tuple[float, float, dict[str, float]]:
-    """(env steps per second, wall seconds, seconds per phase) of ``learn()`` at the shared settings (``nets``: the
-    paper's by default), on the batched env with ``physics`` (its backend and device)."""
+) -> tuple[float, float, dict[str, float], float]:
+    """(env steps per second, wall seconds, seconds per phase, train()'s FLOP per env step) of ``learn()`` at the
+    shared settings (``nets``: the paper's by default), on the batched env with ``physics`` (its backend and
+    device)."""
     env = make_go2_vec_env(n_envs, seed=0, **physics)
     model = algo(
         "MlpPolicy",
@@ -158,7 +176,7 @@ def learn_rate(
     model.learn(total_steps, reset_num_timesteps=False)
     wall = time.perf_counter() - start
     env.close()
-    return total_steps / wall, wall, dict(timer.seconds)
+    return total_steps / wall, wall, dict(timer.seconds), training_flops_per_env_step(model)
 
 
 def rsl_rl_learn_rate(n_envs: int, total_steps: int, physics: dict[str, Any]) -> tuple[float, float]:
@@ -274,10 +292,12 @@ def main() -> None:
     d = vec_env_rate(make_go2_vec_env(n, **physics), n, args.seconds) if n != 64 else d64
     d_v1 = vec_env_rate(make_go2_vec_env(n, task_version=1, **physics), n, args.seconds)
     d_fast = vec_env_rate(make_go2_vec_env(n, physics="fast", **physics), n, args.seconds)
-    e, e_wall, _ = learn_rate(PPO, n, args.learn_steps, physics)
-    f, f_wall, phases = learn_rate(DPPO, n, args.learn_steps, physics, profile=True)
-    f_recipe = learn_rate(DPPO, n, args.learn_steps, physics, **RECIPE)[0]
+    e, e_wall, _, _ = learn_rate(PPO, n, args.learn_steps, physics)
+    f, f_wall, phases, _ = learn_rate(DPPO, n, args.learn_steps, physics, profile=True)
+    f_recipe, _, recipe_phases, recipe_flops = learn_rate(DPPO, n, args.learn_steps, physics, profile=True, **RECIPE)
     f_cpu = learn_rate(DPPO, n, args.learn_steps, physics, nets=CPU_NETS, **RECIPE)[0]
+    ceiling = matmul_ceiling(args.seconds / 4)
+    recipe_gflops = recipe_flops * args.learn_steps / recipe_phases["training"] / 1e9
     g = anchor_rate(args.anchor_steps)
     h = rsl_rl_learn_rate(n, args.learn_steps, physics)[0] if importlib.util.find_spec("rsl_rl") else None
     rows = [
@@ -300,7 +320,13 @@ def main() -> None:
             f"P3: {f / a:.2f}x (a) (target >= 1.0, 0.5 with the paper's nets); "
             f"(f)/(e) wall {f_wall / e_wall:.2f} (target <= 1.10)",
         ),
-        ("(f') as (f), with the recipe options", f_recipe, f"(f')/(f) {f_recipe / f:.2f}"),
+        (
+            "(f') as (f), with the recipe options",
+            f_recipe,
+            f"(f')/(f) {f_recipe / f:.2f}; (f')/(a) {f_recipe / a:.3f}; its train() {recipe_gflops:.1f} GFLOP/s, "
+            f"{recipe_gflops / ceiling:.0%} of the {ceiling:.0f} GFLOP/s matrix-product ceiling "
+            f"({recipe_flops / 1e6:.0f} MFLOP per env step)",
+        ),
         (
             "(f'') as (f'), nets [256, 128, 64]",
             f_cpu,
