@@ -263,7 +263,9 @@ def profile_table(phases: dict[str, float], total_steps: int, wall: float, backe
 
 
 def main() -> None:
-    parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    parser = argparse.ArgumentParser(
+        description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter, allow_abbrev=False
+    )
     parser.add_argument("--n-envs", type=int, default=64, help="batched envs, up to 1024 or more")
     parser.add_argument("--seconds", type=float, default=8.0, help="duration of each env measurement")
     parser.add_argument("--learn-steps", type=int, default=15360, help="env steps of each learn() measurement")

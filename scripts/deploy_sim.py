@@ -27,7 +27,9 @@ from go2_biped_env.deploy import Deployment, DeployReport
 
 
 def main(argv: list[str] | None = None) -> DeployReport:
-    parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    parser = argparse.ArgumentParser(
+        description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter, allow_abbrev=False
+    )
     parser.add_argument("policy", help="exported ONNX policy (scripts/export_policy.py)")
     parser.add_argument("--steps", type=int, default=500, help="control steps at 50 Hz (default: 500, 10 s)")
     parser.add_argument(

@@ -25,7 +25,9 @@ from sb3_dppo.zoo import ALGORITHMS, load_trained
 
 
 def main(argv: list[str] | None = None) -> None:
-    parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    parser = argparse.ArgumentParser(
+        description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter, allow_abbrev=False
+    )
     parser.add_argument("model", type=Path, help="zoo run folder or model zip (PPO or DPPO)")
     parser.add_argument("--out-dir", type=Path, default=Path("exported"), help="output folder (default: exported/)")
     parser.add_argument(

@@ -57,7 +57,9 @@ def expand(paths: str) -> list[str]:
 
 
 def main(argv: list[str] | None = None) -> None:
-    parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    parser = argparse.ArgumentParser(
+        description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter, allow_abbrev=False
+    )
     parser.add_argument("--runs", action="append", required=True, metavar="METHOD=DIR[,DIR...]")
     parser.add_argument("--out", type=Path, default=Path("learning_curves.png"))
     args = parser.parse_args(argv)

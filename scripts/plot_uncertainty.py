@@ -33,7 +33,9 @@ from sb3_dppo.zoo import load_trained
 
 
 def main(argv: list[str] | None = None) -> None:
-    parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    parser = argparse.ArgumentParser(
+        description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter, allow_abbrev=False
+    )
     parser.add_argument("--model", required=True, help="zoo run folder or model zip of a DPPO policy")
     parser.add_argument("--forces", type=float, nargs="+", default=[20.0, 40.0, 60.0, 80.0, 100.0])
     parser.add_argument("--n-envs", type=int, default=16)

@@ -37,7 +37,9 @@ def parse_segment(text: str) -> tuple[float, float, float, float]:
 
 
 def main(argv: list[str] | None = None) -> None:
-    parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    parser = argparse.ArgumentParser(
+        description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter, allow_abbrev=False
+    )
     parser.add_argument("--model", required=True, help="zoo run folder or model zip")
     parser.add_argument("--env", default="Go2Biped-v0", help="Go2Biped-v0 or a scenario: Go2BipedCart-v0, ...")
     parser.add_argument("--segment", type=parse_segment, action="append", help="vx,vy,wyaw,seconds (repeatable)")

@@ -31,7 +31,9 @@ CRITIC_BASE_HEIGHT = 18  # in the privileged observation
 
 
 def main(argv: list[str] | None = None) -> None:
-    parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    parser = argparse.ArgumentParser(
+        description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter, allow_abbrev=False
+    )
     parser.add_argument("--model", required=True, help="zoo run folder or model zip")
     parser.add_argument("--vx", type=float, default=0.5)
     parser.add_argument("--n-envs", type=int, default=16)

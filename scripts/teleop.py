@@ -81,7 +81,7 @@ class KeyboardCommand:
 
 def main(argv: list[str] | None = None) -> None:
     parser = argparse.ArgumentParser(
-        description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter, epilog=KEY_HELP
+        description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter, epilog=KEY_HELP, allow_abbrev=False
     )
     parser.add_argument("policy", help="exported ONNX policy (scripts/export_policy.py)")
     parser.add_argument(

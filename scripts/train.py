@@ -49,9 +49,24 @@ def main(argv: list[str]) -> None:
         sys.argv = [f"rl_zoo3 {entry}", *argv]
         runpy.run_module(ENTRY_POINTS[entry], run_name="__main__")
         return
-    ours = argparse.ArgumentParser(add_help=False)
-    ours.add_argument("--resume", type=Path, default=None)
-    ours.add_argument("--keep-checkpoints", type=int, default=5)
+    ours = argparse.ArgumentParser(
+        prog="scripts/train.py",
+        add_help=False,
+        allow_abbrev=False,
+        description="Our options, before rl_zoo3's own (below):",
+    )
+    ours.add_argument(
+        "--resume",
+        type=Path,
+        default=None,
+        metavar="RUN_FOLDER",
+        help="continue a zoo run in its own folder from its newest complete checkpoint, to the steps it was started with",
+    )
+    ours.add_argument(
+        "--keep-checkpoints", type=int, default=5, help="keep the newest K --save-freq checkpoints (default 5; 0 keeps all)"
+    )
+    if "-h" in argv or "--help" in argv:
+        print(ours.format_help())
     options, argv = ours.parse_known_args(argv)
     if options.keep_checkpoints < 0:
         raise SystemExit(f"--keep-checkpoints {options.keep_checkpoints} must be >= 0 (0 keeps all)")

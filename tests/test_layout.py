@@ -1,8 +1,11 @@
-"""The project's layout rules: go2_biped_env works without sb3_dppo, and scripts/ are command-line tools only."""
+"""The project's layout rules: go2_biped_env works without sb3_dppo, and scripts/ are command-line tools only, with
+our own options listed and none taken by an abbreviation."""
 
 from __future__ import annotations
 
 import ast
+import subprocess
+import sys
 from pathlib import Path
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -44,3 +47,28 @@ def test_scripts_import_packages_not_each_other_or_the_import_path() -> None:
     ] == []
     for path in (ROOT / "scripts").glob("*.py"):
         assert not _imported_modules(path) & scripts, path  # what two scripts share belongs in a package
+
+
+def test_no_script_takes_an_abbreviated_option() -> None:
+    """argparse's prefix matching would take ``--out`` for ``--out-dir`` (issue 35): every parser turns it off."""
+    for script in sorted((ROOT / "scripts").glob("*.py")):
+        for node in ast.walk(ast.parse(script.read_text())):
+            if isinstance(node, ast.Call) and getattr(node.func, "attr", None) == "ArgumentParser":
+                keywords = {k.arg: k.value for k in node.keywords}
+                assert "allow_abbrev" in keywords and keywords["allow_abbrev"].value is False, script.name
+    refused = subprocess.run(
+        [sys.executable, str(ROOT / "scripts" / "export_policy.py"), "models/dppo_adaptive", "--out", "p.onnx"],
+        cwd=ROOT,
+        capture_output=True,
+        text=True,
+    )
+    assert refused.returncode == 2 and "unrecognized arguments: --out" in refused.stderr
+
+
+def test_train_help_lists_our_options_before_rl_zoo3s() -> None:
+    shown = subprocess.run(
+        [sys.executable, str(ROOT / "scripts" / "train.py"), "--help"], cwd=ROOT, capture_output=True, text=True
+    )
+    assert shown.returncode == 0
+    assert shown.stdout.index("--resume RUN_FOLDER") < shown.stdout.index("--algo")
+    assert "--keep-checkpoints" in shown.stdout
