@@ -45,17 +45,39 @@ class Go2BipedVecEnv(VecEnv):
     ) -> None:
         if max_episode_steps < 1:
             raise ValueError(f"max_episode_steps={max_episode_steps!r} must be >= 1")
+        self._created_with, self._physics_options = dict(settings), (backend, device, n_threads)
         self.settings = TaskSettings.from_kwargs(**settings)
         self.task = Go2BipedTask(n_envs, self.settings)
         self.max_episode_steps = max_episode_steps
         super().__init__(n_envs, self.settings.observation_space(), self.settings.action_space())
+        self._build_physics()
+        self._actions = np.zeros((n_envs, 12))
+
+    def _build_physics(self) -> None:
+        backend, device, n_threads = self._physics_options
         #: The physics of the N envs (:class:`~go2_biped_env.physics.PhysicsBackend`).
         self.physics = make_physics(backend, self.task.models, self.settings.n_substeps, device, n_threads)
-        model = self.task.models[0]
         # applied forces: the pushes on the base, set every step, and the constant forearm force on the front calves
-        self._xfrc_applied = np.zeros((n_envs, model.nbody, 6))
+        self._xfrc_applied = np.zeros((self.num_envs, self.task.models[0].nbody, 6))
         self._xfrc_applied[:, self.task.layout.calf_bodies[:2], :3] = self.task.forearm_force
-        self._actions = np.zeros((n_envs, 12))
+
+    def configure(self, **overrides: Any) -> None:
+        """A staged curriculum's hook (``sb3_dppo.EnvStages``): the task rebuilt from the settings this env was
+        created with, updated by ``overrides`` as keywords would update them (so each stage is relative to the
+        creation settings, not to the stage before). The spaces must stay the same. Each env keeps its random
+        stream and draws its start kind anew; the training hooks (command velocity scale, balance assist) keep their
+        values. Every env must be reset after it, as a new episode."""
+        settings = TaskSettings.from_kwargs(**{**self._created_with, **overrides})
+        if settings.observation_space() != self.observation_space or settings.action_space() != self.action_space:
+            raise ValueError(f"configure({overrides!r}) changes the observation or action space; a stage may not")
+        old = self.task
+        self.physics.close()
+        self.settings, self.task = settings, Go2BipedTask(self.num_envs, settings)
+        for i, rng in enumerate(old.rngs):
+            self.task.set_rng(i, rng)
+        self.task.command_velocity_scale[:] = old.command_velocity_scale
+        self.task.balance_assist[:] = old.balance_assist
+        self._build_physics()
 
     def _reset_env(self, index: int) -> None:
         self.task.reset(index)
@@ -130,7 +152,12 @@ class Go2BipedVecEnv(VecEnv):
         self, method_name: str, *method_args: Any, indices: VecEnvIndices = None, **method_kwargs: Any
     ) -> list[Any]:
         """Only the training hooks ``set_command_velocity_scale(scale)`` and ``set_balance_assist(stiffness)``, as
-        :class:`Go2BipedEnv`'s."""
+        :class:`Go2BipedEnv`'s, and ``configure(**settings)``, which rebuilds all envs at once (indices None)."""
+        if method_name == "configure":
+            if indices is not None or method_args:
+                raise ValueError("configure takes keyword settings only and acts on every env (indices=None)")
+            self.configure(**method_kwargs)
+            return [None for _ in range(self.num_envs)]
         methods = {
             "set_command_velocity_scale": self.task.set_command_velocity_scale,
             "set_balance_assist": self.task.set_balance_assist,

@@ -12,6 +12,7 @@ from sb3_dppo.common.risk_measures import (
     distorted_expectation,
     get_risk_measure,
 )
+from sb3_dppo.common.stages import EnvStages
 from sb3_dppo.dppo import DPPO
 from sb3_dppo.dppo.policies import AsymmetricActorCriticPolicy
 from sb3_dppo.ppo import PPO
@@ -26,6 +27,7 @@ __all__ = [
     "CPWRiskMeasure",
     "CVaRRiskMeasure",
     "DistortionRiskMeasure",
+    "EnvStages",
     "NeutralRiskMeasure",
     "PowerRiskMeasure",
     "RiskAdaptiveCallback",

@@ -49,6 +49,7 @@ from sb3_dppo.common.checkpoints import (
     saved_timesteps,
     vecnormalize_path,
 )
+from sb3_dppo.common.stages import widen_constant_statistics
 from sb3_dppo.dppo import DPPO
 from sb3_dppo.ppo import PPO
 
@@ -174,28 +175,6 @@ def load_vecnormalize(path: str | Path) -> VecNormalize:
         raise TypeError(f"{str(path)!r} holds a {type(vec_normalize).__name__}, not VecNormalize statistics")
     vec_normalize.training = False
     return vec_normalize
-
-
-def widen_constant_statistics(vec_normalize: VecNormalize, min_var: float = 1e-6) -> dict[str, list[int]]:
-    """Sets to 1 the variance of every observation entry that the statistics never saw vary (``var < min_var``), and
-    returns those entries' indices by observation key (``""`` for a Box observation).
-
-    VecNormalize divides by ``sqrt(var + epsilon)``: an entry that was constant in a run (a fixed command, a
-    randomization switched off) is scaled by 1e4 and clipped as soon as a run continued from it on another task
-    varies it, which saturates inputs that the network never learned to read. Widened, such an entry passes
-    unscaled, centred on its old value, until the running statistics learn it; where it stays constant, its
-    normalized value stays 0.
-    """
-    if not min_var > 0:
-        raise ValueError(f"min_var={min_var!r} must be > 0")
-    by_key = vec_normalize.obs_rms.items() if isinstance(vec_normalize.obs_rms, dict) else [("", vec_normalize.obs_rms)]
-    widened = {}
-    for key, statistics in by_key:
-        constant = np.flatnonzero(statistics.var < min_var)
-        statistics.var[constant] = 1.0
-        if constant.size:
-            widened[key] = constant.tolist()
-    return widened
 
 
 def checkpoint_vecnormalize_path(zip_path: Path) -> Path | None:

@@ -18,6 +18,7 @@ from tensorboard.backend.event_processing.event_accumulator import EventAccumula
 from go2_biped_env.evaluation import trained_env_kwargs
 from go2_biped_env.sb3 import BalanceAssistCurriculum, CommandCurriculum, Go2TrainingCallback
 from go2_biped_env.sb3.zoo import LEGACY_CALLBACKS, upgrade_callbacks, with_recorded_env_kwargs
+from sb3_dppo import EnvStages
 from sb3_dppo.zoo import load_trained
 
 ROOT = Path(__file__).resolve().parent.parent
@@ -70,13 +71,10 @@ def test_methods_share_every_hyperparameter_that_applies() -> None:
             assert config[key] == reference[key], f"{name}.{key} differs from dppo_adaptive"
         assert config["env_kwargs"]["privileged_obs"] is True
     assert {c["alpha"] for n, c in configs.items() if n != "ppo"} == {0.0, 0.2, -0.2}
-    curriculum = [c for c in reference["callback"] if isinstance(c, dict) and "go2_biped_env.sb3.CommandCurriculum" in c]
-    for name, config in configs.items():  # every method trains under the same command curriculum
-        assert (
-            [c for c in config["callback"] if isinstance(c, dict) and "go2_biped_env.sb3.CommandCurriculum" in c]
-            == curriculum
-            != []
-        ), name
+    schedule = [c for c in reference["callback"] if isinstance(c, dict) and "sb3_dppo.EnvStages" in c]
+    for name, config in configs.items():  # every method trains through the same stages and curricula
+        assert [c for c in config["callback"] if isinstance(c, dict) and "sb3_dppo.EnvStages" in c] == schedule != [], name
+        EnvStages(**schedule[0]["sb3_dppo.EnvStages"])  # the stages are valid: every stage's callbacks resolve
         for callback in config["callback"]:  # each names an importable class, as rl_zoo3 resolves it
             assert isinstance(get_class_by_name(next(iter(callback)) if isinstance(callback, dict) else callback), type), (
                 name,

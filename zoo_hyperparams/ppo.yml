@@ -9,6 +9,8 @@ Go2Biped-v0:
     task_version: 3               # [ours] the task's revision (go2_biped_env.core.TASK_REVISIONS); recorded so that the run evaluates as trained
     privileged_obs: true          # [paper] asymmetric actor-critic: the critic also reads the privileged "critic" key
     upright_start_fraction: 0.5   # [ours] curriculum: about half the training envs start every episode on the hind legs (evaluation: none)
+    upright_start_pose: loaded_stance  # [ours] upright starts at the balanced stance at rest under load
+    init_joint_noise: 0.02        # [ours] small joint noise at the starts, so that the loaded stance stays balanced
   normalize: "{'norm_obs': True, 'norm_reward': False}"  # [ours] raw rewards keep the CV in return units
   n_steps: 24                     # [wtw] steps per env per iteration
   batch_size: 384                 # [wtw] 4 minibatches of 64 x 24
@@ -29,6 +31,17 @@ Go2Biped-v0:
   policy: sb3_dppo.AsymmetricActorCriticPolicy  # SB3 PPO, actor on "policy" only, critic on all keys
   callback:
     - go2_biped_env.sb3.Go2TrainingCallback
-    - go2_biped_env.sb3.CommandCurriculum: # [ours] velocity command ranges from 1/4 to full over the first half of T
-        start_scale: 0.25
-        ramp_fraction: 0.5
+    - sb3_dppo.EnvStages:         # [ours] the recipe's two stages (RESULTS.md, session 10), on top of env_kwargs
+        stages:
+          - until: 5300000        # stage 1, pure balance: upright starts at zero command, randomization off
+            env:
+              upright_start_fraction: 1.0
+              command: [0.0, 0.0, 0.0]
+              randomization: {enabled: false}
+            callbacks:
+              - go2_biped_env.sb3.BalanceAssistCurriculum: {start_stiffness: 1000.0, target_episode_s: 2.0}
+          - env:                  # stage 2, the full task: the gravity offset off, the added base mass narrowed
+              randomization: {gravity_offset: [0.0, 0.0], added_base_mass: [-0.5, 0.5]}
+            callbacks:            # the command ranges from 0 (0.35 of them at the switch) to all of them at 15 M
+              - go2_biped_env.sb3.CommandCurriculum: {start_scale: 0.0, ramp_fraction: 0.5, total_timesteps: 30000000}
+              - go2_biped_env.sb3.BalanceAssistCurriculum: {start_stiffness: 300.0, target_episode_s: 2.0}

@@ -146,6 +146,8 @@ class BalanceAssistCurriculum(BaseCallback):
     of upright-start steps per crash, which the rule compares with ``target_episode_s``). The tracked stiffness is
     saved with the model (``model.balance_assist_stiffness``), so a resumed run continues where it was, capped at
     ``start_stiffness``; ``resume=False`` starts again from ``start_stiffness`` (e.g. a branch onto a harder task).
+    As a stage's callback in a staged curriculum (``sb3_dppo.EnvStages``), it resumes within its own stage only
+    (``model.env_stage``, saved beside the stiffness as ``model.balance_assist_stage``) and starts afresh in a new one.
     """
 
     def __init__(
@@ -178,9 +180,10 @@ class BalanceAssistCurriculum(BaseCallback):
 
     def _on_training_start(self) -> None:
         saved = getattr(self.model, "balance_assist_stiffness", None)
-        if self.resume and saved is not None:
+        stage = getattr(self.model, "env_stage", None)  # a staged curriculum's (sb3_dppo.EnvStages), or None
+        if self.resume and saved is not None and getattr(self.model, "balance_assist_stage", None) == stage:
             self.stiffness = min(self.start_stiffness, float(saved))
-        self.model.balance_assist_stiffness = self.stiffness
+        self.model.balance_assist_stiffness, self.model.balance_assist_stage = self.stiffness, stage
         self._control_dt = float(self.training_env.get_attr("control_dt", indices=[0])[0])
         self.training_env.env_method("set_balance_assist", self.applied_stiffness)
 

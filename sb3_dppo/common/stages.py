@@ -1,0 +1,138 @@
+"""A curriculum of env settings in stages by step count, for any SB3 algorithm on a VecEnv whose envs can be
+reconfigured, so that a method's whole multi-stage recipe is one YAML (issue 31).
+
+Each stage names the settings its envs take (through the envs' ``configure(**settings)``, relative to the settings
+they were created with) and the callbacks that run during it alone. At a stage's first step, between two rollouts,
+:class:`EnvStages` reconfigures the envs, starts every episode anew, widens the observation statistics that the
+stage before saw constant (:func:`widen_constant_statistics`: a command or randomization that was fixed), and starts
+the stage's callbacks. The current stage follows from the step count alone, so a resumed run (or one continued from
+a checkpoint with ``-i``) takes up the stage it is in; a stage's callbacks that keep state on the model find
+``model.env_stage``, the stage's index, to tell a resume within their stage from a new stage.
+"""
+
+from __future__ import annotations
+
+import importlib
+import itertools
+from collections.abc import Mapping, Sequence
+from typing import Any
+
+import numpy as np
+from stable_baselines3.common.callbacks import BaseCallback, CallbackList
+from stable_baselines3.common.vec_env import VecNormalize
+
+
+def widen_constant_statistics(vec_normalize: VecNormalize, min_var: float = 1e-6) -> dict[str, list[int]]:
+    """Sets to 1 the variance of every observation entry that the statistics never saw vary (``var < min_var``), and
+    returns those entries' indices by observation key (``""`` for a Box observation).
+
+    VecNormalize divides by ``sqrt(var + epsilon)``: an entry that was constant in a run (a fixed command, a
+    randomization switched off) is scaled by 1e4 and clipped as soon as a run continued from it on another task
+    varies it, which saturates inputs that the network never learned to read. Widened, such an entry passes
+    unscaled, centred on its old value, until the running statistics learn it; where it stays constant, its
+    normalized value stays 0.
+    """
+    if not min_var > 0:
+        raise ValueError(f"min_var={min_var!r} must be > 0")
+    by_key = vec_normalize.obs_rms.items() if isinstance(vec_normalize.obs_rms, dict) else [("", vec_normalize.obs_rms)]
+    widened = {}
+    for key, statistics in by_key:
+        constant = np.flatnonzero(statistics.var < min_var)
+        statistics.var[constant] = 1.0
+        if constant.size:
+            widened[key] = constant.tolist()
+    return widened
+
+
+def make_callback(spec: str | Mapping[str, Any]) -> BaseCallback:
+    """A callback from its import path, or from ``{path: kwargs}``, as rl_zoo3's YAMLs name callbacks."""
+    if isinstance(spec, str):
+        path, kwargs = spec, {}
+    elif isinstance(spec, Mapping) and len(spec) == 1:
+        path, kwargs = next(iter(spec.items()))
+    else:
+        raise ValueError(f"a stage's callback {spec!r} must be an import path or {{path: kwargs}}")
+    module, _, name = path.rpartition(".")
+    try:
+        cls = getattr(importlib.import_module(module), name)
+    except (ImportError, AttributeError, ValueError) as error:
+        raise ValueError(f"a stage's callback {path!r} names no importable class: {error}") from error
+    return cls(**(kwargs or {}))
+
+
+class EnvStages(BaseCallback):
+    """
+    Trains through stages of env settings, switched at step counts (module docstring).
+
+    :param stages: The stages in order, each a mapping with ``env`` (the settings, for the envs' ``configure``;
+        default none: the creation settings), ``callbacks`` (import paths or ``{path: kwargs}``, run during the
+        stage only; default none) and ``until`` (the step count at which it ends; the last stage has none)
+    :param configure_method: The env method that takes a stage's settings as keywords
+    :param verbose: Verbosity level: 1 prints each stage as it starts
+    """
+
+    def __init__(self, stages: Sequence[Mapping[str, Any]], configure_method: str = "configure", verbose: int = 0) -> None:
+        super().__init__(verbose)
+        if not stages:
+            raise ValueError("EnvStages needs at least one stage")
+        ends = []
+        for index, stage in enumerate(stages):
+            unknown = sorted(set(stage) - {"env", "callbacks", "until"})
+            if unknown:
+                raise ValueError(f"stage {index} has unknown keys {unknown}; a stage takes env, callbacks and until")
+            last = index == len(stages) - 1
+            if last != ("until" not in stage):
+                raise ValueError(f"stage {index}: every stage but the last needs 'until', and the last has none")
+            if not last:
+                ends.append(int(float(stage["until"])))
+        if any(later <= earlier for earlier, later in itertools.pairwise(ends)) or (ends and ends[0] <= 0):
+            raise ValueError(f"the stages' 'until' step counts {ends} must be positive and increasing")
+        self.stages, self.ends, self.configure_method = [dict(stage) for stage in stages], ends, configure_method
+        for stage in self.stages:  # bad callback specs fail here, not at a stage switch hours into training
+            for spec in stage.get("callbacks", []):
+                make_callback(spec)
+        self._index = -1
+        self._active = CallbackList([])
+
+    def stage_at(self, num_timesteps: int) -> int:
+        """The index of the stage that step ``num_timesteps`` is in."""
+        return sum(num_timesteps >= end for end in self.ends)
+
+    def _start_stage(self, index: int) -> None:
+        self._active.on_training_end()
+        self._index = index
+        stage = self.stages[index]
+        self.model.env_stage = index  # saved with the model
+        env = self.training_env
+        env.env_method(self.configure_method, **dict(stage.get("env") or {}))
+        vec_normalize = self.model.get_vec_normalize_env()
+        widened = widen_constant_statistics(vec_normalize) if vec_normalize is not None else {}
+        self.model._last_obs = env.reset()  # every episode starts anew, in the stage's settings
+        self.model._last_episode_starts = np.ones((env.num_envs,), dtype=bool)
+        self._active = CallbackList([make_callback(spec) for spec in stage.get("callbacks", [])])
+        self._active.init_callback(self.model)
+        self._active.on_training_start(self.locals, self.globals)
+        self.logger.record("train/env_stage", index)
+        if self.verbose >= 1:
+            print(f"stage {index} from step {self.num_timesteps}: {stage.get('env')}; widened statistics {widened}")
+
+    def _on_training_start(self) -> None:
+        self._start_stage(self.stage_at(self.model.num_timesteps))
+
+    def _on_rollout_start(self) -> None:
+        self._active.on_rollout_start()
+
+    def update_child_locals(self, locals_: dict[str, Any]) -> None:
+        self._active.update_locals(locals_)
+
+    def _on_step(self) -> bool:
+        return self._active.on_step()
+
+    def _on_rollout_end(self) -> None:
+        self._active.on_rollout_end()
+        self.logger.record("train/env_stage", self._index)
+        if self.stage_at(self.model.num_timesteps) > self._index:
+            self._start_stage(self.stage_at(self.model.num_timesteps))
+
+    def _on_training_end(self) -> None:
+        self._active.on_training_end()
