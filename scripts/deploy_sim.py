@@ -20,6 +20,7 @@ loop runs as fast as it can.
 from __future__ import annotations
 
 import argparse
+from pathlib import Path
 
 from go2_biped_env.commands import fixed_command
 from go2_biped_env.core import TASK_REVISIONS, TASK_VERSION
@@ -58,6 +59,8 @@ def main(argv: list[str] | None = None) -> DeployReport:
         command = fixed_command(args.command)
     except ValueError as err:
         parser.error(str(err))
+    if not Path(args.policy).is_file():
+        parser.error(f"the policy file {args.policy!r} does not exist (export one with scripts/export_policy.py)")
     report = Deployment(args.policy, args.robot, command, args.task_version).run(args.steps, realtime=args.realtime)
     print(report.summary())
     return report

@@ -98,6 +98,10 @@ def test_missing_or_wrong_size_policy_is_rejected(tmp_path: Path) -> None:
         Deployment(str(onnx_path))
     with pytest.raises(FileNotFoundError, match=r"nope.onnx"):
         Deployment(str(tmp_path / "nope.onnx"))
+    script = Path(__file__).resolve().parents[1] / "scripts" / "deploy_sim.py"
+    refused = subprocess.run([sys.executable, str(script), str(tmp_path / "nope.onnx")], capture_output=True, text=True)
+    assert refused.returncode == 2 and "nope.onnx' does not exist" in refused.stderr  # one line, no traceback
+    assert "Traceback" not in refused.stderr
 
 
 @needs_menagerie
