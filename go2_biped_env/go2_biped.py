@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import os
+import sys
 from typing import Any, ClassVar
 
 import gymnasium as gym
@@ -11,6 +13,15 @@ import numpy as np
 from go2_biped_env.commands import fixed_command
 from go2_biped_env.core import Go2BipedTask, TaskSettings
 from go2_biped_env.kinematics import RobotState, robot_state
+
+
+def headless_default_gl() -> None:
+    """Without a display and without ``MUJOCO_GL``, offscreen rendering takes EGL (Gymnasium's renderer reads the
+    variable when it makes its context): GLFW, the default, needs a display and fails with MuJoCo's cryptic
+    "OpenGL platform library has not been loaded"."""
+    headless = sys.platform.startswith("linux") and not (os.environ.get("DISPLAY") or os.environ.get("WAYLAND_DISPLAY"))
+    if headless and "MUJOCO_GL" not in os.environ:
+        os.environ["MUJOCO_GL"] = "egl"
 
 
 class Go2BipedEnv(gym.Env):
@@ -195,8 +206,15 @@ class Go2BipedEnv(gym.Env):
         if self._renderer is None:
             from gymnasium.envs.mujoco.mujoco_rendering import MujocoRenderer
 
+            headless_default_gl()
             self._renderer = MujocoRenderer(self.model, self.data, width=self.width, height=self.height, camera_name="track")
-        return self._renderer.render(self.render_mode)
+        try:
+            return self._renderer.render(self.render_mode)
+        except mujoco.FatalError as error:
+            raise RuntimeError(
+                f"MuJoCo could not render with MUJOCO_GL={os.environ.get('MUJOCO_GL')!r}: {error}. Without a display, "
+                "set MUJOCO_GL=egl (a GPU or Mesa's EGL) or MUJOCO_GL=osmesa (software) before rendering"
+            ) from error
 
     def close(self) -> None:
         if self._renderer is not None:

@@ -4,6 +4,8 @@ from __future__ import annotations
 
 import math
 import os
+import subprocess
+import sys
 from pathlib import Path
 
 import gymnasium as gym
@@ -527,3 +529,23 @@ def test_upright_starts_at_the_loaded_stance_begin_at_rest() -> None:
     np.testing.assert_allclose(heading["fixed"], heading["loaded_stance"], atol=0.05)  # the same random heading
     with pytest.raises(ValueError, match="upright_start_pose='kneeling'"):
         Go2BipedEnv(upright_start_pose="kneeling")
+
+
+def _render_in_a_fresh_process(gl: str | None) -> subprocess.CompletedProcess:
+    env = {k: v for k, v in os.environ.items() if k not in ("DISPLAY", "WAYLAND_DISPLAY", "MUJOCO_GL")}
+    if gl is not None:
+        env["MUJOCO_GL"] = gl
+    code = (
+        "import gymnasium as gym, go2_biped_env\n"
+        "e = gym.make('Go2Biped-v0', render_mode='rgb_array'); e.reset(seed=0); frame = e.render()\n"
+        "print(frame.shape, float(frame.std()) > 1)"
+    )
+    return subprocess.run([sys.executable, "-c", code], env=env, capture_output=True, text=True, timeout=120)
+
+
+@pytest.mark.skipif(not sys.platform.startswith("linux"), reason="the headless default is Linux's")
+def test_headless_rendering_works_without_mujoco_gl_and_names_the_variable_when_it_cannot() -> None:
+    rendered = _render_in_a_fresh_process(None)  # no display, no MUJOCO_GL: EGL is chosen
+    assert rendered.returncode == 0 and "(480, 640, 3) True" in rendered.stdout, rendered.stderr[-2000:]
+    failed = _render_in_a_fresh_process("glfw")  # a display backend without a display
+    assert failed.returncode != 0 and "set MUJOCO_GL=egl" in failed.stderr and "FatalError" not in failed.stderr[-300:]
