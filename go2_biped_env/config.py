@@ -154,8 +154,10 @@ class PerturbationConfig:
       in [0, ``push_force_max``] N and uniform direction, held for ``push_duration_s``. The default
       impulse (up to 75 N x 0.2 s = 15 N s, i.e. about 1 m/s on the 15.2 kg robot) matches
       walk-these-ways' pushes of up to 1 m/s every 15 s. ``push_force_max=0`` disables them.
-    - ``forearm_force``: a constant world-frame force on each front calf; the paper's robustness
-      test (Table IV) uses (0, 0, -10).
+    - ``forearm_force``: a constant world-frame force on each front calf, at its centre of mass; the paper's
+      robustness test (Table IV) uses (0, 0, -10). From the first step, or with ``forearm_force_after_standing``
+      from the episode's first upright step on (the evaluation's reading of the paper: a load on the forearms of
+      a robot walking on its hind legs).
     - ``scheduled_push_forces``: the paper's Fig. 7 protocol. The k-th push has magnitude
       ``scheduled_push_forces[min(k, len - 1)]`` N, random horizontal direction, and lasts
       ``scheduled_push_duration_s`` every ``scheduled_push_period_s``. Empty disables it; when set,
@@ -173,6 +175,7 @@ class PerturbationConfig:
     push_duration_s: float = 0.2
     push_force_max: float = 75.0
     forearm_force: tuple[float, float, float] = (0.0, 0.0, 0.0)
+    forearm_force_after_standing: bool = False
     scheduled_push_forces: tuple[float, ...] = ()
     scheduled_push_period_s: float = 2.0
     scheduled_push_duration_s: float = 0.5

@@ -434,6 +434,8 @@ class Go2BipedTask:
         self.episode_step = np.zeros(n, dtype=np.int64)
         #: Per env, whether its episode has been upright yet (for ``front_leg_contact_terminates``).
         self.has_stood = np.zeros(n, dtype=bool)
+        #: The force on each front calf during the current control step (N, 3), which the infos report.
+        self.acting_forearm_force = self.applied_forearm_force().copy()
         self.push_force = np.zeros((n, 3))
         self.push_count = np.zeros(n, dtype=np.int64)
         #: Per env, the stiffness [N/m] of the balance assist (``PerturbationConfig.balance_assist``), and its force
@@ -472,6 +474,14 @@ class Go2BipedTask:
     def set_command_velocity_scale(self, scale: float, envs: np.ndarray | slice = slice(None)) -> None:
         """From the next sampled command on, envs ``envs`` draw (vx, vy, wyaw) from their ranges times ``scale``."""
         self.command_velocity_scale[envs] = cmd.check_velocity_scale(scale)
+
+    def applied_forearm_force(self, envs: np.ndarray | slice = slice(None)) -> np.ndarray:
+        """The force on each front calf of envs ``envs`` this step, (n, 3): ``forearm_force``, or with
+        ``forearm_force_after_standing`` zero until the episode's first upright step."""
+        force = np.broadcast_to(self.forearm_force, (self.n_envs, 3))[envs]
+        if self.settings.perturbations.forearm_force_after_standing:
+            force = force * self.has_stood[envs, None]
+        return force
 
     def set_balance_assist(self, stiffness: float, envs: np.ndarray | slice = slice(None)) -> None:
         """From the next step on, envs ``envs`` get a balance assist of ``stiffness`` [N/m] (0: none) in the episodes
@@ -548,7 +558,7 @@ class Go2BipedTask:
 
     def apply_action(self, action: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """Validates and stores the actions (N, 12); returns joint targets (N, 12) and the forces (N, 3) on the base:
-        pushes plus the balance assist. The forearm force is the same constant for every env."""
+        pushes plus the balance assist. The forearm force of the step is ``acting_forearm_force``."""
         action = np.asarray(action, dtype=np.float64)
         if action.size != 12 * self.n_envs:
             expected = "(12,)" if self.n_envs == 1 else f"({self.n_envs}, 12)"
@@ -561,6 +571,7 @@ class Go2BipedTask:
         self.last_action[:] = self.action
         self.action[:] = np.clip(action, -1.0, 1.0)
         self._update_pushes()
+        self.acting_forearm_force = self.applied_forearm_force().copy()
         return joint_targets(self.action, self.action_scale), self.push_force + self.assist_force
 
     def _update_pushes(self) -> None:
@@ -635,7 +646,7 @@ class Go2BipedTask:
         front_feet = state.foot_contact[:, :2].sum(axis=1).tolist()
         tracking_error = state.lin_vel[:, :2] - self.command[:, :2]
         command, push_force = self.command.copy(), self.push_force.copy()
-        forearm_force = np.broadcast_to(self.forearm_force, (n, 3)).copy()
+        forearm_force = self.acting_forearm_force.copy()
         return [
             {
                 "reward_terms": dict(zip(names, term_rows[i], strict=True)),
@@ -700,7 +711,7 @@ class Go2BipedTask:
         in the heading frame (3), base angular velocity in the body frame (3), base height (1), push force on the
         base (3), forearm force (3), foot contacts (4)."""
         domain = self.domain_vectors[envs]
-        forearm = np.broadcast_to(self.forearm_force, (len(domain), 3))
+        forearm = self.applied_forearm_force(envs)
         return np.concatenate(
             [
                 domain,

@@ -41,8 +41,11 @@ from scipy import stats
 IN_DISTRIBUTION_VX = (-0.8, -0.5, -0.2, 0.0, 0.2, 0.5, 0.8)
 OUT_OF_DISTRIBUTION_VX = (-1.0, 1.0)
 #: Table IV: 10 N downward on each forearm (front calf), at vx = 1 m/s. The force is world-frame, at each front
-#: calf's centre of mass, constant from the episode's first step (through the four-legged phase and the stand-up).
+#: calf's centre of mass, constant from the episode's first upright step on (:data:`FOREARM_TEST_PERTURBATIONS`):
+#: the paper loads the forearms of a robot walking on its hind legs; from the first step, the four-legged phase and
+#: the stand-up would carry it too.
 FOREARM_TEST_FORCE = (0.0, 0.0, -10.0)
+FOREARM_TEST_PERTURBATIONS: dict[str, Any] = {"forearm_force": FOREARM_TEST_FORCE, "forearm_force_after_standing": True}
 FOREARM_TEST_VX = 1.0
 #: Success requires a stand-up within this time of the episode's start [s]; the paper's robot stands in about 1 s
 #: and the shipped policy's median stand-up is 0.3 s.

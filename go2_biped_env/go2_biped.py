@@ -183,7 +183,7 @@ class Go2BipedEnv(gym.Env):
             self.task.set_rng(0, self.np_random)
         self.task.reset(0)
         self.data.xfrc_applied[:] = 0.0
-        self.data.xfrc_applied[self._forearm_bodies, :3] = self.task.forearm_force
+        self.data.xfrc_applied[self._forearm_bodies, :3] = self.task.applied_forearm_force()[0]
         state = self._read_state()
         return self._observation(state), {"command": self.task.command[0].copy()}
 
@@ -192,6 +192,7 @@ class Go2BipedEnv(gym.Env):
         d = self.data
         d.ctrl[:] = targets[0]
         d.xfrc_applied[self.task.layout.base_body, :3] = push[0]
+        d.xfrc_applied[self._forearm_bodies, :3] = self.task.acting_forearm_force[0]
         d.qacc_warmstart[:] = 0.0  # as mujoco.rollout starts each call, so that batched envs match this one
         mujoco.mj_step(self.model, d, nstep=self.settings.n_substeps)
         state, reward, terminated, infos = self.task.post_physics_step(d.qpos[None], d.qvel[None], d.sensordata[None])

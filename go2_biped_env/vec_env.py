@@ -57,9 +57,8 @@ class Go2BipedVecEnv(VecEnv):
         backend, device, n_threads = self._physics_options
         #: The physics of the N envs (:class:`~go2_biped_env.physics.PhysicsBackend`).
         self.physics = make_physics(backend, self.task.models, self.settings.n_substeps, device, n_threads)
-        # applied forces: the pushes on the base, set every step, and the constant forearm force on the front calves
+        # applied forces, set every step: the pushes on the base and the forearm force on the front calves
         self._xfrc_applied = np.zeros((self.num_envs, self.task.models[0].nbody, 6))
-        self._xfrc_applied[:, self.task.layout.calf_bodies[:2], :3] = self.task.forearm_force
 
     def configure(self, **overrides: Any) -> None:
         """A staged curriculum's hook (``sb3_dppo.EnvStages``): the task rebuilt from the settings this env was
@@ -105,6 +104,7 @@ class Go2BipedVecEnv(VecEnv):
     def step_wait(self) -> VecEnvStepReturn:
         targets, push = self.task.apply_action(self._actions)
         self._xfrc_applied[:, self.task.layout.base_body, :3] = push
+        self._xfrc_applied[:, self.task.layout.calf_bodies[:2], :3] = self.task.acting_forearm_force[:, None, :]
         changed = np.flatnonzero(self.task.model_changed)
         if len(changed):
             self.physics.sync_models(changed)

@@ -549,3 +549,28 @@ def test_headless_rendering_works_without_mujoco_gl_and_names_the_variable_when_
     assert rendered.returncode == 0 and "(480, 640, 3) True" in rendered.stdout, rendered.stderr[-2000:]
     failed = _render_in_a_fresh_process("glfw")  # a display backend without a display
     assert failed.returncode != 0 and "set MUJOCO_GL=egl" in failed.stderr and "FatalError" not in failed.stderr[-300:]
+
+
+@pytest.mark.parametrize("upright", [True, False])
+def test_the_forearm_force_can_wait_for_the_stand_up(upright: bool) -> None:
+    """With forearm_force_after_standing, the force (in the physics, the infos and the privileged observation) is
+    zero until the episode's first upright step: an upright start gets it from its first step, a robot that stays
+    on four legs never does; without the option it acts from the start."""
+    force = (0.0, 0.0, -10.0)
+    common = dict(randomization={"enabled": False}, upright_start_fraction=float(upright), privileged_obs=True)
+    waits = Go2BipedEnv(
+        perturbations={"push_force_max": 0.0, "forearm_force": force, "forearm_force_after_standing": True}, **common
+    )
+    at_once = Go2BipedEnv(perturbations={"push_force_max": 0.0, "forearm_force": force}, **common)
+    for env in (waits, at_once):
+        env.reset(seed=0)
+    calves = waits.task.layout.calf_bodies[:2]
+    for step in range(5):
+        obs, *_, info = waits.step(np.zeros(12, np.float32))
+        acting = -10.0 if upright and step > 0 else 0.0  # the first step stands an upright start up
+        assert info["forearm_force"][2] == acting and (waits.data.xfrc_applied[calves, 2] == acting).all()
+        obs_at_once, *_, info_at_once = at_once.step(np.zeros(12, np.float32))
+        assert info_at_once["forearm_force"][2] == -10.0 and (at_once.data.xfrc_applied[calves, 2] == -10.0).all()
+    # the critic reads the force of the next step: the same as without the wait once standing, none before
+    forearm = slice(-7, -4)  # the privileged observation ends with the forearm force (3) and the foot contacts (4)
+    assert (obs["critic"][forearm] == obs_at_once["critic"][forearm]).all() == upright
