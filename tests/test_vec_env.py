@@ -154,3 +154,36 @@ def test_single_env_draws_its_start_kind_per_seeding() -> None:
     seeded = [bool(_starts_upright(env.reset(seed=seed)[0])) for seed in range(12)]
     assert 0 < sum(seeded) < 12
     assert {bool(_starts_upright(env.reset()[0])) for _ in range(6)} == {seeded[-1]}
+
+
+def test_gymnasium_make_vec_steps_the_batched_env_as_sync_vector_env_of_single_envs() -> None:
+    """gymnasium.make_vec reaches the batched physics (its vector entry point) and, in Gymnasium's SAME_STEP autoreset
+    mode, gives what SyncVectorEnv of gymnasium.make envs gives: observations, rewards, terminations, truncations and
+    the ended episodes' final observations, from the same seeds and actions."""
+    from gymnasium.vector import AutoresetMode
+
+    from go2_biped_env.gym_vector import Go2BipedVectorEnv
+
+    kwargs = dict(num_envs=3, max_episode_steps=25, randomization={"enabled": False})
+    ours = gym.make_vec("Go2Biped-v0", **kwargs)
+    sync = gym.make_vec(
+        "Go2Biped-v0", vectorization_mode="sync", vector_kwargs=dict(autoreset_mode=AutoresetMode.SAME_STEP), **kwargs
+    )
+    assert isinstance(ours, Go2BipedVectorEnv) and ours.observation_space == sync.observation_space
+    np.testing.assert_array_equal(ours.reset(seed=5)[0], sync.reset(seed=5)[0])
+    rng = np.random.default_rng(0)
+    ended = {"terminated": 0, "truncated": 0}
+    for _ in range(60):
+        actions = rng.uniform(-1, 1, (3, 12)).astype(np.float32) * rng.choice([0.0, 1.0])  # some still, some wild
+        (obs, reward, terminated, truncated, info), expected = ours.step(actions), sync.step(actions)
+        np.testing.assert_array_equal(obs, expected[0])
+        np.testing.assert_allclose(reward, expected[1], rtol=1e-6)
+        np.testing.assert_array_equal(terminated, expected[2])
+        np.testing.assert_array_equal(truncated, expected[3])
+        for k in np.flatnonzero(terminated | truncated):
+            np.testing.assert_array_equal(info["final_obs"][k], expected[4]["final_obs"][k])
+        ended["terminated"] += int(terminated.sum())
+        ended["truncated"] += int(truncated.sum())
+    assert ended["terminated"] > 0 and ended["truncated"] > 0
+    ours.close()
+    sync.close()
