@@ -135,19 +135,22 @@ class OnnxPolicy:
 
 @dataclass(frozen=True)
 class DeployReport:
-    """Latency [ms] of the policy calls, tracking RMSE [m/s] of (vx, vy) in the heading frame, first fall."""
+    """Latency [ms] of the policy calls, tracking RMSE [m/s] of (vx, vy) in the heading frame and [rad/s] of the yaw
+    rate (world z) against the commanded one, first fall."""
 
     steps: int
     latency_median_ms: float
     latency_p99_ms: float
     tracking_rmse: float
     fell_at_step: int | None
+    yaw_rate_rmse: float = float("nan")
 
     def summary(self) -> str:
         fall = "no fall" if self.fell_at_step is None else f"fell at step {self.fell_at_step}"
         return (
             f"{self.steps} control steps: policy latency median {self.latency_median_ms:.3f} ms, "
-            f"p99 {self.latency_p99_ms:.3f} ms; velocity tracking RMSE {self.tracking_rmse:.3f} m/s; {fall}"
+            f"p99 {self.latency_p99_ms:.3f} ms; velocity tracking RMSE {self.tracking_rmse:.3f} m/s, "
+            f"yaw rate RMSE {self.yaw_rate_rmse:.3f} rad/s; {fall}"
         )
 
 
@@ -218,10 +221,10 @@ class Deployment:
         return latency
 
     def ground_truth_velocity_error(self) -> np.ndarray:
-        """(vx, vy) in the heading frame minus their command, from the simulator's state."""
+        """(vx, vy) in the heading frame and the yaw rate (world z) minus their command, from the simulator's state."""
         d = self.data
         state = robot_state(d.qpos[None], d.qvel[None], d.sensordata[None], self.layout, self.settings.upright_threshold)
-        return state.lin_vel[0, :2] - self.command[:2]
+        return np.append(state.lin_vel[0, :2], state.yaw_rate[0]) - self.command[:3]
 
     def termination(self) -> str | None:
         """The cause by which Go2Biped-v0 would end the episode now (its own rule, ground truth), or None."""
@@ -251,6 +254,7 @@ class Deployment:
             steps=steps,
             latency_median_ms=float(np.median(latency_ms)),
             latency_p99_ms=float(np.percentile(latency_ms, 99)),
-            tracking_rmse=float(np.sqrt(np.mean(np.sum(np.square(errors), axis=1)))),
+            tracking_rmse=float(np.sqrt(np.mean(np.sum(np.square(np.asarray(errors)[:, :2]), axis=1)))),
             fell_at_step=fell_at,
+            yaw_rate_rmse=float(np.sqrt(np.mean(np.square(np.asarray(errors)[:, 2])))),
         )

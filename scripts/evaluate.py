@@ -198,7 +198,8 @@ def tables(per_method: dict[str, list[Run]], n_episodes: int, randomization: str
     lines += [
         "",
         f"Table IV (the paper's \\label{{{PAPER_LABELS['IV']}}}): {abs(FOREARM_TEST_FORCE[2]):.0f} N down on each "
-        f"forearm at {FOREARM_TEST_VX} m/s, from the first upright step; the drop is against Table III's {FOREARM_TEST_VX} m/s",
+        f"forearm at {FOREARM_TEST_VX} m/s, from the first upright step; the drop is against Table III's "
+        f"{FOREARM_TEST_VX} m/s",
         "",
         "| Method | Success Rate ↑ | Success Rate Drop ↓ | x_RMSE ↓ | y_RMSE ↓ |",
         "|---|---|---|---|---|",

@@ -46,8 +46,11 @@ def test_deploy_loop_runs_headless_and_reports(tiny_policy: str) -> None:
     assert report.steps == 300
     assert 0 < report.latency_median_ms <= report.latency_p99_ms < 50
     assert 0.1 < report.tracking_rmse < 1.0  # a near-standing robot commanded 0.3 m/s
+    turning = Deployment(tiny_policy, command=(0.0, 0.0, 1.0)).run(100)  # commanded 1 rad/s, it does not turn
+    assert turning.yaw_rate_rmse == pytest.approx(1.0, abs=0.3) and report.yaw_rate_rmse < 0.5
     result = deploy_sim(tiny_policy, "--steps", "20", "--command", "0.3", "0", "0")
     assert result.returncode == 0 and "20 control steps: policy latency median" in result.stdout, result.stderr
+    assert "yaw rate RMSE" in result.stdout
 
 
 @pytest.mark.parametrize("settings", [{}, {"imu_gyro": True}, {"task_version": 1}])
