@@ -4,7 +4,9 @@
     tensorboard --logdir logs/rsl_rl
 
 The recipe is legged_gym's (:func:`go2_biped_env.rsl_rl.ppo_config`) with the paper's nets, on the batched env
-with the zoo YAMLs' env settings and command curriculum (zoo_hyperparams/dppo_adaptive.yml). The run folder
+with the zoo YAMLs' env settings (zoo_hyperparams/dppo_adaptive.yml's ``env_kwargs``) and a command curriculum of its
+own. It trains in one stage: the YAMLs' two stages (``sb3_dppo.EnvStages``, pure balance first) are SB3 callbacks,
+which rsl_rl's runner does not take. The run folder
 gets TensorBoard events, ``model_<iteration>.pt`` every ``--save-interval`` iterations and at the end,
 ``config.json`` (env kwargs and the runner's config, enough to rebuild the runner and load a model), and
 ``git/`` (this project's commit and diff).
@@ -24,8 +26,14 @@ from go2_biped_env.rsl_rl import INIT_NOISE_STD, Go2RslRlVecEnv, linear_ramp, ma
 from go2_biped_env.vec_env import make_go2_vec_env
 
 #: The zoo YAMLs' env_kwargs; --env-kwargs overrides them one by one.
-ENV_KWARGS = {"task_version": 3, "privileged_obs": True, "upright_start_fraction": 0.5}
-#: The zoo YAMLs' command curriculum (go2_biped_env.sb3.CommandCurriculum's arguments).
+ENV_KWARGS = {
+    "task_version": 3,
+    "privileged_obs": True,
+    "upright_start_fraction": 0.5,
+    "upright_start_pose": "loaded_stance",
+    "init_joint_noise": 0.02,
+}
+#: Its command curriculum (go2_biped_env.sb3.CommandCurriculum's arguments): the zoo YAMLs' before their stages.
 CURRICULUM = {"start_scale": 0.25, "ramp_fraction": 0.5}
 
 

@@ -129,7 +129,10 @@ def test_zoo_training_writes_models_and_tensorboard(trained: Path) -> None:
         "go2/upright_fraction",
         "go2/episode_length/upright_start",
         "go2/tracking_error_x",
-        "go2/command_velocity_scale",
+        "go2/balance_assist",  # stage 1's curriculum (the tiny run does not reach stage 2's command curriculum)
+        "train/env_stage",
+        "train/cv_median",
+        "train/actor_grad_norm",
     } <= dppo_tags
     ppo_tags = _scalar_tags(trained / "tb" / "Go2Biped-v0" / "PPO_1")
     assert "go2/reward/support_polygon" in ppo_tags and "train/alpha" not in ppo_tags
@@ -533,7 +536,12 @@ def test_old_callback_names_map_to_the_moved_callbacks() -> None:
 def test_a_run_recorded_with_the_old_callback_names_resumes(trained: Path, tmp_path: Path) -> None:
     """A run of a YAML that named ``go2_zoo.*`` (before the callbacks moved) continues with ``--resume``."""
     old_yaml = tmp_path / "dppo_adaptive_old.yml"
-    old_yaml.write_text((ROOT / "zoo_hyperparams" / "dppo_adaptive.yml").read_text().replace("go2_biped_env.sb3.", "go2_zoo."))
+    config = yaml.safe_load((ROOT / "zoo_hyperparams" / "dppo_adaptive.yml").read_text())
+    callbacks = [c for c in config["Go2Biped-v0"]["callback"] if not (isinstance(c, dict) and "sb3_dppo.EnvStages" in c)]
+    # such a YAML had its curricula at the top level, as today's stages hold them
+    callbacks.append({"go2_biped_env.sb3.CommandCurriculum": {"start_scale": 0.25, "ramp_fraction": 0.5}})
+    config["Go2Biped-v0"]["callback"] = callbacks
+    old_yaml.write_text(yaml.dump(config).replace("go2_biped_env.sb3.", "go2_zoo."))
     run_dir = tmp_path / "dppo" / "Go2Biped-v0_1"
     shutil.copytree(trained / "dppo" / "Go2Biped-v0_1", run_dir)
     params = run_dir / "Go2Biped-v0"

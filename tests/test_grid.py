@@ -63,7 +63,14 @@ def test_each_run_has_its_folder_and_the_overrides_merge_key_by_key(tmp_path: Pa
     assert params == ["n_envs:2", "batch_size:48", "learning_rate:3e-4"]  # the variant's n_envs wins
     # the env kwargs go into the YAML's, which rl_zoo3 would have dropped
     env_kwargs = args[args.index("--env-kwargs") + 1 :]
-    assert env_kwargs == ["task_version:3", "privileged_obs:True", "upright_start_fraction:0.5", "max_episode_steps:50"]
+    assert env_kwargs == [
+        "task_version:3",
+        "privileged_obs:True",
+        "upright_start_fraction:0.5",
+        "upright_start_pose:'loaded_stance'",
+        "init_joint_noise:0.02",
+        "max_episode_steps:50",
+    ]
     assert args[12:14] == ["-n", "1000"]
 
 

@@ -63,7 +63,9 @@ def test_a_scheduled_alpha_samples_the_schedule_instead() -> None:
     adaptive = _callbacks("dppo_adaptive")
     assert schedules_alpha(adaptive) and not schedules_alpha(_callbacks("dppo_neutral")) and not schedules_alpha(None)
     updated = with_risk_schedule(adaptive, schedule)
-    assert updated[0] == {"sb3_dppo.RiskAdaptiveCallback": schedule} and updated[1:] == adaptive[1:]
+    # the sampled schedule replaces alpha_0 and alpha_T; the YAML's other settings of the callback stay
+    yaml_kwargs = adaptive[0]["sb3_dppo.RiskAdaptiveCallback"]
+    assert updated[0] == {"sb3_dppo.RiskAdaptiveCallback": {**yaml_kwargs, **schedule}} and updated[1:] == adaptive[1:]
     assert with_risk_schedule("sb3_dppo.RiskAdaptiveCallback", {"alpha_T": -0.1}) == [
         {"sb3_dppo.RiskAdaptiveCallback": {"alpha_T": -0.1}}
     ]
@@ -113,5 +115,6 @@ def test_two_workers_share_one_journal_file_study(tmp_path: Path) -> None:
     _finish(_train(*best, "-f", str(tmp_path / "best"), cwd=tmp_path))
     config = dict(yaml.unsafe_load((tmp_path / "best" / "dppo" / "Go2Biped-v0_1" / "Go2Biped-v0" / "config.yml").read_text()))
     params = study.trials[1].params
-    assert config["callback"][0] == {"sb3_dppo.RiskAdaptiveCallback": {name: params[name] for name in RISK_SCHEDULE_RANGES}}
+    sampled = {name: params[name] for name in RISK_SCHEDULE_RANGES}
+    assert config["callback"][0] == {"sb3_dppo.RiskAdaptiveCallback": {"cv_reduction": "median", **sampled}}
     assert config["n_quantiles"] == params["n_quantiles"] and config["learning_rate"] == params["learning_rate"]

@@ -101,7 +101,6 @@ def test_script_trains_with_the_zoo_settings(tmp_path: Path) -> None:
     zoo = yaml.safe_load((ROOT / "zoo_hyperparams" / "dppo_adaptive.yml").read_text())["Go2Biped-v0"]
     script = runpy.run_path(str(ROOT / "scripts" / "train_rsl_rl.py"))  # its defaults are the zoo YAMLs'
     assert script["ENV_KWARGS"] == zoo["env_kwargs"]
-    assert {"go2_biped_env.sb3.CommandCurriculum": script["CURRICULUM"]} in zoo["callback"]
     run = tmp_path / "run"
     result = subprocess.run(
         [sys.executable, str(ROOT / "scripts" / "train_rsl_rl.py"), "-n", "192", "--n-envs", "4", "--log-dir", str(run)],

@@ -16,7 +16,7 @@ from sb3_dppo import PPO, EnvStages
 #: sampled commands, the task's randomization, a weaker assist that starts afresh.
 STAGES = [
     {
-        "until": 160,
+        "until": 320,  # VecNormalize's prior (variance 1, count 1e-4) fades below 1e-6 on constant entries by then
         "env": {"upright_start_fraction": 1.0, "command": [0.0, 0.0, 0.0], "randomization": {"enabled": False}},
         "callbacks": [{"go2_biped_env.sb3.BalanceAssistCurriculum": {"start_stiffness": 1000.0}}],
     },
@@ -46,8 +46,6 @@ class Seen(BaseCallback):
 
 def model_on_go2(seed: int = 0) -> PPO:
     env = VecNormalize(make_go2_vec_env(2, seed=seed, privileged_obs=True), norm_reward=False)
-    for statistics in env.obs_rms.values():
-        statistics.var[:] = 0.0  # no prior variance: what millions of steps leave of VecNormalize's prior of 1
     return PPO("MultiInputPolicy", env, n_steps=16, batch_size=32, n_epochs=1, seed=seed, policy_kwargs=dict(net_arch=[8]))
 
 
@@ -56,14 +54,14 @@ def test_the_stages_switch_settings_callbacks_and_statistics_between_rollouts(
 ) -> None:
     model = model_on_go2()
     seen = Seen()
-    model.learn(224, callback=CallbackList([EnvStages(STAGES, verbose=1), seen]))
+    model.learn(384, callback=CallbackList([EnvStages(STAGES, verbose=1), seen]))
     printed = capsys.readouterr().out.splitlines()
-    assert printed[0].startswith("stage 0 from step 0") and printed[1].startswith("stage 1 from step 160")
+    assert printed[0].startswith("stage 0 from step 0") and printed[1].startswith("stage 1 from step 320")
     # the critic's entries that stage 0 held constant (its randomization was off) pass unscaled into stage 1
     assert "widened statistics {'critic': [" in printed[1]
     steps, stage, command, assist, upright = map(np.array, zip(*seen.rows, strict=True))
-    first, second = steps <= 160, steps > 160
-    assert (stage[first] == 0).all() and (stage[second] == 1).all()  # switched at the rollout that reached 160 steps
+    first, second = steps <= 320, steps > 320
+    assert (stage[first] == 0).all() and (stage[second] == 1).all()  # switched at the rollout that reached 320 steps
     assert (command[first] == 0).all() and command[second].max() > 0  # fixed zero command, then sampled ones
     assert upright[first].all() and not upright[second].any()
     assert assist[first].max() > 900 and 250 < assist[second][0] <= 300  # the stage's own assist, from its start

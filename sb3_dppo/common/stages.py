@@ -3,11 +3,13 @@ reconfigured, so that a method's whole multi-stage recipe is one YAML (issue 31)
 
 Each stage names the settings its envs take (through the envs' ``configure(**settings)``, relative to the settings
 they were created with) and the callbacks that run during it alone. At a stage's first step, between two rollouts,
-:class:`EnvStages` reconfigures the envs, starts every episode anew, widens the observation statistics that the
-stage before saw constant (:func:`widen_constant_statistics`: a command or randomization that was fixed), and starts
-the stage's callbacks. The current stage follows from the step count alone, so a resumed run (or one continued from
-a checkpoint with ``-i``) takes up the stage it is in; a stage's callbacks that keep state on the model find
-``model.env_stage``, the stage's index, to tell a resume within their stage from a new stage.
+:class:`EnvStages` reconfigures the envs and starts every episode anew. At a fresh run's first step it also starts
+the observation statistics afresh: those of the envs' creation settings would blur what the first stage holds
+constant. At a new stage (not at a resume within one) it widens the statistics that the stage before saw constant
+(:func:`widen_constant_statistics`: a command or a randomization that was fixed). Then the stage's callbacks start.
+The current stage follows from the step count alone, so a resumed run (or one continued from a checkpoint with
+``-i``) takes up the stage it is in; a stage's callbacks that keep state on the model find ``model.env_stage``, the
+stage's index, to tell a resume within their stage from a new stage.
 """
 
 from __future__ import annotations
@@ -19,6 +21,7 @@ from typing import Any
 
 import numpy as np
 from stable_baselines3.common.callbacks import BaseCallback, CallbackList
+from stable_baselines3.common.running_mean_std import RunningMeanStd
 from stable_baselines3.common.vec_env import VecNormalize
 
 
@@ -42,6 +45,16 @@ def widen_constant_statistics(vec_normalize: VecNormalize, min_var: float = 1e-6
         if constant.size:
             widened[key] = constant.tolist()
     return widened
+
+
+def forget_statistics(vec_normalize: VecNormalize) -> None:
+    """Fresh observation statistics (VecNormalize's prior): at a run's first step, those of the first reset came from
+    the envs' creation settings, not the first stage's, and would keep an entry that the stage holds constant from
+    ever reading as constant."""
+    if isinstance(vec_normalize.obs_rms, dict):
+        vec_normalize.obs_rms = {key: RunningMeanStd(shape=rms.mean.shape) for key, rms in vec_normalize.obs_rms.items()}
+    else:
+        vec_normalize.obs_rms = RunningMeanStd(shape=vec_normalize.obs_rms.mean.shape)
 
 
 def make_callback(spec: str | Mapping[str, Any]) -> BaseCallback:
@@ -102,11 +115,16 @@ class EnvStages(BaseCallback):
         self._active.on_training_end()
         self._index = index
         stage = self.stages[index]
-        self.model.env_stage = index  # saved with the model
+        previous = getattr(self.model, "env_stage", None)  # the stage the model was in, saved with it
+        self.model.env_stage = index
         env = self.training_env
         env.env_method(self.configure_method, **dict(stage.get("env") or {}))
         vec_normalize = self.model.get_vec_normalize_env()
-        widened = widen_constant_statistics(vec_normalize) if vec_normalize is not None else {}
+        widened = {}
+        if vec_normalize is not None and self.model.num_timesteps == 0:
+            forget_statistics(vec_normalize)  # a fresh run's statistics start with its first stage's episodes
+        elif vec_normalize is not None and previous != index:  # a new stage, not a resume within one
+            widened = widen_constant_statistics(vec_normalize)
         self.model._last_obs = env.reset()  # every episode starts anew, in the stage's settings
         self.model._last_episode_starts = np.ones((env.num_envs,), dtype=bool)
         self._active = CallbackList([make_callback(spec) for spec in stage.get("callbacks", [])])
