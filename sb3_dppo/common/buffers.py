@@ -1,7 +1,7 @@
 """Rollout buffers: the action distribution that collected each sample, and the quantiles of a distributional critic."""
 
 from collections.abc import Generator
-from typing import NamedTuple
+from typing import ClassVar, NamedTuple
 
 import numpy as np
 import torch as th
@@ -49,6 +49,9 @@ class DistributionRolloutBuffer(RolloutBuffer):
     """
 
     old_distribution: np.ndarray
+    #: The per-sample arrays beyond SB3's, by their samples' field: flattened with SB3's and handed out after them.
+    extra_fields: ClassVar[dict[str, str]] = {"old_distribution": "old_distribution"}
+    samples_type: ClassVar[type] = DistributionRolloutBufferSamples
 
     def reset(self) -> None:
         self.old_distribution = np.zeros((self.buffer_size, self.n_envs, 0), dtype=np.float32)
@@ -63,18 +66,16 @@ class DistributionRolloutBuffer(RolloutBuffer):
             raise ValueError(f"distribution parameters of shape {parameters.shape}; the buffer holds {expected} samples")
         self.old_distribution = np.asarray(parameters, dtype=np.float32)
 
-    def get(self, batch_size: int | None = None) -> Generator[DistributionRolloutBufferSamples, None, None]:  # type: ignore[override]
+    def get(self, batch_size: int | None = None) -> Generator[NamedTuple, None, None]:  # type: ignore[override]
         if not self.generator_ready:
-            self.old_distribution = self.swap_and_flatten(self.old_distribution)
+            for name in self.extra_fields.values():
+                setattr(self, name, self.swap_and_flatten(getattr(self, name)))
         yield from super().get(batch_size)  # type: ignore[misc]
 
-    def _get_samples(  # type: ignore[override]
-        self,
-        batch_inds: np.ndarray,
-        env: VecNormalize | None = None,
-    ) -> DistributionRolloutBufferSamples:
+    def _get_samples(self, batch_inds: np.ndarray, env: VecNormalize | None = None) -> NamedTuple:  # type: ignore[override]
         samples = super()._get_samples(batch_inds, env)
-        return DistributionRolloutBufferSamples(*samples, old_distribution=self.to_torch(self.old_distribution[batch_inds]))
+        extras = {field: self.to_torch(getattr(self, name)[batch_inds]) for field, name in self.extra_fields.items()}
+        return self.samples_type(*samples, **extras)
 
 
 class DistributionDictRolloutBuffer(DistributionRolloutBuffer, DictRolloutBuffer):
@@ -118,6 +119,12 @@ class QuantileRolloutBuffer(DistributionRolloutBuffer):
     quantiles: np.ndarray
     bootstrap_quantiles: np.ndarray
     quantile_targets: np.ndarray
+    extra_fields: ClassVar[dict[str, str]] = {
+        "old_distribution": "old_distribution",
+        "old_quantiles": "quantiles",
+        "quantile_targets": "quantile_targets",
+    }
+    samples_type: ClassVar[type] = QuantileRolloutBufferSamples
 
     def __init__(
         self,
@@ -223,24 +230,6 @@ class QuantileRolloutBuffer(DistributionRolloutBuffer):
                 self.quantile_targets[step] = quantile_rewards + self.gamma * next_non_terminal * next_samples
                 next_targets = self.quantile_targets[step]
         self.returns = self.advantages + self.values
-
-    def get(self, batch_size: int | None = None) -> Generator[QuantileRolloutBufferSamples, None, None]:  # type: ignore[override]
-        if not self.generator_ready:
-            self.quantiles = self.swap_and_flatten(self.quantiles)
-            self.quantile_targets = self.swap_and_flatten(self.quantile_targets)
-        yield from super().get(batch_size)  # type: ignore[misc]
-
-    def _get_samples(  # type: ignore[override]
-        self,
-        batch_inds: np.ndarray,
-        env: VecNormalize | None = None,
-    ) -> QuantileRolloutBufferSamples:
-        samples = super()._get_samples(batch_inds, env)
-        return QuantileRolloutBufferSamples(
-            *samples,
-            old_quantiles=self.to_torch(self.quantiles[batch_inds]),
-            quantile_targets=self.to_torch(self.quantile_targets[batch_inds]),
-        )
 
 
 class QuantileDictRolloutBuffer(QuantileRolloutBuffer, DictRolloutBuffer):
