@@ -36,7 +36,7 @@ from typing import Any
 
 import yaml
 
-from sb3_dppo.zoo import read_run_record, resume_arguments
+from sb3_dppo.run_folder import read_run_record, resume_arguments
 
 #: rl_zoo3 arguments that the grid sets for each run itself.
 GRID_ARGS = ("--algo", "--env", "--conf-file", "-conf", "--seed", "-f", "--log-folder", "--tensorboard-log", "-tb")

@@ -1,35 +1,27 @@
-"""rl_zoo3 glue for any env: DPPO and ``sb3_dppo.PPO`` registered, resumable runs, and the loader of trained runs.
+"""rl_zoo3 glue for any env: DPPO and ``sb3_dppo.PPO`` registered, and resumable, tunable runs.
 
 rl_zoo3 has no plugin hook for algorithms or experiment managers, so :func:`install` adds DPPO to
 ``rl_zoo3.utils.ALGOS`` (and its Optuna sampler to ``HYPERPARAMS_SAMPLER``), makes ``ppo`` sb3_dppo's PPO
 (SB3's, with the ``desired_kl`` option), and swaps in an experiment manager with
 :class:`ResumableExperimentManager`'s atomic checkpoints and in-place resumption, and
 :class:`TunableExperimentManager`'s Optuna additions (the risk schedule in the search, each trial's worker), on
-top of the one it is given (an env package's, which builds its envs).
-
-A *trained model* is a zoo run folder (``logs/dppo/Go2Biped-v0_1``, or ``models/<name>/`` in the same layout:
-``<env_id>.zip`` beside ``<env_id>/config.yml``) or a model ``.zip``, inside such a folder or not;
-:func:`load_trained` is the one loader of either.
+top of the one it is given (an env package's, which builds its envs). The run folder itself (its layout, the
+loader of trained models, what resumes a run) is :mod:`sb3_dppo.run_folder`'s.
 """
 
 from __future__ import annotations
 
 import json
 import os
-import pickle
 import socket
 import sys
-import zipfile
-from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
-import numpy as np
 import optuna
 import rl_zoo3.hyperparams_opt
 import rl_zoo3.train
 import rl_zoo3.utils
-import yaml
 from rl_zoo3.exp_manager import ExperimentManager
 from stable_baselines3.common.base_class import BaseAlgorithm
 from stable_baselines3.common.callbacks import BaseCallback, CheckpointCallback
@@ -39,23 +31,16 @@ from stable_baselines3.common.vec_env import VecEnv, VecNormalize
 from sb3_dppo.common.checkpoints import (
     CHECKPOINT_NAME,
     AtomicCheckpointCallback,
-    Checkpoint,
     atomic_write,
     ignore_sigterm,
     interrupt_on_sigterm,
-    is_complete,
-    newest_complete_checkpoint,
     save_checkpoint,
-    saved_timesteps,
+    save_model_files,
+    save_statistics,
     vecnormalize_path,
 )
 from sb3_dppo.common.stages import widen_constant_statistics
-from sb3_dppo.dppo import DPPO
-from sb3_dppo.ppo import PPO
-
-#: The algorithms of this package by their zoo name; ``ppo`` is SB3's PPO plus the ``desired_kl`` option.
-ALGORITHMS: dict[str, type[BaseAlgorithm]] = {"dppo": DPPO, "ppo": PPO}
-
+from sb3_dppo.run_folder import ALGORITHMS, read_run_record
 
 #: The risk measures the DPPO sampler draws from, each with the trial parameter of its ``alpha`` and its range
 #: (``neutral`` has none): Wang's alpha (> 0 averse), CVaR's and CPW's eta (CPW is monotone from 0.28 on), and the
@@ -151,115 +136,6 @@ def register_algorithms() -> None:
     rl_zoo3.hyperparams_opt.HYPERPARAMS_CONVERTER["dppo"] = convert_dppo_params
 
 
-# -- trained runs ---------------------------------------------------------------------------------------------------
-
-
-def saved_algorithm(model_path: str | Path) -> str:
-    """``"dppo"`` when the zip's saved data has DPPO's ``n_quantiles``, else ``"ppo"``.
-
-    The policy class cannot tell: PPO baselines use sb3_dppo's ``AsymmetricActorCriticPolicy`` too.
-    """
-    if not Path(model_path).is_file():
-        raise FileNotFoundError(f"model file {str(model_path)!r} does not exist")
-    with zipfile.ZipFile(model_path) as archive:
-        data = json.loads(archive.read("data"))
-    return "dppo" if "n_quantiles" in data else "ppo"
-
-
-def load_vecnormalize(path: str | Path) -> VecNormalize:
-    """VecNormalize statistics saved by ``VecNormalize.save`` (a pickle without its VecEnv), frozen for inference:
-    ``normalize_obs`` works on its own."""
-    with open(path, "rb") as file:
-        vec_normalize = pickle.load(file)
-    if not isinstance(vec_normalize, VecNormalize):
-        raise TypeError(f"{str(path)!r} holds a {type(vec_normalize).__name__}, not VecNormalize statistics")
-    vec_normalize.training = False
-    return vec_normalize
-
-
-def checkpoint_vecnormalize_path(zip_path: Path) -> Path | None:
-    """``rl_model_vecnormalize_<steps>_steps.pkl`` of a checkpoint ``rl_model_<steps>_steps.zip``, if saved."""
-    if not CHECKPOINT_NAME.fullmatch(zip_path.name):
-        return None
-    stats = vecnormalize_path(zip_path)
-    return stats if stats.is_file() else None
-
-
-def run_env_id(run_dir: Path) -> str | None:
-    """The env id of a zoo run folder (the name of its one ``<env_id>/`` folder with a ``config.yml`` or ``args.yml``),
-    None when ``run_dir`` is no run folder; raises ``ValueError`` when it holds several."""
-    found = (
-        sorted(
-            path.name
-            for path in run_dir.iterdir()
-            if path.is_dir() and ((path / "config.yml").is_file() or (path / "args.yml").is_file())
-        )
-        if run_dir.is_dir()
-        else []
-    )
-    if len(found) > 1:
-        raise ValueError(f"{str(run_dir)!r} holds runs of several envs {found}; name the model zip")
-    return found[0] if found else None
-
-
-def _read_yaml(path: Path) -> dict[str, Any]:
-    with open(path) as file:
-        return dict(yaml.unsafe_load(file) or {})
-
-
-@dataclass
-class TrainedModel:
-    """A trained model with what it needs to act: the env settings its run recorded and frozen observation
-    normalization. ``env_kwargs`` are as recorded (an env package may know defaults of runs that recorded none)."""
-
-    model: BaseAlgorithm
-    env_kwargs: dict[str, Any]
-    obs_normalization: VecNormalize | None
-
-    def normalize(self, obs: Any) -> Any:
-        """Raw env observations (one or a batch, Box or Dict) as the model saw them in training."""
-        return obs if self.obs_normalization is None else self.obs_normalization.normalize_obs(obs)
-
-    def act(self, obs: Any) -> np.ndarray:
-        """Deterministic actions for raw observations."""
-        return self.model.predict(self.normalize(obs), deterministic=True)[0]
-
-
-def load_trained(path: str | Path, algo: str | None = None, vecnormalize: str | Path | None = None) -> TrainedModel:
-    """A model from a zoo run folder, or a model ``.zip`` inside one or on its own, on the CPU.
-
-    In a run folder (``<run>/<env_id>.zip`` beside ``<run>/<env_id>/``), the env settings are its
-    ``config.yml``'s ``env_kwargs`` and the statistics its ``vecnormalize.pkl``; a checkpoint
-    ``rl_model_<steps>_steps.zip`` uses its own ``rl_model_vecnormalize_<steps>_steps.pkl``. A zip on its own
-    has no settings and no statistics unless ``vecnormalize`` names them (which overrides a run's too).
-    The algorithm is ``algo`` (a name of :data:`ALGORITHMS`), else the run's recorded one (``args.yml``), else
-    the one the zip's data shows (:func:`saved_algorithm`).
-    """
-    path = Path(path)
-    run_dir = path.parent if path.suffix == ".zip" else path
-    env_id = run_env_id(run_dir)
-    if path.suffix != ".zip" and env_id is None:
-        raise FileNotFoundError(
-            f"{str(path)!r} is neither a model .zip nor a zoo run folder (<env_id>.zip beside <env_id>/config.yml)"
-        )
-    zip_path = path if path.suffix == ".zip" else path / f"{env_id}.zip"
-    if not zip_path.is_file():
-        raise FileNotFoundError(f"no model at {zip_path}")
-    params = run_dir / env_id if env_id is not None else None
-    config = _read_yaml(params / "config.yml") if params is not None and (params / "config.yml").is_file() else {}
-    args = _read_yaml(params / "args.yml") if params is not None and (params / "args.yml").is_file() else {}
-    name = algo or args.get("algo") or saved_algorithm(zip_path)
-    if name not in ALGORITHMS:
-        raise ValueError(f"algo={name!r} must be one of {sorted(ALGORITHMS)}")
-    model = ALGORITHMS[name].load(zip_path, device="cpu")
-    if vecnormalize is not None:
-        normalization = load_vecnormalize(vecnormalize)
-    else:
-        stats = (checkpoint_vecnormalize_path(zip_path) or params / "vecnormalize.pkl") if params is not None else None
-        normalization = load_vecnormalize(stats) if stats is not None and stats.is_file() else None
-    return TrainedModel(model, dict(config.get("env_kwargs") or {}), normalization)
-
-
 # -- resumable training ---------------------------------------------------------------------------------------------
 
 
@@ -278,12 +154,6 @@ class RunRecord(BaseCallback):
 
     def _on_step(self) -> bool:
         return True
-
-
-def read_run_record(params_path: Path) -> dict[str, Any]:
-    """The run's ``run.json`` (see :class:`RunRecord`), or {} for a run recorded before it existed."""
-    path = params_path / "run.json"
-    return json.loads(path.read_text()) if path.is_file() else {}
 
 
 class _Resuming:
@@ -336,17 +206,18 @@ class ResumableExperimentManager(ExperimentManager):
             f.write(f"\n{' '.join(getattr(sys, 'orig_argv', sys.argv))}\n# rl_zoo3 train {' '.join(sys.argv[1:])}")
 
     def save_trained_model(self, model: BaseAlgorithm) -> None:
-        """rl_zoo3's final save, each file written atomically, and a step-tagged checkpoint pair beside it, which is
-        what ``--resume`` continues from (the final zip and statistics are complete one by one, not as a pair)."""
+        """rl_zoo3's final save, each file written atomically and with its pickle-free twin, and a step-tagged
+        checkpoint beside it, which is what ``--resume`` continues from (the final zip and statistics are complete one
+        by one, not as a pair)."""
         print(f"Saving to {self.save_path}")
         save_checkpoint(model, self.save_path, with_vecnormalize=bool(self.normalize))
-        atomic_write(model.save, f"{self.save_path}/{self.env_name}.zip")
+        save_model_files(model, f"{self.save_path}/{self.env_name}.zip")
         if hasattr(model, "save_replay_buffer") and self.save_replay_buffer:
             model.save_replay_buffer(os.path.join(self.save_path, "replay_buffer.pkl"))
         if self.normalize:
             vec_normalize = model.get_vec_normalize_env()
             assert vec_normalize is not None
-            atomic_write(vec_normalize.save, os.path.join(self.params_path, "vecnormalize.pkl"))
+            save_statistics(vec_normalize, os.path.join(self.params_path, "vecnormalize.pkl"))
 
     def _load_pretrained_agent(self, hyperparams: dict[str, Any], env: VecEnv) -> BaseAlgorithm:
         model = super()._load_pretrained_agent({k: v for k, v in hyperparams.items() if k != "alpha"}, env)
@@ -388,7 +259,7 @@ class ResumableExperimentManager(ExperimentManager):
         (rl_zoo3 looks only for ``<env_id>/vecnormalize.pkl`` beside the zip: the run's final statistics,
         or none if the run was cut short, and then it starts fresh ones.)
         """
-        stats = checkpoint_vecnormalize_path(Path(self.trained_agent)) if self.continue_training else None
+        stats = _checkpoint_statistics(Path(self.trained_agent)) if self.continue_training else None
         if stats is None:
             env = super()._maybe_normalize(env, eval_env)
         else:
@@ -401,6 +272,14 @@ class ResumableExperimentManager(ExperimentManager):
             if widened:
                 print(f"Observation entries constant so far, now normalized with variance 1: {widened}")
         return env
+
+
+def _checkpoint_statistics(zip_path: Path) -> Path | None:
+    """``rl_model_vecnormalize_<steps>_steps.pkl`` of a checkpoint ``rl_model_<steps>_steps.zip``, if saved."""
+    if not CHECKPOINT_NAME.fullmatch(zip_path.name):
+        return None
+    stats = vecnormalize_path(zip_path)
+    return stats if stats.is_file() else None
 
 
 class TunableExperimentManager(ExperimentManager):
@@ -465,73 +344,3 @@ def train(
     interrupt_on_sigterm()
     sys.argv = ["rl_zoo3 train", *argv]
     rl_zoo3.train.train()
-
-
-def newest_saved_model(run_dir: Path, env_id: str, with_vecnormalize: bool) -> Checkpoint | None:
-    """The complete save with the most steps in a zoo run folder: a checkpoint (the final save writes one too), or
-    for a run without any, the final model."""
-    newest = newest_complete_checkpoint(run_dir, with_vecnormalize)
-    final_steps = saved_timesteps(run_dir / f"{env_id}.zip")
-    final = Checkpoint(
-        final_steps if final_steps is not None else -1, run_dir / f"{env_id}.zip", run_dir / env_id / "vecnormalize.pkl"
-    )
-    if final.steps >= 0 and is_complete(final, with_vecnormalize) and (newest is None or final.steps > newest.steps):
-        return final
-    return newest
-
-
-#: The rl_zoo3 arguments that ``--resume`` carries over from the run's args.yml, as (flag, key).
-_RESUMED_ARGS = (
-    ("--algo", "algo"),
-    ("--env", "env"),
-    ("--conf-file", "conf_file"),
-    ("-f", "log_folder"),
-    ("--seed", "seed"),
-    ("--tensorboard-log", "tensorboard_log"),
-    ("--save-freq", "save_freq"),
-    ("--eval-freq", "eval_freq"),
-    ("--eval-episodes", "eval_episodes"),
-    ("--n-eval-envs", "n_eval_envs"),
-    ("--verbose", "verbose"),
-    ("--log-interval", "log_interval"),
-    ("--device", "device"),
-    ("--num-threads", "num_threads"),
-    ("--vec-env", "vec_env"),
-)
-#: Recorded dicts, passed on as rl_zoo3's ``key:value`` items.
-_RESUMED_DICTS = (("--env-kwargs", "env_kwargs"), ("--eval-env-kwargs", "eval_env_kwargs"), ("-params", "hyperparams"))
-
-
-def resume_arguments(run_dir: Path) -> list[str] | None:
-    """rl_zoo3 train arguments that continue the run in ``run_dir`` from its newest complete save to its total steps.
-
-    The total is the T that the run's ``run.json`` recorded at its start, so the alpha schedule and the command
-    curriculum keep it; a run from before ``run.json`` uses its ``-n`` (or the YAML's ``n_timesteps`` without one).
-    Returns None when the run has already reached it; raises ``FileNotFoundError`` when the folder is not a zoo
-    run or holds no complete save, and ``ValueError`` when its total cannot be known.
-    """
-    env_id = run_env_id(run_dir)
-    if env_id is None or not (run_dir / env_id / "args.yml").is_file():
-        raise FileNotFoundError(f"--resume {run_dir}: no <env_id>/args.yml, not a zoo run folder")
-    args = _read_yaml(run_dir / env_id / "args.yml")
-    config = _read_yaml(run_dir / env_id / "config.yml")
-    normalized = bool(config.get("normalize"))
-    saved = newest_saved_model(run_dir, env_id, with_vecnormalize=normalized)
-    if saved is None:
-        raise FileNotFoundError(f"--resume {run_dir}: no complete checkpoint (model zip and its statistics)")
-    total = read_run_record(run_dir / env_id).get("total_timesteps")
-    if total is None:
-        if args.get("trained_agent"):
-            raise ValueError(
-                f"--resume {run_dir}: the run continued {args['trained_agent']} before run.json existed, "
-                "so its total steps are unknown; continue it with -i CHECKPOINT -n STEPS"
-            )
-        total = int(args["n_timesteps"]) if int(args["n_timesteps"]) > 0 else int(config["n_timesteps"])
-    if saved.steps >= total:
-        return None
-    argv = [str(item) for flag, key in _RESUMED_ARGS if args.get(key) not in (None, "") for item in (flag, args[key])]
-    argv += ["--progress"] if args.get("progress") else []
-    for flag, key in _RESUMED_DICTS:
-        if args.get(key):
-            argv += [flag, *(f"{name}:{value!r}" for name, value in args[key].items())]
-    return [*argv, "-n", str(total - saved.steps), "-i", str(saved.model)]

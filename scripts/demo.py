@@ -22,7 +22,7 @@ from rl_zoo3.utils import get_latest_run_id
 from tensorboard.backend.event_processing.event_accumulator import EventAccumulator
 
 from go2_biped_env.sb3.zoo import Go2ExperimentManager
-from sb3_dppo import zoo
+from sb3_dppo import run_folder, zoo
 from sb3_dppo.common.checkpoints import saved_timesteps
 
 CONFIG = Path(__file__).resolve().parent.parent / "zoo_hyperparams" / "dppo_adaptive.yml"
@@ -90,7 +90,7 @@ def main(argv: list[str] | None = None) -> None:
     wall = time.perf_counter() - start
     run_dir = args.out / "dppo" / f"{ENV_ID}_{get_latest_run_id(str(args.out / 'dppo'), ENV_ID)}"
     steps = saved_timesteps(run_dir / f"{ENV_ID}.zip")
-    events = EventAccumulator(zoo.read_run_record(run_dir / ENV_ID)["tensorboard"])
+    events = EventAccumulator(run_folder.read_run_record(run_dir / ENV_ID)["tensorboard"])
     events.Reload()
     rollouts = len(events.Scalars("train/alpha"))
     alpha, cv = first_and_last(events, "train/alpha"), first_and_last(events, "train/cv")

@@ -64,7 +64,7 @@ from go2_biped_env.evaluation import (
 )
 from go2_biped_env.scenarios import run_scenario_episodes, scenario_env_kwargs
 from go2_biped_env.vec_env import make_go2_vec_env
-from sb3_dppo.zoo import load_trained
+from sb3_dppo.run_folder import ALLOW_PICKLE_HELP, PickleRefusedError, load_trained
 
 NO_FORCE, FOREARM = "none", "forearm_10N"
 SCENARIOS = {"cart": "Go2BipedCart-v0", "probe": "Go2BipedProbe-v0", "payload": "Go2BipedPayload-v0"}
@@ -87,9 +87,10 @@ def evaluate_run(
     randomizations: list[str],
     allow_other_task: bool = False,
     env_kwargs: dict | None = None,
+    allow_pickle: bool = False,
 ) -> Run:
     """All protocol conditions for one model: [(randomization, force condition, result)]."""
-    trained = load_trained(path)
+    trained = load_trained(path, allow_pickle=allow_pickle)
     recorded = trained.env_kwargs or env_kwargs
     results: Run = []
     for randomization in randomizations:
@@ -245,13 +246,15 @@ def plot_fig5(per_method: dict[str, list[Run]], path: Path, randomization: str) 
     plt.close(fig)
 
 
-def evaluate_scenario(name: str, methods: dict[str, list[str]], n_episodes: int, n_steps: int, seed: int, out: Path) -> None:
+def evaluate_scenario(
+    name: str, methods: dict[str, list[str]], n_episodes: int, n_steps: int, seed: int, out: Path, allow_pickle: bool = False
+) -> None:
     """Scenario metrics of every run, mean +- std per method, as a markdown table and JSON."""
     per_method = {}
     for method, paths in methods.items():
         runs = []
         for path in paths:
-            trained = load_trained(path)
+            trained = load_trained(path, allow_pickle=allow_pickle)
             runs.append(
                 run_scenario_episodes(
                     SCENARIOS[name],
@@ -315,12 +318,16 @@ def main(argv: list[str] | None = None) -> None:
     parser.add_argument("--out", type=Path, default=Path("results"))
     parser.add_argument("--scenario", choices=sorted(SCENARIOS), help="evaluate a loco-manipulation scenario instead")
     parser.add_argument("--n-episodes", type=int, default=10, help="episodes per model, with --scenario")
+    parser.add_argument("--allow-pickle", action="store_true", help=ALLOW_PICKLE_HELP)
     args = parser.parse_args(argv)
     if not 1 <= args.n_envs <= 4000:
         raise SystemExit(f"--n-envs {args.n_envs} must be in [1, 4000]")
     methods = parse_models(args.model)
     if args.scenario:
-        evaluate_scenario(args.scenario, methods, args.n_episodes, args.n_steps, args.seed, args.out)
+        try:
+            evaluate_scenario(args.scenario, methods, args.n_episodes, args.n_steps, args.seed, args.out, args.allow_pickle)
+        except PickleRefusedError as error:
+            raise SystemExit(str(error)) from error
         return
     randomizations = list(RANDOMIZATIONS) if args.randomization == "both" else [args.randomization]
     n_conditions = (len(IN_DISTRIBUTION_VX) + len(OUT_OF_DISTRIBUTION_VX) + 1) * len(randomizations)
@@ -341,8 +348,9 @@ def main(argv: list[str] | None = None) -> None:
                         randomizations,
                         args.allow_other_task,
                         args.env_kwargs,
+                        args.allow_pickle,
                     )
-                except ValueError as error:
+                except (ValueError, PickleRefusedError) as error:
                     raise SystemExit(f"--model {method}={path}: {error}") from error
                 per_method[method].append(run)
                 if bar.disable:

@@ -21,7 +21,7 @@ import argparse
 from pathlib import Path
 
 from sb3_dppo.export import DeterministicActor, export
-from sb3_dppo.zoo import ALGORITHMS, load_trained
+from sb3_dppo.run_folder import ALGORITHMS, ALLOW_PICKLE_HELP, PickleRefusedError, load_trained
 
 
 def main(argv: list[str] | None = None) -> None:
@@ -31,12 +31,17 @@ def main(argv: list[str] | None = None) -> None:
     parser.add_argument("model", type=Path, help="zoo run folder or model zip (PPO or DPPO)")
     parser.add_argument("--out-dir", type=Path, default=Path("exported"), help="output folder (default: exported/)")
     parser.add_argument(
-        "--vecnormalize", type=Path, default=None, help="VecNormalize statistics (.pkl) to fold in instead of the run's"
+        "--vecnormalize", type=Path, default=None, help="VecNormalize statistics (.json, or .pkl) to fold in, not the run's"
     )
     parser.add_argument("--algo", choices=("auto", *ALGORITHMS), default="auto", help="algorithm of the model (default: auto)")
     parser.add_argument("--name", default="policy", help="file stem of the exported files (default: policy)")
+    parser.add_argument("--allow-pickle", action="store_true", help=ALLOW_PICKLE_HELP)
     args = parser.parse_args(argv)
-    trained = load_trained(args.model, algo=None if args.algo == "auto" else args.algo, vecnormalize=args.vecnormalize)
+    algo = None if args.algo == "auto" else args.algo
+    try:
+        trained = load_trained(args.model, algo=algo, vecnormalize=args.vecnormalize, allow_pickle=args.allow_pickle)
+    except PickleRefusedError as error:
+        raise SystemExit(str(error)) from error
     actor = DeterministicActor(trained.model.policy, trained.obs_normalization)
     for path in export(actor, args.out_dir, args.name):
         print(f"wrote {path}")

@@ -29,7 +29,7 @@ from go2_biped_env.evaluation import evaluation_env_kwargs
 from go2_biped_env.vec_env import make_go2_vec_env
 from sb3_dppo import DPPO
 from sb3_dppo.common.utils import coefficient_of_variation
-from sb3_dppo.zoo import load_trained
+from sb3_dppo.run_folder import ALLOW_PICKLE_HELP, PickleRefusedError, load_trained
 
 
 def main(argv: list[str] | None = None) -> None:
@@ -43,8 +43,12 @@ def main(argv: list[str] | None = None) -> None:
     parser.add_argument("--seed", type=int, default=0)
     parser.add_argument("--mu-floor", type=float, default=1e-6, help="floor on |mu| in the CV, as the callback's")
     parser.add_argument("--out", type=Path, default=Path("fig7_uncertainty.png"))
+    parser.add_argument("--allow-pickle", action="store_true", help=ALLOW_PICKLE_HELP)
     args = parser.parse_args(argv)
-    trained = load_trained(args.model)
+    try:
+        trained = load_trained(args.model, allow_pickle=args.allow_pickle)
+    except PickleRefusedError as error:
+        raise SystemExit(str(error)) from error
     if not isinstance(trained.model, DPPO):
         raise SystemExit(f"{args.model} holds a {type(trained.model).__name__} model; the CV needs a DPPO critic")
     protocol = PerturbationConfig()

@@ -24,7 +24,7 @@ from stable_baselines3.common.vec_env import DummyVecEnv
 
 import go2_biped_env  # noqa: F401
 from go2_biped_env.evaluation import evaluation_env_kwargs
-from sb3_dppo.zoo import load_trained
+from sb3_dppo.run_folder import ALLOW_PICKLE_HELP, PickleRefusedError, load_trained
 
 DEFAULT_PROGRAM = ((0.0, 0.0, 0.0, 4.0), (0.5, 0.0, 0.0, 4.0), (-0.5, 0.0, 0.0, 4.0), (0.0, 0.0, 0.8, 4.0))
 
@@ -47,9 +47,13 @@ def main(argv: list[str] | None = None) -> None:
     parser.add_argument("--width", type=int, default=640)
     parser.add_argument("--height", type=int, default=480)
     parser.add_argument("--seed", type=int, default=0)
+    parser.add_argument("--allow-pickle", action="store_true", help=ALLOW_PICKLE_HELP)
     args = parser.parse_args(argv)
     program = args.segment or DEFAULT_PROGRAM
-    trained = load_trained(args.model)
+    try:
+        trained = load_trained(args.model, allow_pickle=args.allow_pickle)
+    except PickleRefusedError as error:
+        raise SystemExit(str(error)) from error
     env_kwargs = evaluation_env_kwargs(trained.env_kwargs, command=program[0][:3])  # four legs, no pushes
     venv = DummyVecEnv(
         [

@@ -22,7 +22,7 @@ import numpy as np
 from go2_biped_env.core import TaskSettings, stance_hold_action
 from go2_biped_env.evaluation import evaluation_env_kwargs
 from go2_biped_env.vec_env import Go2BipedVecEnv, make_go2_vec_env
-from sb3_dppo.zoo import load_trained
+from sb3_dppo.run_folder import ALLOW_PICKLE_HELP, PickleRefusedError, load_trained
 
 SETTLE_S = 2.0
 REAR_THIGHS = [7, 10]  # RL and RR thigh in the action
@@ -40,10 +40,14 @@ def main(argv: list[str] | None = None) -> None:
     parser.add_argument("--seconds", type=float, default=10.0)
     parser.add_argument("--upright-start", action="store_true", help="start upright instead of on four legs")
     parser.add_argument("--seed", type=int, default=3)
+    parser.add_argument("--allow-pickle", action="store_true", help=ALLOW_PICKLE_HELP)
     args = parser.parse_args(argv)
     if args.seconds <= SETTLE_S:
         raise SystemExit(f"--seconds {args.seconds} must exceed the {SETTLE_S} s stand-up")
-    trained = load_trained(args.model)
+    try:
+        trained = load_trained(args.model, allow_pickle=args.allow_pickle)
+    except PickleRefusedError as error:
+        raise SystemExit(str(error)) from error
     env_kwargs = evaluation_env_kwargs(
         trained.env_kwargs, upright_start_fraction=1.0 if args.upright_start else 0.0, command=(args.vx, 0.0, 0.0)
     )  # the report's command replaces any the run trained with

@@ -34,7 +34,7 @@ import sys
 from pathlib import Path
 
 from go2_biped_env.sb3.zoo import Go2ExperimentManager, install_test_envs
-from sb3_dppo import zoo
+from sb3_dppo import run_folder, zoo
 
 ENTRY_POINTS = {"train": "rl_zoo3.train", "enjoy": "rl_zoo3.enjoy", "record_video": "rl_zoo3.record_video"}
 
@@ -88,7 +88,7 @@ def main(argv: list[str]) -> None:
         )
         if fixed:  # (rl_zoo3 would replace a recorded dict whole, not merge into it)
             raise SystemExit(f"--resume sets {fixed} itself, from the run's folder")
-        resumed = zoo.resume_arguments(options.resume)
+        resumed = run_folder.resume_arguments(options.resume)
         if resumed is None:
             print(f"{options.resume} has already reached its total steps; nothing to resume")
             return

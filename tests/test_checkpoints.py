@@ -26,7 +26,7 @@ from sb3_dppo.common.checkpoints import (
     newest_complete_checkpoint,
     saved_timesteps,
 )
-from sb3_dppo.zoo import resume_arguments
+from sb3_dppo.run_folder import resume_arguments
 
 ROOT = Path(__file__).resolve().parent.parent
 # 4 envs x 24 steps a rollout, a checkpoint every rollout, small nets.
@@ -88,8 +88,10 @@ def test_callback_writes_complete_pairs_and_keeps_the_newest_k(tmp_path: Path) -
     model.learn(32 * 5, callback=callback)
     kept = checkpoints(tmp_path)
     assert [c.steps for c in kept] == [128, 160] and all(c.vecnormalize is not None for c in kept)
+    pickle_free = [f"rl_model_{c.steps}_steps.{suffix}" for c in kept for suffix in ("safetensors", "json")]
+    pickle_free += [f"rl_model_vecnormalize_{c.steps}_steps.json" for c in kept]
     assert sorted(p.name for p in tmp_path.iterdir()) == sorted(
-        [c.model.name for c in kept] + [c.vecnormalize.name for c in kept]
+        [c.model.name for c in kept] + [c.vecnormalize.name for c in kept] + pickle_free
     )
     # the model of a pair whose statistics went missing is not complete
     kept[-1].vecnormalize.unlink()
@@ -279,7 +281,7 @@ def test_continuing_widens_the_statistics_of_entries_that_never_varied() -> None
     from stable_baselines3.common.vec_env import DummyVecEnv, VecNormalize
 
     from go2_biped_env.vec_env import make_go2_vec_env
-    from sb3_dppo.zoo import widen_constant_statistics
+    from sb3_dppo.common.stages import widen_constant_statistics
 
     box = VecNormalize(DummyVecEnv([PendulumEnv]))
     box.obs_rms.mean[:], box.obs_rms.var[:] = [0.5, 0.0, 1.0], [0.0, 4.0, 1e-7]

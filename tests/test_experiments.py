@@ -19,7 +19,7 @@ from go2_biped_env.evaluation import trained_env_kwargs
 from go2_biped_env.sb3 import BalanceAssistCurriculum, CommandCurriculum, Go2TrainingCallback
 from go2_biped_env.sb3.zoo import LEGACY_CALLBACKS, upgrade_callbacks, with_recorded_env_kwargs
 from sb3_dppo import EnvStages
-from sb3_dppo.zoo import load_trained
+from sb3_dppo.run_folder import load_trained
 
 ROOT = Path(__file__).resolve().parent.parent
 SCRIPTS = ROOT / "scripts"

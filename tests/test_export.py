@@ -15,7 +15,7 @@ from stable_baselines3.common.vec_env import DummyVecEnv, VecNormalize
 from go2_biped_env import Go2BipedEnv
 from sb3_dppo import DPPO, AsymmetricActorCriticPolicy
 from sb3_dppo.export import DeterministicActor
-from sb3_dppo.zoo import load_trained, saved_algorithm
+from sb3_dppo.run_folder import load_trained, saved_algorithm
 
 ort = pytest.importorskip("onnxruntime")
 TINY = dict(n_steps=16, batch_size=16, seed=0, device="cpu")

@@ -15,7 +15,7 @@ import pytest
 
 from go2_biped_env.evaluation import evaluation_env_kwargs
 from go2_biped_env.vec_env import make_go2_vec_env
-from sb3_dppo.zoo import load_trained
+from sb3_dppo.run_folder import load_trained
 
 #: The policy shipped before session 10 (task version 1), kept as the fixture of a model that evaluates as trained.
 TASK_V1_MODEL = Path(__file__).resolve().parents[1] / "models" / "dppo_adaptive_v1"

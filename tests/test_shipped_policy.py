@@ -12,7 +12,7 @@ import numpy as np
 
 from go2_biped_env.evaluation import evaluation_env_kwargs
 from go2_biped_env.vec_env import make_go2_vec_env
-from sb3_dppo.zoo import load_trained
+from sb3_dppo.run_folder import load_trained
 
 SHIPPED = Path(__file__).resolve().parents[1] / "models" / "dppo_adaptive"
 

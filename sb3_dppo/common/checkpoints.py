@@ -1,10 +1,12 @@
 """Checkpoints that survive being killed: atomic writes, complete pairs, the newest found by step number.
 
 A checkpoint is ``rl_model_<steps>_steps.zip`` with, when the run normalizes observations,
-``rl_model_vecnormalize_<steps>_steps.pkl`` beside it (SB3's ``CheckpointCallback`` names). Each
-file is written to a temporary name in the same folder and renamed into place, statistics first,
-so that a kill at any moment leaves either the previous files or complete new ones; a model zip
-whose statistics are missing, or that does not open, is not a complete checkpoint.
+``rl_model_vecnormalize_<steps>_steps.pkl`` beside it (SB3's ``CheckpointCallback`` names), and the same two in
+the pickle-free format of :mod:`sb3_dppo.safe_format` (``rl_model_<steps>_steps.safetensors`` and ``.json``,
+``rl_model_vecnormalize_<steps>_steps.json``). Each file is written to a temporary name in the same folder and
+renamed into place, statistics first and the zip last, so that a kill at any moment leaves either the previous
+files or complete new ones; a model zip whose statistics are missing, or that does not open, is not a complete
+checkpoint.
 """
 
 from __future__ import annotations
@@ -22,6 +24,9 @@ from types import FrameType
 
 from stable_baselines3.common.base_class import BaseAlgorithm
 from stable_baselines3.common.callbacks import CheckpointCallback
+from stable_baselines3.common.vec_env import VecNormalize
+
+from sb3_dppo.safe_format import SafeFormatError, load_normalization, model_files, save_model, save_normalization
 
 #: The name of a checkpoint's model file, SB3's CheckpointCallback's.
 CHECKPOINT_NAME = re.compile(r"rl_model_(\d+)_steps\.zip")
@@ -66,12 +71,24 @@ def saved_timesteps(model_path: Path) -> int | None:
         return None
 
 
-def _loads(pickle_path: Path) -> bool:
+def normalization_json(statistics_path: Path) -> Path:
+    """The pickle-free statistics beside ``VecNormalize.save``'s pickle: the same name with ``.json``."""
+    return statistics_path.with_suffix(".json")
+
+
+def _statistics_readable(statistics_path: Path) -> bool:
+    """The safe statistics load, or (for a run saved before them) the pickle is whole: it ends with the pickle
+    protocol's STOP opcode. Nothing is unpickled."""
     try:
-        with open(pickle_path, "rb") as file:
-            pickle.load(file)
+        load_normalization(normalization_json(statistics_path))
         return True
-    except (OSError, EOFError, pickle.UnpicklingError, AttributeError, ValueError):
+    except (OSError, SafeFormatError):
+        pass
+    try:
+        with open(statistics_path, "rb") as file:
+            file.seek(-1, os.SEEK_END)
+            return file.read(1) == pickle.STOP
+    except OSError:
         return False
 
 
@@ -91,7 +108,7 @@ def is_complete(checkpoint: Checkpoint, with_vecnormalize: bool) -> bool:
     if saved_timesteps(checkpoint.model) is None:
         return False
     if with_vecnormalize:
-        return checkpoint.vecnormalize is not None and _loads(checkpoint.vecnormalize)
+        return checkpoint.vecnormalize is not None and _statistics_readable(checkpoint.vecnormalize)
     return True
 
 
@@ -148,8 +165,8 @@ class AtomicCheckpointCallback(CheckpointCallback):
 
 
 def save_checkpoint(model: BaseAlgorithm, folder: str | Path, with_vecnormalize: bool) -> Checkpoint:
-    """Writes ``rl_model_<steps>_steps.zip`` (and its statistics, if asked and the model has them) atomically,
-    statistics first, so that the model's file exists only beside complete statistics."""
+    """Writes ``rl_model_<steps>_steps.zip`` (and its statistics, if asked and the model has them) atomically, with
+    their pickle-free twins, statistics first, so that the model's zip exists only beside complete statistics."""
     folder = Path(folder)
     folder.mkdir(parents=True, exist_ok=True)
     steps = model.num_timesteps
@@ -158,9 +175,22 @@ def save_checkpoint(model: BaseAlgorithm, folder: str | Path, with_vecnormalize:
     vec_normalize = model.get_vec_normalize_env()
     if with_vecnormalize and vec_normalize is not None:
         stats_path = vecnormalize_path(model_path)
-        atomic_write(vec_normalize.save, stats_path)
-    atomic_write(model.save, model_path)
+        save_statistics(vec_normalize, stats_path)
+    save_model_files(model, model_path)
     return Checkpoint(steps, model_path, stats_path)
+
+
+def save_statistics(vec_normalize: VecNormalize, statistics_path: str | Path) -> None:
+    """``VecNormalize.save``'s pickle and its pickle-free JSON, each atomically, the JSON first."""
+    statistics_path = Path(statistics_path)
+    atomic_write(lambda path: save_normalization(vec_normalize, path), normalization_json(statistics_path))
+    atomic_write(vec_normalize.save, statistics_path)
+
+
+def save_model_files(model: BaseAlgorithm, zip_path: str | Path) -> None:
+    """The model's pickle-free pair, then its zip (SB3's ``save``), each atomically."""
+    save_model(model, zip_path, write=atomic_write)
+    atomic_write(model.save, zip_path)
 
 
 def prune_checkpoints(folder: str | Path, keep_last: int) -> None:
@@ -168,17 +198,20 @@ def prune_checkpoints(folder: str | Path, keep_last: int) -> None:
     kept = checkpoints(folder)[-keep_last:]
     oldest_kept = kept[0].steps if kept else 0
     for old in checkpoints(folder)[:-keep_last]:
-        old.model.unlink(missing_ok=True)
+        for path in (old.model, *model_files(old.model)):
+            path.unlink(missing_ok=True)
         if old.vecnormalize is not None:
             old.vecnormalize.unlink(missing_ok=True)
-    for stats in Path(folder).glob("rl_model_vecnormalize_*_steps.pkl"):  # a kill between the two writes
-        match = re.fullmatch(r"rl_model_vecnormalize_(\d+)_steps\.pkl", stats.name)
+            normalization_json(old.vecnormalize).unlink(missing_ok=True)
+    # the files of a kill between the writes: statistics, or a safe pair, without their zip
+    for orphan in Path(folder).glob("rl_model_*_steps.*"):
+        match = re.fullmatch(r"rl_model_(?:vecnormalize_)?(\d+)_steps\.(pkl|json|safetensors)", orphan.name)
         if (
             match
             and int(match.group(1)) < oldest_kept
-            and not stats.with_name(f"rl_model_{match.group(1)}_steps.zip").exists()
+            and not orphan.with_name(f"rl_model_{match.group(1)}_steps.zip").exists()
         ):
-            stats.unlink(missing_ok=True)
+            orphan.unlink(missing_ok=True)
 
 
 def remove_partial_files(folder: str | Path) -> None:

@@ -104,6 +104,15 @@ class SymmetryAugmentation:
     def _excluded_save_params(self) -> list[str]:
         return [*super()._excluded_save_params(), "_mirror"]  # type: ignore[misc]
 
+    def _setup_learn(self, *args: Any, **kwargs: Any) -> Any:
+        if self.symmetry_augmentation is not None and self._mirror is None:
+            raise RuntimeError(
+                f"symmetry_augmentation={self.symmetry_augmentation!r} was not imported: the model was loaded from safe "
+                "files without allow_imports=True; load it with allow_imports=True (or give the mirror in "
+                "custom_objects) to train on"
+            )
+        return super()._setup_learn(*args, **kwargs)  # type: ignore[misc]
+
     def _n_collected(self, n_samples: int) -> int:
         """How many of a minibatch's ``n_samples`` were collected: the first half when augmenting, else all."""
         return n_samples // 2 if self._mirror is not None else n_samples
