@@ -133,7 +133,7 @@ def load_statistics(path: Path, allow_pickle: bool = False) -> VecNormalize:
     safe = normalization_json(path)
     if safe.is_file():
         return load_normalization(safe)
-    if path.suffix == ".json":
+    if path.suffix == ".json" or not path.is_file():
         raise FileNotFoundError(f"no statistics at {path}")
     if not allow_pickle:
         raise _refuse(path, safe.name, path.parent)

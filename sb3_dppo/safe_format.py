@@ -426,7 +426,8 @@ def _parameter(optimizer: th.optim.Optimizer, index: int, path: Path, where: str
 
 
 def _required_hyperparameters(cls: type[BaseAlgorithm], fresh: BaseAlgorithm) -> list[str]:
-    """The constructor's arguments that the model keeps as attributes of the same name: each must be in a file."""
+    """The arguments of ``cls``'s constructor that the model keeps as attributes of the same name: each must be in
+    a file of a ``cls``."""
     names = inspect.signature(cls.__init__).parameters
     return [name for name in names if name not in ("self", "policy", "env", "device") and name in vars(fresh)]
 
@@ -444,7 +445,8 @@ def load_model(
     :param env: the env to go on training in (its spaces must match), or None to predict
     :param custom_objects: hyperparameters to use instead of the saved ones, as in SB3's ``load``
     :param allow_imports: import the module that a saved ``symmetry_augmentation`` path names (needed to train on)
-    :param algorithm: the class the file must hold (default: the one it names, among :func:`safe_classes`)
+    :param algorithm: the class to load as: the one the file names or a subclass of it (default: the one it names,
+        among :func:`safe_classes`)
     """
     tensors_path, json_path = model_files(stem)
     document = _read_json(json_path, MODEL_FORMAT)
@@ -452,8 +454,11 @@ def load_model(
     cls = safe_classes().get(name)
     if cls is None or not issubclass(cls, BaseAlgorithm):
         raise SafeFormatError(f"{json_path}: field 'algorithm' names {name!r}, not an algorithm the safe format loads")
-    if algorithm is not None and not issubclass(cls, algorithm):
-        raise SafeFormatError(f"{json_path}: field 'algorithm' is {name!r}, not a {algorithm.__name__}")
+    named = cls
+    if algorithm is not None and issubclass(algorithm, cls):
+        cls = algorithm  # e.g. sb3_dppo.PPO, which extends the SB3 PPO a file names
+    elif algorithm is not None and not issubclass(cls, algorithm):
+        raise SafeFormatError(f"{json_path}: field 'algorithm' is {name!r}, not a {class_name(algorithm)}")
     encoded = _field(document, "data", json_path)
     for required in ("policy_class", "observation_space", "action_space"):
         _field(encoded, required, json_path, "data")
@@ -465,7 +470,7 @@ def load_model(
         check_for_correct_spaces(env, data["observation_space"], data["action_space"])
         data["n_envs"] = env.num_envs
     model = cls(policy=data["policy_class"], env=env, device=device, _init_setup_model=False)  # type: ignore[call-arg]
-    missing = [key for key in _required_hyperparameters(cls, model) if key not in data]
+    missing = [key for key in _required_hyperparameters(named, model) if key not in data]
     if missing:
         raise SafeFormatError(f"{json_path}: missing field {'data.' + missing[0]!r} (of {['data.' + m for m in missing]})")
     model.__dict__.update(data)

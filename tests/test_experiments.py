@@ -503,7 +503,8 @@ def test_runs_recorded_before_task_versions_evaluate_as_version_1(trained: Path,
     old = tmp_path / "old_run"
     (old / "Go2Biped-v0").mkdir(parents=True)
     (old / "Go2Biped-v0" / "config.yml").write_text(yaml.dump(config))
-    (old / "Go2Biped-v0.zip").write_bytes((run_dir / "Go2Biped-v0.zip").read_bytes())
+    for suffix in (".zip", ".safetensors", ".json"):
+        (old / f"Go2Biped-v0{suffix}").write_bytes((run_dir / f"Go2Biped-v0{suffix}").read_bytes())
     assert "task_version" not in load_trained(old).env_kwargs
     assert trained_env_kwargs(load_trained(old).env_kwargs)["task_version"] == 1
 

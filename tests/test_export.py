@@ -16,6 +16,7 @@ from go2_biped_env import Go2BipedEnv
 from sb3_dppo import DPPO, AsymmetricActorCriticPolicy
 from sb3_dppo.export import DeterministicActor
 from sb3_dppo.run_folder import load_trained, saved_algorithm
+from sb3_dppo.safe_format import save_model, save_normalization
 
 ort = pytest.importorskip("onnxruntime")
 TINY = dict(n_steps=16, batch_size=16, seed=0, device="cpu")
@@ -49,6 +50,7 @@ def _vec_normalize(model: PPO | DPPO, rng: np.random.Generator, path: Path) -> V
         rms.mean = rng.normal(size=rms.mean.shape)
         rms.var = rng.uniform(0.2, 4.0, size=rms.var.shape)
     vec_normalize.save(str(path))
+    save_normalization(vec_normalize, path.with_suffix(".json"))  # what load_trained reads
     return vec_normalize
 
 
@@ -70,6 +72,7 @@ def test_exported_actions_equal_sb3_predict(
     rng = np.random.default_rng(0)
     model = _tiny_model(algo, privileged, **kwargs)
     model.save(tmp_path / "model.zip")
+    save_model(model, tmp_path / "model.zip")  # the pickle-free twin, which load_trained reads
     args = [str(tmp_path / "model.zip"), "--out-dir", str(tmp_path / "out")]
     vec_normalize = None
     if normalized:
@@ -124,9 +127,11 @@ def test_actor_reading_two_keys_is_rejected() -> None:
 def test_missing_model_and_bad_algo_fail_clearly(tmp_path: Path) -> None:
     with pytest.raises(FileNotFoundError, match=r"nope.zip"):
         load_trained(tmp_path / "nope.zip")
-    with pytest.raises(FileNotFoundError, match=r"neither a model .zip nor a zoo run folder"):
+    with pytest.raises(FileNotFoundError, match=r"neither a model file nor a zoo run folder"):
         load_trained(tmp_path)
-    _tiny_model("ppo", False).save(tmp_path / "model.zip")
+    model = _tiny_model("ppo", False)
+    model.save(tmp_path / "model.zip")
+    save_model(model, tmp_path / "model.zip")
     with pytest.raises(ValueError, match="algo='sac'"):
         load_trained(tmp_path / "model.zip", algo="sac")
     with pytest.raises(FileNotFoundError, match=r"nope.pkl"):

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import base64
+import hashlib
 import json
 import pickle
 import shutil
@@ -166,7 +167,7 @@ def test_a_missing_field_is_named(tmp_path: Path) -> None:
         load_model(stem)
     del document["data"]["observation_space"]
     json_path.write_text(json.dumps(document))
-    with pytest.raises(SafeFormatError, match="missing field 'data.observation_space'"):
+    with pytest.raises(SafeFormatError, match=r"missing field 'data\.observation_space'"):
         load_model(stem)
 
 
@@ -178,9 +179,10 @@ def test_a_tensor_of_the_wrong_shape_is_named(tmp_path: Path) -> None:
     tensors[key] = th.zeros(17, 1)
     save_file(tensors, tensors_path)
     document = json.loads(json_path.read_text())
-    document["tensors"]["sha256"] = __import__("hashlib").sha256(tensors_path.read_bytes()).hexdigest()
+    document["tensors"]["sha256"] = hashlib.sha256(tensors_path.read_bytes()).hexdigest()
     json_path.write_text(json.dumps(document))
-    with pytest.raises(SafeFormatError, match=rf"{tensors_path.name}: tensor '{key}' has shape \(17, 1\); the model's is \(16, 1\)"):
+    expected = rf"{tensors_path.name}: tensor '{key}' has shape \(17, 1\); the model's is \(16, 1\)"
+    with pytest.raises(SafeFormatError, match=expected):
         load_model(stem)
 
 
@@ -206,7 +208,7 @@ def test_statistics_round_trip_exactly_and_missing_ones_are_named(tmp_path: Path
     document = json.loads((tmp_path / "stats.json").read_text())
     del document["state"]["obs_rms"]
     (tmp_path / "stats.json").write_text(json.dumps(document))
-    with pytest.raises(SafeFormatError, match="stats.json: missing field 'state.obs_rms'"):
+    with pytest.raises(SafeFormatError, match=r"stats\.json: missing field 'state\.obs_rms'"):
         load_normalization(tmp_path / "stats.json")
 
 
