@@ -1,6 +1,7 @@
 """Risk-aware distributional PPO (DPPO) for Stable-Baselines3."""
 
 from sb3_dppo.common.callbacks import RiskAdaptiveCallback
+from sb3_dppo.common.risk_conditioning import RiskConditionedVecEnv
 from sb3_dppo.common.risk_measures import (
     RISK_MEASURES,
     CPWRiskMeasure,
@@ -31,6 +32,7 @@ __all__ = [
     "NeutralRiskMeasure",
     "PowerRiskMeasure",
     "RiskAdaptiveCallback",
+    "RiskConditionedVecEnv",
     "WangRiskMeasure",
     "__version__",
     "distorted_expectation",

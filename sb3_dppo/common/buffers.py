@@ -149,6 +149,7 @@ class QuantileRolloutBuffer(DistributionRolloutBuffer):
         self.quantiles = np.zeros(shape, dtype=np.float32)
         self.bootstrap_quantiles = np.zeros(shape, dtype=np.float32)
         self.quantile_targets = np.zeros(shape, dtype=np.float32)
+        self.risk_weights: np.ndarray | None = None  # per sample, when each env distorts with its own alpha
         super().reset()
 
     def add(  # type: ignore[override]
@@ -162,6 +163,7 @@ class QuantileRolloutBuffer(DistributionRolloutBuffer):
         *,
         quantiles: th.Tensor,
         bootstrap_quantiles: np.ndarray,
+        risk_weights: th.Tensor | None = None,
     ) -> None:
         """
         :param obs: Observation
@@ -173,7 +175,13 @@ class QuantileRolloutBuffer(DistributionRolloutBuffer):
         :param quantiles: Predicted quantiles of the current states, shape ``(n_envs, N)``
         :param bootstrap_quantiles: ``gamma * theta(terminal_obs)`` for truncated episodes, zero otherwise,
             shape ``(n_envs, N)``
+        :param risk_weights: The weights each env distorted ``value`` with, shape ``(n_envs, N)``, when they differ
+            between envs (risk conditioning); None when one set of weights serves the whole rollout
         """
+        if risk_weights is not None:
+            if self.risk_weights is None:
+                self.risk_weights = np.zeros((self.buffer_size, self.n_envs, self.n_quantiles), dtype=np.float32)
+            self.risk_weights[self.pos] = risk_weights.cpu().numpy()
         self.quantiles[self.pos] = quantiles.cpu().numpy()
         self.bootstrap_quantiles[self.pos] = bootstrap_quantiles
         super().add(obs, action, reward, episode_start, value, log_prob)  # type: ignore[arg-type]
@@ -184,7 +192,7 @@ class QuantileRolloutBuffer(DistributionRolloutBuffer):
         dones: np.ndarray,
         *,
         last_quantiles: th.Tensor,
-        risk_weights: th.Tensor,
+        risk_weights: th.Tensor | None,
     ) -> None:
         """
         Compute the GAE(lambda) advantages of ``V_alpha`` and the quantile targets.
@@ -192,9 +200,13 @@ class QuantileRolloutBuffer(DistributionRolloutBuffer):
         :param last_values: Distorted values of the observations following the last step, shape ``(n_envs, 1)``
         :param dones: Whether the last step ended an episode, shape ``(n_envs,)``
         :param last_quantiles: Quantiles of the observations following the last step, shape ``(n_envs, N)``
-        :param risk_weights: The weights used to distort the quantiles during this rollout, shape ``(N,)``
+        :param risk_weights: The weights used to distort the quantiles during this rollout, shape ``(N,)``, or None
+            for the per-sample weights given to ``add``
         """
-        bootstrap_values = distorted_expectation(th.as_tensor(self.bootstrap_quantiles), risk_weights.cpu()).numpy()
+        if risk_weights is None and self.risk_weights is None:
+            raise ValueError("compute_returns_and_advantage needs risk_weights, or per-sample ones given to add()")
+        weights = th.as_tensor(self.risk_weights) if risk_weights is None else risk_weights.cpu()
+        bootstrap_values = distorted_expectation(th.as_tensor(self.bootstrap_quantiles), weights).numpy()
         # Quantile j of a state is paired with quantile j of its successor, so all quantiles are sorted
         sorted_quantiles = np.sort(self.quantiles, axis=-1)
         sorted_bootstrap_quantiles = np.sort(self.bootstrap_quantiles, axis=-1)

@@ -131,7 +131,9 @@ def distorted_expectation(quantiles: th.Tensor, weights: th.Tensor) -> th.Tensor
     The quantiles are sorted first so that crossing network outputs are matched to the right levels.
 
     :param quantiles: Quantiles, shape ``(..., N)``, in any order.
-    :param weights: Weights of the sorted quantiles, shape ``(N,)`` (see ``DistortionRiskMeasure.weights``).
+    :param weights: Weights of the sorted quantiles, shape ``(N,)`` (see ``DistortionRiskMeasure.weights``), or
+        one row per distribution, broadcastable to ``quantiles`` (each env's own alpha, see ``risk_conditioning``).
     :return: Distorted expectations, shape ``(...,)``.
     """
-    return th.sort(quantiles, dim=-1).values @ weights
+    sorted_quantiles = th.sort(quantiles, dim=-1).values
+    return sorted_quantiles @ weights if weights.dim() == 1 else (sorted_quantiles * weights).sum(-1)

@@ -98,8 +98,12 @@ class SymmetryAugmentation:
     def _setup_symmetry(self) -> None:
         self._mirror = None
         if self.symmetry_augmentation is not None:
-            self._mirror = resolve_mirror(self.symmetry_augmentation)
+            self._mirror = self._observed_mirror(resolve_mirror(self.symmetry_augmentation))
             check_mirror(self._mirror, self.observation_space, self.action_space)  # type: ignore[attr-defined]
+
+    def _observed_mirror(self, mirror: Mirror) -> Mirror:
+        """The mirror of the observations as the policy sees them (an algorithm that adds inputs extends it)."""
+        return mirror
 
     def _excluded_save_params(self) -> list[str]:
         return [*super()._excluded_save_params(), "_mirror"]  # type: ignore[misc]

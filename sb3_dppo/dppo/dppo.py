@@ -14,6 +14,12 @@ from stable_baselines3.common.vec_env import VecEnv
 from sb3_dppo.common.adaptive_lr import DEFAULT_LEARNING_RATE_BOUNDS, KLAdaptiveLearningRate
 from sb3_dppo.common.buffers import QuantileDictRolloutBuffer, QuantileRolloutBuffer
 from sb3_dppo.common.gradient_clipping import GradientClipping
+from sb3_dppo.common.risk_conditioning import (
+    PerEnvRiskWeights,
+    alpha_preserving_mirror,
+    check_alpha_range,
+    find_risk_conditioning,
+)
 from sb3_dppo.common.risk_measures import DistortionRiskMeasure, distorted_expectation, get_risk_measure
 from sb3_dppo.common.symmetry import Mirror, SymmetryAugmentation
 from sb3_dppo.common.utils import quantile_regression_loss
@@ -101,6 +107,12 @@ class DPPO(KLAdaptiveLearningRate, SymmetryAugmentation, GradientClipping, OnPol
     :param alpha: Parameter of the risk measure (Wang's ``alpha``: > 0 risk-averse, < 0 risk-seeking,
         0 neutral; CVaR's ``eta``; ...). A plain attribute, read before every rollout, so it can be changed
         during training (see ``RiskAdaptiveCallback``); saved with the model.
+    :param alpha_range: Risk as an input (Schneider et al.): ``(low, high)``, the range from which a
+        ``RiskConditionedVecEnv`` around ``env`` draws each env's risk parameter per episode and appends it to the
+        observations. Each sample's distorted value then uses its env's own parameter instead of ``alpha``, so one
+        policy learns every attitude in the range and the parameter is chosen at deployment
+        (``RiskConditionedVecEnv.set_alpha``). With symmetry augmentation, the parameter mirrors to itself.
+        None (default): one ``alpha`` for all samples. Saved with the model.
     :param quantile_loss: Critic loss: ``"quantile"`` for the L1 quantile-regression loss (as in the paper)
         or ``"huber"`` for the quantile Huber loss of QR-DQN
     :param huber_kappa: Threshold of the quantile Huber loss (only used with ``quantile_loss="huber"``)
@@ -161,6 +173,7 @@ class DPPO(KLAdaptiveLearningRate, SymmetryAugmentation, GradientClipping, OnPol
         n_quantiles: int = 64,
         risk_measure: str | DistortionRiskMeasure = "wang",
         alpha: float = 0.0,
+        alpha_range: tuple[float, float] | None = None,
         quantile_loss: str = "quantile",
         huber_kappa: float = 1.0,
         target_mode: str = "sr_lambda",
@@ -234,6 +247,7 @@ class DPPO(KLAdaptiveLearningRate, SymmetryAugmentation, GradientClipping, OnPol
         self.risk_measure = get_risk_measure(risk_measure)
         self.risk_measure.weights(n_quantiles, alpha)  # a bad (measure, alpha) pair fails here, not mid-training
         self.alpha = alpha
+        self.alpha_range = None if alpha_range is None else check_alpha_range(alpha_range)
         self.quantile_loss = quantile_loss
         self.huber_kappa = huber_kappa
         self.target_mode = target_mode
@@ -256,6 +270,8 @@ class DPPO(KLAdaptiveLearningRate, SymmetryAugmentation, GradientClipping, OnPol
         super()._setup_model()
         self._setup_critic_learning_rate()
         self._setup_symmetry()
+        self._check_risk_conditioning(self.env)
+        self._per_env_weights = None if self.alpha_range is None else PerEnvRiskWeights(self.risk_measure, self.n_quantiles)
 
         # Initialize schedules for policy/critic clipping
         self.clip_range = FloatSchedule(self.clip_range)
@@ -263,6 +279,37 @@ class DPPO(KLAdaptiveLearningRate, SymmetryAugmentation, GradientClipping, OnPol
             if isinstance(self.clip_range_vf, (float, int)) and self.clip_range_vf <= 0:
                 raise ValueError("clip_range_vf must be positive, pass None to deactivate critic clipping")
             self.clip_range_vf = FloatSchedule(self.clip_range_vf)
+
+    def _check_risk_conditioning(self, env: VecEnv | None) -> None:
+        """With ``alpha_range``, the env must draw alpha from that range and show it (``RiskConditionedVecEnv``)."""
+        if self.alpha_range is None or env is None:
+            return
+        conditioning = find_risk_conditioning(env)
+        if conditioning is None:
+            raise ValueError(
+                f"alpha_range={self.alpha_range!r} needs an env wrapped in RiskConditionedVecEnv(env, "
+                f"alpha_range={self.alpha_range!r}), which draws each env's alpha and appends it to the observations"
+            )
+        if conditioning.alpha_range != self.alpha_range:
+            raise ValueError(f"alpha_range={self.alpha_range!r}, but the env draws alpha from {conditioning.alpha_range!r}")
+
+    def set_env(self, env: GymEnv, force_reset: bool = True) -> None:
+        super().set_env(env, force_reset)
+        self._check_risk_conditioning(self.env)
+
+    def _observed_mirror(self, mirror: Mirror) -> Mirror:
+        return mirror if self.alpha_range is None else alpha_preserving_mirror(mirror)
+
+    def _excluded_save_params(self) -> list[str]:
+        return [*super()._excluded_save_params(), "_per_env_weights"]
+
+    def _risk_weights_now(self, env: VecEnv) -> th.Tensor | None:
+        """Each env's weights for the alpha its current observation carries (risk conditioning), else None."""
+        if self._per_env_weights is None:
+            return None
+        conditioning = find_risk_conditioning(env)
+        assert conditioning is not None, "checked at set_env"
+        return self._per_env_weights(conditioning.alphas).to(self.device)
 
     def _timeout_bootstrap_quantiles(self, dones: np.ndarray, infos: list[dict[str, Any]]) -> np.ndarray:
         """
@@ -320,6 +367,9 @@ class DPPO(KLAdaptiveLearningRate, SymmetryAugmentation, GradientClipping, OnPol
             with th.no_grad():
                 obs_tensor = obs_as_tensor(self._last_obs, self.device)  # type: ignore[arg-type]
                 actions, values, log_probs, quantiles = self.policy.forward_with_quantiles(obs_tensor)
+            risk_weights = self._risk_weights_now(env)  # each env's own alpha, read before the step changes it
+            if risk_weights is not None:
+                values = distorted_expectation(quantiles, risk_weights).unsqueeze(-1)
             actions = actions.cpu().numpy()
 
             # Rescale and perform action
@@ -357,6 +407,7 @@ class DPPO(KLAdaptiveLearningRate, SymmetryAugmentation, GradientClipping, OnPol
                 log_probs,
                 quantiles=quantiles,
                 bootstrap_quantiles=self._timeout_bootstrap_quantiles(dones, infos),
+                risk_weights=risk_weights,
             )
             self._last_obs = new_obs  # type: ignore[assignment]
             self._last_episode_starts = dones
@@ -364,11 +415,14 @@ class DPPO(KLAdaptiveLearningRate, SymmetryAugmentation, GradientClipping, OnPol
         with th.no_grad():
             # Compute the quantiles of the last observations
             last_quantiles = self.policy.predict_quantiles(obs_as_tensor(new_obs, self.device))  # type: ignore[arg-type]
+        last_weights = self._risk_weights_now(env)
         rollout_buffer.compute_returns_and_advantage(
-            last_values=distorted_expectation(last_quantiles, self.policy.risk_weights).unsqueeze(-1),
+            last_values=distorted_expectation(
+                last_quantiles, self.policy.risk_weights if last_weights is None else last_weights
+            ).unsqueeze(-1),
             dones=dones,
             last_quantiles=last_quantiles,
-            risk_weights=self.policy.risk_weights,
+            risk_weights=self.policy.risk_weights if last_weights is None else None,
         )
 
         callback.update_locals(locals())

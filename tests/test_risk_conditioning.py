@@ -1,0 +1,142 @@
+"""Risk as an input (issue 33): the wrapper's draws and layout, and one policy whose choice follows the alpha it is
+given, on a two-step lottery with a known answer."""
+
+from __future__ import annotations
+
+import gymnasium as gym
+import numpy as np
+import pytest
+import torch as th
+from gymnasium import spaces
+from scipy.stats import norm
+from stable_baselines3.common.env_util import make_vec_env
+from stable_baselines3.common.vec_env import DummyVecEnv
+
+from sb3_dppo import DPPO, RiskConditionedVecEnv
+from sb3_dppo.common.risk_conditioning import PerEnvRiskWeights, alpha_preserving_mirror
+from sb3_dppo.common.risk_measures import WangRiskMeasure, distorted_expectation
+
+SURE, PRIZE = 0.5, 1.2
+#: Wang's distorted value of the lottery (0 or PRIZE, even odds) is (1 - Phi(alpha)) * PRIZE: indifferent here.
+INDIFFERENCE_ALPHA = float(norm.ppf(1 - SURE / PRIZE))
+
+
+class Lottery(gym.Env):
+    """Step 1 chooses, with no reward: action 0 leads to a state that pays SURE, action 1 to one that pays 0 or PRIZE
+    with even odds. Step 2 collects it, whatever the action. The observation is the one-hot state."""
+
+    observation_space = spaces.Box(0.0, 1.0, (3,), np.float32)
+    action_space = spaces.Discrete(2)
+
+    def reset(self, *, seed: int | None = None, options: dict | None = None) -> tuple[np.ndarray, dict]:
+        super().reset(seed=seed)
+        self.state = 0
+        return np.eye(3, dtype=np.float32)[0], {}
+
+    def step(self, action: int) -> tuple[np.ndarray, float, bool, bool, dict]:
+        if self.state == 0:
+            self.state = 1 + int(action)
+            return np.eye(3, dtype=np.float32)[self.state], 0.0, False, False, {}
+        reward = SURE if self.state == 1 else PRIZE * float(self.np_random.random() < 0.5)
+        return np.eye(3, dtype=np.float32)[self.state], reward, True, False, {}
+
+
+def _lottery_probability(model: DPPO, alpha: float) -> float:
+    """The trained policy's probability of the lottery at the start, told ``alpha`` (or not, if it cannot see it)."""
+    obs = np.eye(3, dtype=np.float32)[:1]
+    if model.observation_space.shape[0] == 4:
+        obs = np.append(obs, [[alpha]], axis=1).astype(np.float32)
+    with th.no_grad():
+        distribution = model.policy.get_distribution(model.policy.obs_to_tensor(obs)[0])
+    return float(distribution.distribution.probs[0, 1])
+
+
+def _train(observe: bool, seed: int) -> DPPO:
+    env = RiskConditionedVecEnv(
+        make_vec_env(Lottery, n_envs=16, seed=seed), alpha_range=(-0.5, 1.0), observe=observe, seed=seed
+    )
+    model = DPPO(
+        "MlpPolicy",
+        env,
+        alpha_range=(-0.5, 1.0),
+        n_steps=16,
+        batch_size=128,
+        n_epochs=4,
+        learning_rate=3e-3,
+        gamma=1.0,
+        gae_lambda=0.0,  # one-step targets: the choice is judged by the distorted value of where it leads
+        ent_coef=0.0,
+        n_quantiles=32,
+        policy_kwargs=dict(net_arch=[32, 32]),
+        seed=seed,
+    )
+    return model.learn(16_000)
+
+
+def test_the_closed_form_of_the_lottery() -> None:
+    weights = WangRiskMeasure().weights(64, 0.5)
+    lottery = th.tensor([0.0] * 32 + [PRIZE] * 32)
+    assert float(distorted_expectation(lottery, weights)) == pytest.approx((1 - norm.cdf(0.5)) * PRIZE, abs=1e-5)
+    assert INDIFFERENCE_ALPHA == pytest.approx(0.21, abs=0.005)
+
+
+def _chooses_by_alpha(model: DPPO) -> bool:
+    """The issue's target: the lottery (worth more than SURE up to alpha 0.21) at alpha <= 0, the sure reward at 0.5."""
+    return all(_lottery_probability(model, alpha) > 0.8 for alpha in (-0.5, -0.2, 0.0)) and all(
+        _lottery_probability(model, alpha) < 0.2 for alpha in (0.5, 0.8)
+    )
+
+
+@pytest.mark.slow
+def test_one_policy_takes_the_lottery_when_seeking_risk_and_the_sure_reward_when_averse() -> None:
+    """Seeds 0, 1 and 2 all pass (each switches between alpha 0.0 and 0.3, about the closed form's 0.21)."""
+    conditioned = _train(observe=True, seed=0)
+    assert _chooses_by_alpha(conditioned), {a: _lottery_probability(conditioned, a) for a in (-0.5, 0.0, 0.2, 0.5)}
+    # the control: the same draws of alpha, which its values use, but the policy cannot see them
+    blind = _train(observe=False, seed=0)
+    assert blind.observation_space.shape == (3,) and not _chooses_by_alpha(blind)
+
+
+def test_the_wrapper_appends_alpha_and_redraws_it_at_episode_starts() -> None:
+    env = RiskConditionedVecEnv(DummyVecEnv([Lottery] * 4), alpha_range=(-0.3, 0.5), seed=1)
+    assert env.observation_space.shape == (4,) and env.observation_space.high[-1] == np.float32(0.5)
+    obs = env.reset()
+    assert np.array_equal(obs[:, -1], env.alphas) and np.all((-0.3 <= env.alphas) & (env.alphas <= 0.5))
+    first = env.alphas.copy()
+    obs, _, dones, _ = env.step(np.zeros(4, dtype=np.int64))
+    assert not dones.any() and np.array_equal(env.alphas, first)  # one alpha per episode
+    obs, _, dones, infos = env.step(np.zeros(4, dtype=np.int64))
+    assert dones.all() and not np.array_equal(env.alphas, first) and np.array_equal(obs[:, -1], env.alphas)
+    assert [info["terminal_observation"][-1] for info in infos] == list(first)  # the ended episode's alpha
+    env.set_alpha(0.2)
+    env.step(np.zeros(4, dtype=np.int64))
+    obs, *_ = env.step(np.zeros(4, dtype=np.int64))
+    assert np.all(obs[:, -1] == np.float32(0.2))
+    with pytest.raises(ValueError, match=r"alpha_range=\(0.5, -0.5\)"):
+        RiskConditionedVecEnv(DummyVecEnv([Lottery]), alpha_range=(0.5, -0.5))
+
+
+def test_each_env_gets_the_weights_of_its_own_alpha() -> None:
+    weights = PerEnvRiskWeights(WangRiskMeasure(), 8)
+    alphas = np.array([-0.3, 0.0, 0.4], np.float32)
+    table = weights(alphas)
+    for row, alpha in zip(table, alphas, strict=True):
+        assert th.allclose(row, WangRiskMeasure().weights(8, float(alpha)))
+    alphas[1] = 0.7
+    assert th.allclose(weights(alphas)[1], WangRiskMeasure().weights(8, 0.7)) and th.equal(weights(alphas)[0], table[0])
+    quantiles = th.linspace(0, 1, 8).repeat(3, 1)
+    assert distorted_expectation(quantiles, weights(alphas)).shape == (3,)
+
+
+def test_the_mirror_keeps_alpha() -> None:
+    mirror = alpha_preserving_mirror(lambda obs, actions: (-obs, -actions))
+    obs, actions = mirror(np.array([[1.0, 2.0, 0.3]]), np.array([[1.0]]))
+    assert obs.tolist() == [[-1.0, -2.0, 0.3]] and actions.tolist() == [[-1.0]]
+
+
+def test_dppo_names_the_missing_wrapper() -> None:
+    with pytest.raises(ValueError, match=r"alpha_range=\(-0.5, 1.0\) needs an env wrapped in RiskConditionedVecEnv"):
+        DPPO("MlpPolicy", make_vec_env(Lottery, n_envs=2), alpha_range=(-0.5, 1.0), n_steps=8, batch_size=16)
+    wrapped = RiskConditionedVecEnv(make_vec_env(Lottery, n_envs=2), alpha_range=(0.0, 0.5))
+    with pytest.raises(ValueError, match=r"the env draws alpha from \(0.0, 0.5\)"):
+        DPPO("MlpPolicy", wrapped, alpha_range=(-0.5, 1.0), n_steps=8, batch_size=16)
