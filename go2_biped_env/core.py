@@ -645,6 +645,8 @@ class Go2BipedTask:
         upright, upright_start = state.is_upright.tolist(), self.starts_upright.tolist()
         front_feet = state.foot_contact[:, :2].sum(axis=1).tolist()
         tracking_error = state.lin_vel[:, :2] - self.command[:, :2]
+        yaw_rate_error = (state.yaw_rate - self.command[:, 2]).tolist()
+        heading = np.arctan2(state.heading[:, 1], state.heading[:, 0]).tolist()
         command, push_force = self.command.copy(), self.push_force.copy()
         forearm_force = self.acting_forearm_force.copy()
         return [
@@ -656,6 +658,8 @@ class Go2BipedTask:
                 "upright_start": upright_start[i],
                 "front_feet_contacts": front_feet[i],
                 "tracking_error": tracking_error[i],
+                "yaw_rate_error": yaw_rate_error[i],
+                "heading": heading[i],
                 "command": command[i],
                 "push_force": push_force[i],
                 "forearm_force": forearm_force[i],

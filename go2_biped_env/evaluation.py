@@ -20,6 +20,12 @@ scored in the same settings, whatever curriculum, randomization, observation noi
 trained with; a model keeps only what its policy's interface needs (observation layout, robot model, actuators).
 The randomization is a condition of the protocol, reported on (the task's ranges, the zoo YAMLs') and off.
 
+**Beyond the paper's tables** (issue 31), what a user of a walking policy asks next, under the judge's settings:
+turning (the yaw-rate error under a +-0.5 rad/s command, :data:`TURN_YAW_RATE`), holding a heading (walking
+straight at :data:`STRAIGHT_VX` with no yaw command: the heading's change and the yaw-rate RMSE), surviving the
+training pushes (:data:`TRAINING_PUSHES`, at :data:`PUSH_TEST_VX`) and, where ``MENAGERIE_ROOT`` names the official
+Go2 model, the same walk on it (:data:`OFFICIAL_ROBOT`): :func:`run_heading` and :func:`heading_metrics`.
+
 Also the presets that other tools share: the settings of a trained run's env (:func:`trained_env_kwargs`), its own
 evaluation env for videos and plots (:func:`evaluation_env_kwargs`), and the paper's Tables II-IV
 (:func:`paper_tables`, from ``paper_tables.json`` beside this file).
@@ -66,6 +72,17 @@ NO_PUSHES: dict[str, Any] = {"perturbations": {"push_force_max": 0.0}}
 FOUR_LEGGED_START: dict[str, Any] = {"upright_start_fraction": 0.0}
 #: The evaluation env: the training env's settings (randomization included) without pushes, started on four legs.
 EVALUATION_OVERRIDES: dict[str, Any] = {**NO_PUSHES, **FOUR_LEGGED_START}
+
+#: Turning: the yaw-rate command of the turning check [rad/s], given in both directions.
+TURN_YAW_RATE = 0.5
+#: Holding a heading: the forward command of the straight walk [m/s], with no yaw command.
+STRAIGHT_VX = 0.3
+#: The training pushes: the task's own (up to 75 N for 0.2 s every 15 s, ``PerturbationConfig``'s defaults), which
+#: the zoo YAMLs train with; the survival under them is checked at this forward command [m/s].
+TRAINING_PUSHES: dict[str, Any] = {"perturbations": {}}
+PUSH_TEST_VX = 0.5
+#: The official Go2 model (MuJoCo Menagerie), for the sim-to-sim row, where ``MENAGERIE_ROOT`` names it.
+OFFICIAL_ROBOT: dict[str, Any] = {"robot_model": "menagerie"}
 
 #: The settings the judge decides for every model: the run's own values of these are dropped. The rest of what a run
 #: recorded (observation layout, robot model, actuators, action scales) is its policy's interface and stays.
@@ -336,6 +353,97 @@ def run_protocol(
     finally:
         env.close()
     return tracking_metrics(errors, terminated, target_vx, upright, front_feet_down)
+
+
+@dataclass(frozen=True)
+class HeadingResult:
+    """Yaw tracking of one command, over the live steps from each episode's first upright step on.
+
+    ``yaw_rate_error`` is the mean over episodes of |their mean yaw rate - the command| (how far the heading rate
+    is off, e.g. turning); ``heading_change_deg`` the median over episodes of the heading's change from the first
+    upright step to the last live one, unwrapped (how far a straight walk turns); ``yaw_rate_rmse`` pools every
+    upright live step. Episodes that never stand add nothing.
+    """
+
+    command: tuple[float, float, float]
+    n_envs: int
+    n_steps: int
+    survival_rate: float
+    yaw_rate_error: float
+    yaw_rate_rmse: float
+    heading_change_deg: float
+
+    def as_dict(self) -> dict[str, Any]:
+        return asdict(self)
+
+
+def heading_metrics(
+    yaw_rate_errors: np.ndarray,
+    headings: np.ndarray,
+    terminated: np.ndarray,
+    upright: np.ndarray,
+    command: tuple[float, float, float],
+) -> HeadingResult:
+    """:class:`HeadingResult` from per-step yaw-rate errors, headings [rad] and termination and upright flags, each
+    (T, N), of one episode per env."""
+    yaw_rate_errors, headings = np.asarray(yaw_rate_errors, np.float64), np.asarray(headings, np.float64)
+    terminated, upright = np.asarray(terminated, bool), np.asarray(upright, bool)
+    if not yaw_rate_errors.shape == headings.shape == terminated.shape == upright.shape or yaw_rate_errors.ndim != 2:
+        raise ValueError(f"every input must be (T, N); got {yaw_rate_errors.shape}, {headings.shape}, {terminated.shape}")
+    n_steps, n_envs = terminated.shape
+    live = (np.cumsum(terminated, axis=0) - terminated) == 0
+    stood = (upright & live).any(axis=0)
+    first_upright = np.where(stood, np.argmax(upright & live, axis=0), n_steps)
+    counted = live & (np.arange(n_steps)[:, None] >= first_upright[None, :])
+    n_counted = counted.sum(axis=0)
+    episodes = n_counted > 0
+    if not episodes.any():
+        return HeadingResult(command, n_envs, n_steps, float((~terminated.any(axis=0)).mean()), *(math.nan,) * 3)
+    mean_error = np.where(counted, yaw_rate_errors, 0.0).sum(axis=0)[episodes] / n_counted[episodes]
+    rmse = math.sqrt(float((np.where(counted, yaw_rate_errors, 0.0) ** 2).sum()) / float(n_counted.sum()))
+    unwrapped = np.unwrap(headings, axis=0)
+    last_counted = n_steps - 1 - np.argmax(counted[::-1], axis=0)
+    columns = np.flatnonzero(episodes)
+    change = unwrapped[last_counted[columns], columns] - unwrapped[first_upright[columns], columns]
+    return HeadingResult(
+        command=tuple(float(c) for c in command),  # type: ignore[arg-type]
+        n_envs=n_envs,
+        n_steps=n_steps,
+        survival_rate=float((~terminated.any(axis=0)).mean()),
+        yaw_rate_error=float(np.mean(np.abs(mean_error))),
+        yaw_rate_rmse=rmse,
+        heading_change_deg=float(np.degrees(np.median(np.abs(change)))),
+    )
+
+
+def run_heading(
+    policy: Policy,
+    make_vec_env: Callable[..., Any],
+    command: tuple[float, float, float],
+    n_envs: int = 64,
+    n_steps: int = 1000,
+    seed: int = 0,
+    progress: Callable[[int], None] | None = None,
+    **env_kwargs: Any,
+) -> HeadingResult:
+    """``n_envs`` episodes of ``n_steps`` under the fixed ``command`` (vx, vy, wyaw), scored by
+    :func:`heading_metrics` (the env as :func:`run_protocol`'s)."""
+    env = make_vec_env(n_envs, seed=seed, max_episode_steps=n_steps, command=command, **env_kwargs)
+    try:
+        yaw_rate_errors, headings = np.zeros((n_steps, n_envs)), np.zeros((n_steps, n_envs))
+        terminated, upright = np.zeros((n_steps, n_envs), dtype=bool), np.zeros((n_steps, n_envs), dtype=bool)
+        obs = env.reset()
+        for t in range(n_steps):
+            obs, _, dones, infos = env.step(policy(obs))
+            yaw_rate_errors[t] = [info["yaw_rate_error"] for info in infos]
+            headings[t] = [info["heading"] for info in infos]
+            terminated[t] = dones & ~np.array([info.get("TimeLimit.truncated", False) for info in infos])
+            upright[t] = [info["is_upright"] for info in infos]
+            if progress is not None:
+                progress(1)
+    finally:
+        env.close()
+    return heading_metrics(yaw_rate_errors, headings, terminated, upright, command)
 
 
 def success_rate_drop(forced: float, free: float) -> float | None:

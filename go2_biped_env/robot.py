@@ -192,6 +192,16 @@ def build_go2_spec() -> mujoco.MjSpec:
     return spec
 
 
+def official_model_available() -> bool:
+    """Whether ``robot_model="menagerie"`` loads here, offline: the package, and the model under ``MENAGERIE_ROOT``
+    or in its cache."""
+    try:
+        _menagerie_spec()
+    except (ImportError, FileNotFoundError):
+        return False
+    return True
+
+
 def _menagerie_spec() -> mujoco.MjSpec:
     """The official model through the ``mujoco-menagerie`` package, offline only."""
     try:

@@ -348,6 +348,7 @@ def save_model(
         "algorithm": class_name(type(model)),
         "stable_baselines3": stable_baselines3.__version__,
         "data": data,
+        "hyperparameters": [name for name in _required_hyperparameters(type(model), model) if name in data],
         "not_saved": not_saved,
         "state_dicts": layout,
         "variables": variable_names,
@@ -425,11 +426,11 @@ def _parameter(optimizer: th.optim.Optimizer, index: int, path: Path, where: str
     return parameters[index]
 
 
-def _required_hyperparameters(cls: type[BaseAlgorithm], fresh: BaseAlgorithm) -> list[str]:
-    """The arguments of ``cls``'s constructor that the model keeps as attributes of the same name: each must be in
-    a file of a ``cls``."""
+def _required_hyperparameters(cls: type[BaseAlgorithm], model: BaseAlgorithm) -> list[str]:
+    """The arguments of ``cls``'s constructor that the model keeps as attributes of the same name. A file lists those
+    it saved (``hyperparameters``), and each must be there; one that a later version adds takes its default."""
     names = inspect.signature(cls.__init__).parameters
-    return [name for name in names if name not in ("self", "policy", "env", "device") and name in vars(fresh)]
+    return [name for name in names if name not in ("self", "policy", "env", "device") and name in vars(model)]
 
 
 def load_model(
@@ -454,7 +455,6 @@ def load_model(
     cls = safe_classes().get(name)
     if cls is None or not issubclass(cls, BaseAlgorithm):
         raise SafeFormatError(f"{json_path}: field 'algorithm' names {name!r}, not an algorithm the safe format loads")
-    named = cls
     if algorithm is not None and issubclass(algorithm, cls):
         cls = algorithm  # e.g. sb3_dppo.PPO, which extends the SB3 PPO a file names
     elif algorithm is not None and not issubclass(cls, algorithm):
@@ -470,7 +470,8 @@ def load_model(
         check_for_correct_spaces(env, data["observation_space"], data["action_space"])
         data["n_envs"] = env.num_envs
     model = cls(policy=data["policy_class"], env=env, device=device, _init_setup_model=False)  # type: ignore[call-arg]
-    missing = [key for key in _required_hyperparameters(named, model) if key not in data]
+    listed = _field(document, "hyperparameters", json_path)
+    missing = [key for key in listed if key not in data]  # a newer version's arguments keep their defaults
     if missing:
         raise SafeFormatError(f"{json_path}: missing field {'data.' + missing[0]!r} (of {['data.' + m for m in missing]})")
     model.__dict__.update(data)

@@ -17,8 +17,13 @@ Every model is judged in the same env, the protocol ``paper_v3``
 initial joint noise, no pushes, and the randomization on (the task's ranges, the zoo YAMLs'; the headline) and off
 (``--randomization``). A run keeps only its policy's interface from its recorded settings. A model trained on
 another task version is refused unless ``--allow-other-task``; a bare ``.zip`` needs ``--env-kwargs``. Each run's
-envs draw their own seeds (from ``--seed`` and the run's path). Writes ``results.csv``, ``results.json``,
-``tables.md`` and ``fig5_tracking.png`` to ``--out``.
+envs draw their own seeds (from ``--seed`` and the run's path).
+
+Beyond the paper's tables, in the same settings (:mod:`go2_biped_env.evaluation`): turning (the yaw-rate error under
++-0.5 rad/s, half an episode each way), walking straight at 0.3 m/s with no yaw command (the heading's change and the
+yaw-rate RMSE), survival at 0.5 m/s with the task's training pushes and, where ``MENAGERIE_ROOT`` names the
+official Go2 model, on that model. Writes ``results.csv``, ``results.json`` (the pushes and official-model walks as
+their conditions), ``headings.json``, ``tables.md`` and ``fig5_tracking.png`` to ``--out``.
 
     python scripts/evaluate.py --scenario cart --model DPPO_adaptive=logs/dppo/Go2Biped-v0_1
 
@@ -52,25 +57,53 @@ from go2_biped_env.evaluation import (
     FOREARM_TEST_FORCE,
     FOREARM_TEST_VX,
     IN_DISTRIBUTION_VX,
+    OFFICIAL_ROBOT,
     OUT_OF_DISTRIBUTION_VX,
     PAPER_PROTOCOL,
+    PUSH_TEST_VX,
     STAND_UP_DEADLINE_S,
+    STRAIGHT_VX,
+    TRAINING_PUSHES,
+    TURN_YAW_RATE,
+    HeadingResult,
     TrackingResult,
     judged_env_kwargs,
     mean_std,
     paper_tables,
+    run_heading,
     run_protocol,
     success_rate_drop,
 )
+from go2_biped_env.robot import official_model_available
 from go2_biped_env.scenarios import run_scenario_episodes, scenario_env_kwargs
 from go2_biped_env.vec_env import make_go2_vec_env
 from sb3_dppo.run_folder import ALLOW_PICKLE_HELP, PickleRefusedError, load_trained
 
 NO_FORCE, FOREARM = "none", "forearm_10N"
+#: The conditions beyond the paper's tables at PUSH_TEST_VX: the training pushes, and the official Go2 model.
+TRAINING_PUSH, OFFICIAL = "training_pushes", "official_go2"
+#: The heading checks: turning both ways (half an episode each) and walking straight.
+HEADING_CHECKS = {
+    "turn_left": (0.0, 0.0, TURN_YAW_RATE),
+    "turn_right": (0.0, 0.0, -TURN_YAW_RATE),
+    "straight": (STRAIGHT_VX, 0.0, 0.0),
+}
 SCENARIOS = {"cart": "Go2BipedCart-v0", "probe": "Go2BipedProbe-v0", "payload": "Go2BipedPayload-v0"}
 #: The randomization conditions, the headline first.
 RANDOMIZATIONS = {"on": True, "off": False}
 Run = list[tuple[str, str, TrackingResult]]  # (randomization, force condition, result) of one model
+Checks = list[tuple[str, str, HeadingResult]]  # (randomization, heading check, result) of one model
+
+
+def heading_steps(check: str, n_steps: int) -> int:
+    """Episode length of a heading check: half an episode per turning direction, a whole one walking straight."""
+    return n_steps if check == "straight" else max(1, n_steps // 2)
+
+
+def steps_per_model(n_steps: int, n_randomizations: int, official: bool) -> int:
+    """The env steps (per env) that one model's evaluation takes, for the progress bar."""
+    tracking = len(IN_DISTRIBUTION_VX) + len(OUT_OF_DISTRIBUTION_VX) + 2 + int(official)  # forearm, pushes
+    return n_randomizations * (tracking * n_steps + sum(heading_steps(c, n_steps) for c in HEADING_CHECKS))
 
 
 def run_seed(base_seed: int, path: str) -> int:
@@ -88,25 +121,34 @@ def evaluate_run(
     allow_other_task: bool = False,
     env_kwargs: dict | None = None,
     allow_pickle: bool = False,
-) -> Run:
-    """All protocol conditions for one model: [(randomization, force condition, result)]."""
+    official: bool = False,
+) -> tuple[Run, Checks]:
+    """All protocol conditions for one model, [(randomization, condition, result)], and the heading checks; with
+    ``official``, the walk at PUSH_TEST_VX on the official Go2 model too."""
     trained = load_trained(path, allow_pickle=allow_pickle)
     recorded = trained.env_kwargs or env_kwargs
     results: Run = []
+    checks: Checks = []
     for randomization in randomizations:
         judged = judged_env_kwargs(recorded, RANDOMIZATIONS[randomization], allow_other_task=allow_other_task)
 
-        def run(vx: float, forearm_force: tuple[float, float, float] | None = None, judged: dict = judged) -> TrackingResult:
-            kwargs = dict(judged)
-            if forearm_force is not None:
-                kwargs["perturbations"] = {**kwargs["perturbations"], "forearm_force": forearm_force}
+        def run(vx: float, judged: dict = judged, **overrides: object) -> TrackingResult:
+            kwargs = {**judged, **overrides}
             return run_protocol(
                 trained.act, make_go2_vec_env, vx, n_envs=n_envs, n_steps=n_steps, seed=seed, progress=bar.update, **kwargs
             )
 
+        forearm = {"perturbations": {**judged["perturbations"], "forearm_force": FOREARM_TEST_FORCE}}
         results += [(randomization, NO_FORCE, run(vx)) for vx in sorted(IN_DISTRIBUTION_VX + OUT_OF_DISTRIBUTION_VX)]
-        results.append((randomization, FOREARM, run(FOREARM_TEST_VX, FOREARM_TEST_FORCE)))
-    return results
+        results.append((randomization, FOREARM, run(FOREARM_TEST_VX, **forearm)))
+        results.append((randomization, TRAINING_PUSH, run(PUSH_TEST_VX, **TRAINING_PUSHES)))
+        if official:
+            results.append((randomization, OFFICIAL, run(PUSH_TEST_VX, **OFFICIAL_ROBOT)))
+        for check, command in HEADING_CHECKS.items():
+            steps = heading_steps(check, n_steps)
+            result = run_heading(trained.act, make_go2_vec_env, command, n_envs, steps, seed, bar.update, **judged)
+            checks.append((randomization, check, result))
+    return results, checks
 
 
 #: The paper's Tables II-IV, printed beside ours.
@@ -213,6 +255,60 @@ def tables(per_method: dict[str, list[Run]], n_episodes: int, randomization: str
         cells = [cell(forced, "success_rate"), fmt(drop), cell(forced, "x_rmse"), cell(forced, "y_rmse")]
         lines.append(f"| {method} | " + " | ".join(cells) + " |")
     lines += paper_rows("IV", list(per_method))
+    return "\n".join(lines) + "\n"
+
+
+def beyond_table(
+    per_method: dict[str, list[Run]], checks_per_method: dict[str, list[Checks]], randomization: str, official: bool
+) -> str:
+    """What a user asks beyond the paper's tables (issue 31): turning, holding a heading, the training pushes and,
+    where it loads, the official Go2 model; each cell a mean over runs (± std with several)."""
+
+    def over_runs(values: list[float]) -> str:
+        return fmt((float(np.mean(values)), float(np.std(values, ddof=1)) if len(values) > 1 else None))
+
+    def check(runs: list[Checks], name: str, key: str) -> list[float]:
+        return [float(np.mean([getattr(r, key) for rnd, c, r in run if rnd == randomization and c in name])) for run in runs]
+
+    def survival(runs: list[Run], condition: str) -> list[float]:
+        return [
+            next(
+                r.survival_rate for rnd, c, r in run if rnd == randomization and c == condition and r.target_vx == PUSH_TEST_VX
+            )
+            for run in runs
+        ]
+
+    header = [
+        f"turning: yaw-rate error at ±{TURN_YAW_RATE:g} rad/s ↓",
+        f"straight at {STRAIGHT_VX:g} m/s: heading change [°] ↓",
+        "its yaw-rate RMSE [rad/s] ↓",
+        f"survival at {PUSH_TEST_VX:g} m/s ↑",
+        "with the training pushes ↑",
+    ] + (["on the official Go2 ↑"] if official else [])
+    lines = [
+        "",
+        f"Beyond the paper's tables (randomization {randomization}): yaw tracking from the first upright step (turning: "
+        "half an episode each way; the heading change is the median over episodes), and survival over whole episodes "
+        f"at {PUSH_TEST_VX:g} m/s: without pushes, with the task's training pushes"
+        + (
+            ", and without pushes on the official Go2 model (MENAGERIE_ROOT)"
+            if official
+            else "; the official Go2 row needs MENAGERIE_ROOT"
+        ),
+        "",
+        "| Method | " + " | ".join(header) + " |",
+        "|---|" + "---|" * len(header),
+    ]
+    for method, runs in per_method.items():
+        checks = checks_per_method[method]
+        cells = [
+            over_runs(check(checks, ("turn_left", "turn_right"), "yaw_rate_error")),
+            over_runs(check(checks, ("straight",), "heading_change_deg")),
+            over_runs(check(checks, ("straight",), "yaw_rate_rmse")),
+            over_runs(survival(runs, NO_FORCE)),
+            over_runs(survival(runs, TRAINING_PUSH)),
+        ] + ([over_runs(survival(runs, OFFICIAL))] if official else [])
+        lines.append(f"| {method} | " + " | ".join(cells) + " |")
     return "\n".join(lines) + "\n"
 
 
@@ -330,16 +426,17 @@ def main(argv: list[str] | None = None) -> None:
             raise SystemExit(str(error)) from error
         return
     randomizations = list(RANDOMIZATIONS) if args.randomization == "both" else [args.randomization]
-    n_conditions = (len(IN_DISTRIBUTION_VX) + len(OUT_OF_DISTRIBUTION_VX) + 1) * len(randomizations)
-    total = sum(len(paths) for paths in methods.values()) * n_conditions * args.n_steps
+    official = official_model_available()
+    total = sum(len(paths) for paths in methods.values()) * steps_per_model(args.n_steps, len(randomizations), official)
     per_method: dict[str, list[Run]] = {}
+    checks_per_method: dict[str, list[Checks]] = {}
     # On a terminal, a live bar; in a log (stderr not a terminal), no bar and one line per evaluated model.
     with tqdm(total=total, desc="evaluating", unit="step", disable=None) as bar:
         for method, paths in methods.items():
-            per_method[method] = []
+            per_method[method], checks_per_method[method] = [], []
             for path in paths:
                 try:
-                    run = evaluate_run(
+                    run, checks = evaluate_run(
                         path,
                         args.n_envs,
                         args.n_steps,
@@ -349,10 +446,12 @@ def main(argv: list[str] | None = None) -> None:
                         args.allow_other_task,
                         args.env_kwargs,
                         args.allow_pickle,
+                        official,
                     )
                 except (ValueError, PickleRefusedError) as error:
                     raise SystemExit(f"--model {method}={path}: {error}") from error
                 per_method[method].append(run)
+                checks_per_method[method].append(checks)
                 if bar.disable:
                     print(f"evaluated {method} = {path}", file=sys.stderr, flush=True)
     args.out.mkdir(parents=True, exist_ok=True)
@@ -375,11 +474,21 @@ def main(argv: list[str] | None = None) -> None:
         writer.writeheader()
         writer.writerows(rows)
     (args.out / "results.json").write_text(json.dumps(rows, indent=1))
-    report = "\n".join(tables(per_method, args.n_envs, randomization) for randomization in randomizations)
+    heading_rows = [
+        {"method": method, "model": path, "randomization": randomization, "check": check, **result.as_dict()}
+        for method, runs in checks_per_method.items()
+        for path, checks in zip(methods[method], runs, strict=True)
+        for randomization, check, result in checks
+    ]
+    (args.out / "headings.json").write_text(json.dumps(heading_rows, indent=1))
+    report = "\n".join(
+        tables(per_method, args.n_envs, randomization) + beyond_table(per_method, checks_per_method, randomization, official)
+        for randomization in randomizations
+    )
     (args.out / "tables.md").write_text(report)
     plot_fig5(per_method, args.out / "fig5_tracking.png", randomizations[0])
     print(report)
-    print(f"wrote {args.out}/results.csv, results.json, tables.md, fig5_tracking.png")
+    print(f"wrote {args.out}/results.csv, results.json, headings.json, tables.md, fig5_tracking.png")
 
 
 if __name__ == "__main__":

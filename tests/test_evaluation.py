@@ -13,9 +13,11 @@ from go2_biped_env.evaluation import (
     PAPER_PROTOCOL,
     TrackingResult,
     evaluation_env_kwargs,
+    heading_metrics,
     judged_env_kwargs,
     mean_std,
     paper_tables,
+    run_heading,
     run_protocol,
     success_rate_drop,
     tracking_metrics,
@@ -155,6 +157,42 @@ def test_protocol_on_the_env_with_a_still_policy() -> None:
     assert all(r.survival_rate == 1.0 and r.success_rate == 0.0 for r in results.values())  # alive, never stood
     assert results[0.5].x_rmse ** 2 + results[-0.5].x_rmse ** 2 == pytest.approx(2 * results[0.0].x_rmse ** 2 + 0.5)
     assert results[0.0].y_rmse < 0.01
+
+
+def test_heading_metrics_on_trajectories_with_a_known_answer() -> None:
+    """Three episodes of 100 steps, upright from step 10 on: one turns at 0.4 rad/s for a command of 0.5 through the
+    heading's wrap at pi, one holds its heading with a yaw-rate error of +-0.2, one never stands up."""
+    n_steps, dt = 100, 0.02
+    upright = np.zeros((n_steps, 3), bool)
+    upright[10:, :2] = True
+    errors = np.zeros((n_steps, 3))
+    errors[:, 0] = 0.4 - 0.5
+    errors[:, 1] = np.where(np.arange(n_steps) % 2 == 0, 0.2, -0.2)
+    errors[:, 2] = 9.0  # never upright: counts nowhere
+    headings = np.zeros((n_steps, 3))
+    headings[:, 0] = np.angle(np.exp(1j * (3.0 + 0.4 * dt * np.arange(n_steps))))  # wraps past pi
+    result = heading_metrics(errors, headings, np.zeros((n_steps, 3), bool), upright, (0.0, 0.0, 0.5))
+    assert result.survival_rate == 1.0 and result.n_envs == 3
+    assert result.yaw_rate_error == pytest.approx((0.1 + 0.0) / 2)
+    assert result.yaw_rate_rmse == pytest.approx(np.sqrt((0.01 + 0.04) / 2))
+    turned = np.degrees(0.4 * dt * (n_steps - 1 - 10))
+    assert result.heading_change_deg == pytest.approx((turned + 0.0) / 2)  # the median of two
+    # a crash at step 50 ends the first episode's count there
+    terminated = np.zeros((n_steps, 3), bool)
+    terminated[50, 0] = True
+    crashed = heading_metrics(errors, headings, terminated, upright, (0.0, 0.0, 0.5))
+    assert crashed.survival_rate == pytest.approx(2 / 3)
+    assert crashed.heading_change_deg == pytest.approx(np.degrees(0.4 * dt * 40) / 2)
+    with pytest.raises(ValueError, match=r"every input must be \(T, N\)"):
+        heading_metrics(errors[:, :2], headings, terminated, upright, (0.0, 0.0, 0.5))
+
+
+def test_a_still_robot_turns_by_nothing() -> None:
+    quiet = dict(randomization={"enabled": False}, perturbations={"push_force_max": 0}, init_joint_noise=0.0)
+    result = run_heading(
+        lambda obs: np.zeros((len(obs), 12), np.float32), make_go2_vec_env, (0.0, 0.0, 0.5), n_envs=2, n_steps=30, **quiet
+    )
+    assert result.survival_rate == 1.0 and np.isnan(result.yaw_rate_error)  # it never stood: nothing to score
 
 
 def test_the_evaluation_env_preset() -> None:

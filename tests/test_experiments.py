@@ -16,6 +16,7 @@ from rl_zoo3.utils import get_class_by_name
 from tensorboard.backend.event_processing.event_accumulator import EventAccumulator
 
 from go2_biped_env.evaluation import trained_env_kwargs
+from go2_biped_env.robot import official_model_available
 from go2_biped_env.sb3 import BalanceAssistCurriculum, CommandCurriculum, Go2TrainingCallback
 from go2_biped_env.sb3.zoo import LEGACY_CALLBACKS, upgrade_callbacks, with_recorded_env_kwargs
 from sb3_dppo import EnvStages
@@ -255,8 +256,12 @@ def test_evaluate_writes_paper_tables(trained: Path, tmp_path: Path) -> None:
     rows = (tmp_path / "results.csv").read_text().splitlines()
     assert rows[0].startswith("method,model,protocol,seed,randomization,force,target_vx,success_rate,x_rmse,y_rmse,")
     assert "survival_rate" in rows[0] and "x_rmse_upright" in rows[0] and "success_low" in rows[0]
-    assert len(rows) == 1 + 2 * 2 * 10  # 2 methods x randomization on and off x (9 velocities + the forearm test)
+    # 2 methods x randomization on and off x (9 velocities, the forearm test, the pushes and the official model's walk)
+    assert len(rows) == 1 + 2 * 2 * (11 + int(official_model_available()))
     assert "randomization on (the headline)" in tables and "randomization off" in tables
+    assert "| Method | turning: yaw-rate error at ±0.5 rad/s ↓ |" in tables and "with the training pushes" in tables
+    headings = json.loads((tmp_path / "headings.json").read_text())
+    assert sorted({row["check"] for row in headings}) == ["straight", "turn_left", "turn_right"] and len(headings) == 12
     assert (tmp_path / "fig5_tracking.png").stat().st_size > 10_000
 
 
