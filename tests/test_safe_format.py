@@ -165,6 +165,10 @@ def test_a_missing_field_is_named(tmp_path: Path) -> None:
     json_path.write_text(json.dumps(document))
     with pytest.raises(SafeFormatError, match=rf"{json_path.name}: missing field 'data.n_steps'"):
         load_model(stem)
+    # an argument that the saving version did not have (not listed) takes its default: older files still load
+    document["hyperparameters"].remove("n_steps")
+    json_path.write_text(json.dumps(document))
+    assert load_model(stem).n_steps == 2048
     del document["data"]["observation_space"]
     json_path.write_text(json.dumps(document))
     with pytest.raises(SafeFormatError, match=r"missing field 'data\.observation_space'"):
