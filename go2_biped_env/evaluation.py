@@ -446,6 +446,23 @@ def run_heading(
     return heading_metrics(yaw_rate_errors, headings, terminated, upright, command)
 
 
+def hold_count(
+    policy: Policy, make_vec_env: Callable[..., Any], n_envs: int, n_steps: int, seed: int = 0, **env_kwargs: Any
+) -> int:
+    """How many of ``n_envs`` episodes live ``n_steps`` steps (no crash, whatever the stance), e.g. issue 31's stage-1
+    milestone: 20 s from upright starts at zero command."""
+    env = make_vec_env(n_envs, seed=seed, max_episode_steps=n_steps, **env_kwargs)
+    try:
+        obs = env.reset()
+        alive = np.ones(n_envs, dtype=bool)
+        for _ in range(n_steps):
+            obs, _, dones, infos = env.step(policy(obs))
+            alive &= ~(dones & ~np.array([info.get("TimeLimit.truncated", False) for info in infos]))
+    finally:
+        env.close()
+    return int(alive.sum())
+
+
 def success_rate_drop(forced: float, free: float) -> float | None:
     """Table IV's relative drop in %: the success rate under the forearm force against the one at the same speed
     without it. None where there is no success without the force to drop from."""

@@ -46,6 +46,8 @@ class Go2BipedVecEnv(VecEnv):
         if max_episode_steps < 1:
             raise ValueError(f"max_episode_steps={max_episode_steps!r} must be >= 1")
         self._created_with, self._physics_options = dict(settings), (backend, device, n_threads)
+        #: The keyword settings of the task as it runs now: those it was created with, and a stage's (``configure``).
+        self.env_kwargs: dict[str, Any] = dict(settings)
         self.settings = TaskSettings.from_kwargs(**settings)
         self.task = Go2BipedTask(n_envs, self.settings)
         self.max_episode_steps = max_episode_steps
@@ -66,12 +68,13 @@ class Go2BipedVecEnv(VecEnv):
         creation settings, not to the stage before). The spaces must stay the same. Each env keeps its random
         stream and draws its start kind anew; the training hooks (command velocity scale, balance assist) keep their
         values. Every env must be reset after it, as a new episode."""
-        settings = TaskSettings.from_kwargs(**{**self._created_with, **overrides})
+        env_kwargs = {**self._created_with, **overrides}
+        settings = TaskSettings.from_kwargs(**env_kwargs)
         if settings.observation_space() != self.observation_space or settings.action_space() != self.action_space:
             raise ValueError(f"configure({overrides!r}) changes the observation or action space; a stage may not")
         old = self.task
         self.physics.close()
-        self.settings, self.task = settings, Go2BipedTask(self.num_envs, settings)
+        self.settings, self.task, self.env_kwargs = settings, Go2BipedTask(self.num_envs, settings), env_kwargs
         for i, rng in enumerate(old.rngs):
             self.task.set_rng(i, rng)
         self.task.command_velocity_scale[:] = old.command_velocity_scale

@@ -10,6 +10,7 @@ import subprocess
 import sys
 from pathlib import Path
 
+import numpy as np
 import pytest
 import yaml
 from rl_zoo3.utils import get_class_by_name
@@ -17,7 +18,7 @@ from tensorboard.backend.event_processing.event_accumulator import EventAccumula
 
 from go2_biped_env.evaluation import trained_env_kwargs
 from go2_biped_env.robot import official_model_available
-from go2_biped_env.sb3 import BalanceAssistCurriculum, CommandCurriculum, Go2TrainingCallback
+from go2_biped_env.sb3 import BalanceAssistCurriculum, CommandCurriculum, Go2TrainingCallback, HoldMilestone
 from go2_biped_env.sb3.zoo import LEGACY_CALLBACKS, upgrade_callbacks, with_recorded_env_kwargs
 from sb3_dppo import EnvStages
 from sb3_dppo.run_folder import load_trained
@@ -461,6 +462,35 @@ def test_balance_assist_curriculum_follows_the_crash_rate_of_upright_starts(tmp_
     for bad in (dict(start_stiffness=0.0), dict(target_episode_s=-1.0), dict(factor=1.0), dict(min_stiffness=2000.0)):
         with pytest.raises(ValueError, match=f"{next(iter(bad.values()))!r}"):
             BalanceAssistCurriculum(**bad)
+
+
+def test_the_milestone_is_checked_in_the_stage_settings_and_can_end_training() -> None:
+    from stable_baselines3 import PPO
+
+    from go2_biped_env.evaluation import evaluation_env_kwargs, hold_count
+    from go2_biped_env.vec_env import make_go2_vec_env
+
+    def still(obs: np.ndarray) -> np.ndarray:
+        return np.zeros((len(obs), 12), np.float32)
+
+    upright = evaluation_env_kwargs({"task_version": 3}, upright_start_fraction=1.0, command=(0.0, 0.0, 0.0))
+    # from the upright stance, zero actions stand for a tenth of a second and are down within three
+    assert hold_count(still, make_go2_vec_env, 4, 5, 0, **upright) == 4
+    assert hold_count(still, make_go2_vec_env, 4, 150, 0, **upright) == 0
+    env = make_go2_vec_env(2, seed=0, task_version=3)
+    env.configure(upright_start_fraction=1.0)  # the check reads the env's current (stage) settings
+    assert env.env_kwargs == {"task_version": 3, "upright_start_fraction": 1.0}
+    model = PPO("MlpPolicy", env, n_steps=8, batch_size=16, n_epochs=1, policy_kwargs=dict(net_arch=[8]), seed=0)
+    quick = HoldMilestone(check_every=16, n_episodes=3, seconds=0.1, target=3, stop_when_reached=True)
+    model.learn(160, callback=quick)
+    assert model.milestone_reached["steps"] == 16 and model.milestone_reached["held"] == 3
+    assert model.num_timesteps == 16 + 2  # it stopped at the first step (of 2 envs) after the check that reached it
+    never = HoldMilestone(check_every=16, n_episodes=2, seconds=3.0, target=1, stop_when_reached=True)
+    fresh = PPO("MlpPolicy", env, n_steps=8, batch_size=16, n_epochs=1, policy_kwargs=dict(net_arch=[8]), seed=0)
+    fresh.learn(48, callback=never)
+    assert fresh.num_timesteps == 48 and getattr(fresh, "milestone_reached", None) is None
+    with pytest.raises(ValueError, match="target=5"):
+        HoldMilestone(n_episodes=4, target=5)
 
 
 def test_zoo_registration_and_optuna_sampler() -> None:

@@ -1,19 +1,24 @@
-"""SB3 callbacks for Go2Biped-v0 training, with any SB3 algorithm: what the infos say, a command curriculum and
-a balance-assist curriculum.
+"""SB3 callbacks for Go2Biped-v0 training, with any SB3 algorithm: what the infos say, a command curriculum,
+a balance-assist curriculum, and the stage-1 milestone checked as the run goes.
 
 The zoo YAMLs name them ``go2_biped_env.sb3.Go2TrainingCallback`` and ``go2_biped_env.sb3.CommandCurriculum``.
 """
 
 from __future__ import annotations
 
+import time
 from collections import defaultdict
+from typing import Any
 
 import numpy as np
 from stable_baselines3.common.callbacks import BaseCallback
+from stable_baselines3.common.vec_env import VecEnv
 
 from go2_biped_env.commands import check_velocity_scale
 from go2_biped_env.config import check_balance_assist
 from go2_biped_env.core import TERMINATION_CAUSES
+from go2_biped_env.evaluation import CONTROL_DT, evaluation_env_kwargs, hold_count
+from go2_biped_env.vec_env import Go2BipedVecEnv, make_go2_vec_env
 
 
 class Go2TrainingCallback(BaseCallback):
@@ -206,3 +211,91 @@ class BalanceAssistCurriculum(BaseCallback):
             self.model.balance_assist_stiffness = self.stiffness
             self.training_env.env_method("set_balance_assist", self.applied_stiffness)
         self.logger.record("go2/balance_assist", self.applied_stiffness)
+
+
+class HoldMilestone(BaseCallback):
+    """Issue 31's stage-1 milestone, checked during training: every ``check_every`` steps (at a rollout end), how many
+    of ``n_episodes`` episodes that start upright at zero command live ``seconds`` under the deterministic policy, in
+    the training env's current settings (its stage's) without pushes or balance assist, through the model's frozen
+    observation statistics.
+
+    Logs ``go2/milestone/held`` (the count), ``go2/milestone/wall_s`` (seconds since this process started training)
+    and, once ``target`` hold, ``go2/milestone/reached_steps`` and ``go2/milestone/reached_wall_s``; the first reach
+    is saved with the model (``milestone_reached``). With ``stop_when_reached``, training ends there: a study of
+    compute settings measures the wall time to it and spends no more steps.
+
+    :param check_every: Steps between checks
+    :param n_episodes: Episodes of a check (each check costs ``n_episodes * seconds / 0.02`` env steps of inference)
+    :param seconds: The length an episode must live [s]
+    :param target: The count that reaches the milestone (28 of 32 in issue 31)
+    :param stop_when_reached: End training once reached
+    :param seed: Seed of the check's envs (the same every check)
+    """
+
+    def __init__(
+        self,
+        check_every: int = 500_000,
+        n_episodes: int = 32,
+        seconds: float = 20.0,
+        target: int = 28,
+        stop_when_reached: bool = False,
+        seed: int = 11,
+        verbose: int = 0,
+    ) -> None:
+        super().__init__(verbose)
+        if check_every < 1 or n_episodes < 1 or seconds <= 0 or not 0 <= target <= n_episodes:
+            raise ValueError(
+                f"check_every={check_every!r}, n_episodes={n_episodes!r}, seconds={seconds!r} and target={target!r} "
+                "must be positive, with 0 <= target <= n_episodes"
+            )
+        self.check_every, self.n_episodes, self.seconds, self.target = check_every, n_episodes, seconds, target
+        self.stop_when_reached, self.seed = stop_when_reached, seed
+        self._stop = False
+
+    def _on_training_start(self) -> None:
+        self._started = time.monotonic()
+        self._next_check = (self.num_timesteps // self.check_every + 1) * self.check_every
+
+    def _on_step(self) -> bool:
+        return not self._stop
+
+    def _on_rollout_end(self) -> None:
+        if self.num_timesteps < self._next_check:
+            return
+        self._next_check = (self.num_timesteps // self.check_every + 1) * self.check_every
+        held = self.check()
+        wall_s = time.monotonic() - self._started
+        self.logger.record("go2/milestone/held", held)
+        self.logger.record("go2/milestone/wall_s", wall_s)
+        reached = getattr(self.model, "milestone_reached", None)
+        if reached is None and held >= self.target:
+            reached = {"steps": int(self.num_timesteps), "wall_s": wall_s, "held": held}
+            self.model.milestone_reached = reached  # saved with the model
+            if self.verbose:
+                print(f"milestone: {held} of {self.n_episodes} held {self.seconds:g} s at {self.num_timesteps} steps")
+        if reached is not None:
+            self.logger.record("go2/milestone/reached_steps", reached["steps"])
+            self.logger.record("go2/milestone/reached_wall_s", reached["wall_s"])
+            self._stop = self.stop_when_reached
+
+    def check(self) -> int:
+        """The number of the check's episodes that live ``seconds`` now."""
+        go2_env = _go2_vec_env(self.training_env)
+        statistics = self.model.get_vec_normalize_env()
+        kwargs = evaluation_env_kwargs(go2_env.env_kwargs, upright_start_fraction=1.0, command=(0.0, 0.0, 0.0))
+        n_steps = round(self.seconds / CONTROL_DT)
+
+        def policy(obs: Any) -> np.ndarray:
+            normalized = obs if statistics is None else statistics.normalize_obs(obs)
+            return self.model.predict(normalized, deterministic=True)[0]
+
+        return hold_count(policy, make_go2_vec_env, self.n_episodes, n_steps, self.seed, **kwargs)
+
+
+def _go2_vec_env(env: VecEnv) -> Go2BipedVecEnv:
+    """The batched Go2 env under a VecEnv's wrappers."""
+    while not isinstance(env, Go2BipedVecEnv):
+        if not hasattr(env, "venv"):
+            raise TypeError(f"HoldMilestone needs the batched Go2BipedVecEnv under the training env, not {type(env).__name__}")
+        env = env.venv
+    return env
