@@ -113,7 +113,8 @@ class HardwareSensors:
 
 class OnnxPolicy:
     """An exported policy (:mod:`sb3_dppo.export`, ``scripts/export_policy.py``) on onnxruntime:
-    observation (D,) -> action (12,)."""
+    observation (D,) -> action (12,); a risk-conditioned policy takes its risk parameter as a second input,
+    ``alpha`` (:attr:`risk_input`)."""
 
     def __init__(self, path: str) -> None:
         import onnxruntime
@@ -121,16 +122,23 @@ class OnnxPolicy:
         if not Path(path).is_file():
             raise FileNotFoundError(f"policy file {path!r} does not exist; export one with scripts/export_policy.py")
         self.session = onnxruntime.InferenceSession(path, providers=["CPUExecutionProvider"])
-        self.input_name = self.session.get_inputs()[0].name
-        self.obs_dim = self.session.get_inputs()[0].shape[-1]
+        inputs = self.session.get_inputs()
+        self.input_name = inputs[0].name
+        self.obs_dim = inputs[0].shape[-1]
+        self.risk_input = any(entry.name == "alpha" for entry in inputs[1:])
         if self.obs_dim not in OBS_LAYOUTS:
             raise ValueError(
                 f"{path!r} takes {self.obs_dim} inputs; a Go2Biped actor takes one of "
                 f"{sorted(OBS_LAYOUTS)} (the paper's layout, with the gait clock, the gyro, or both)"
             )
 
-    def __call__(self, obs: np.ndarray) -> np.ndarray:
-        return self.session.run(None, {self.input_name: obs[None].astype(np.float32)})[0][0]
+    def __call__(self, obs: np.ndarray, alpha: float | None = None) -> np.ndarray:
+        feed = {self.input_name: obs[None].astype(np.float32)}
+        if self.risk_input:
+            if alpha is None:
+                raise ValueError("the policy is risk-conditioned: give its alpha (deploy_sim.py --alpha)")
+            feed["alpha"] = np.array([[alpha]], dtype=np.float32)
+        return self.session.run(None, feed)[0][0]
 
 
 @dataclass(frozen=True)
@@ -162,6 +170,8 @@ class Deployment:
         robot_model: ``"primitive"``, ``"menagerie"`` or an MJCF path, as Go2Biped-v0's ``robot_model``.
         command: (vx, vy, wyaw) or (vx, vy, wyaw, z^c, f^c); :attr:`command` can change between steps.
         task_version: the Go2Biped-v0 version the policy trained on (action scales, joint dynamics).
+        alpha: the risk parameter of a risk-conditioned policy (its ``alpha`` input); :attr:`alpha` can change
+            between steps. A policy without that input refuses one.
     """
 
     def __init__(
@@ -170,6 +180,7 @@ class Deployment:
         robot_model: str = "primitive",
         command: Sequence[float] = (0.0, 0.0, 0.0),
         task_version: int = TASK_VERSION,
+        alpha: float | None = None,
     ) -> None:
         # Kp 25, Kd 0.6, 5 ms x 4, action scales and joint dynamics of that version
         self.settings = TaskSettings.from_kwargs(robot_model=robot_model, task_version=task_version)
@@ -178,6 +189,13 @@ class Deployment:
         self.sensors = HardwareSensors(self.model)
         self.layout = SensorLayout.from_model(self.model)  # ground truth, for the report only
         self.policy = OnnxPolicy(policy_path)
+        if self.policy.risk_input == (alpha is None):
+            raise ValueError(
+                f"{policy_path!r} is risk-conditioned: give its alpha"
+                if alpha is None
+                else f"alpha={alpha!r}, but {policy_path!r} has no risk input"
+            )
+        self.alpha = alpha
         self.gait_clock, self.gyro = OBS_LAYOUTS[self.policy.obs_dim]
         self.scales = action_scales(self.settings)
         self.command = fixed_command(command)
@@ -210,7 +228,7 @@ class Deployment:
             d, self.command, self.last_action, self.gait_phase if self.gait_clock else None, self.gyro
         )
         start = time.perf_counter()
-        action = self.policy(obs)
+        action = self.policy(obs, self.alpha)
         latency = time.perf_counter() - start
         self.last_action = np.clip(action.astype(np.float64), -1.0, 1.0)
         d.ctrl[:] = joint_targets(self.last_action, self.scales)

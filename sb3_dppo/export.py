@@ -13,6 +13,10 @@ The exported module maps a batch of raw observations (float32, ``(batch, obs_dim
 
 For Dict observations (the asymmetric DPPO ``MultiInputPolicy``, whose actor reads only ``obs["policy"]``,
 and PPO with :class:`~sb3_dppo.AsymmetricActorCriticPolicy`), the exported input is that actor vector alone.
+
+A risk-conditioned policy (DPPO with ``alpha_range``, whose last observation entry is its risk parameter) is
+exported with two inputs, ``obs`` (the env's observation, without alpha) and ``alpha`` (``(batch, 1)``), so that
+a deployment chooses its attitude to risk at run time.
 """
 
 from __future__ import annotations
@@ -48,9 +52,11 @@ class DeterministicActor(nn.Module):
     Args:
         policy: an SB3 ``ActorCriticPolicy`` (PPO's, or DPPO's quantile policy) with a Gaussian actor.
         vec_normalize: VecNormalize statistics of the training env, or None for raw observations.
+        risk_input: the policy's last observation entry is its risk parameter alpha (a risk-conditioned DPPO):
+            it becomes the second input, and statistics without that entry leave it as it is.
     """
 
-    def __init__(self, policy: ActorCriticPolicy, vec_normalize: VecNormalize | None = None) -> None:
+    def __init__(self, policy: ActorCriticPolicy, vec_normalize: VecNormalize | None = None, risk_input: bool = False) -> None:
         super().__init__()
         if not isinstance(policy.action_space, spaces.Box):
             raise ValueError(f"only Box action spaces can be exported, got {policy.action_space}")
@@ -58,31 +64,37 @@ class DeterministicActor(nn.Module):
         obs_space = policy.observation_space[self.obs_key] if self.obs_key else policy.observation_space
         if not (isinstance(obs_space, spaces.Box) and len(obs_space.shape) == 1):
             raise ValueError(f"the actor's observation must be a vector Box, got {obs_space}")
-        self.obs_dim = obs_space.shape[0]
+        self.risk_input = risk_input
+        self.obs_dim = obs_space.shape[0] - int(risk_input)  # of the "obs" input
+        policy_dim = obs_space.shape[0]
         self.features_extractor = policy.pi_features_extractor
         self.mlp_extractor = policy.mlp_extractor
         self.action_net = policy.action_net
         self.squash_output = bool(policy.squash_output)
         self.register_buffer("action_low", th.as_tensor(policy.action_space.low, dtype=th.float32))
         self.register_buffer("action_high", th.as_tensor(policy.action_space.high, dtype=th.float32))
-        mean, inv_std, clip_obs = np.zeros(self.obs_dim), np.ones(self.obs_dim), np.inf
+        mean, inv_std, clip_obs = np.zeros(policy_dim), np.ones(policy_dim), np.inf
         if vec_normalize is not None and vec_normalize.norm_obs:
             stats = vec_normalize.obs_rms
             if self.obs_key is not None:
                 stats = stats[self.obs_key] if self.obs_key in vec_normalize.norm_obs_keys else None
             if stats is not None:
-                if stats.mean.shape != (self.obs_dim,):
+                fitting = [(policy_dim,)] + ([(self.obs_dim,)] if risk_input else [])
+                if stats.mean.shape not in fitting:
                     raise ValueError(
                         f"VecNormalize statistics of shape {stats.mean.shape} do not fit the actor's "
-                        f"observation ({self.obs_dim},)"
+                        f"observation ({policy_dim},)"
                     )
-                mean, inv_std = stats.mean, 1.0 / np.sqrt(stats.var + vec_normalize.epsilon)
+                n = stats.mean.shape[0]  # alpha, when the statistics leave it out, stays as it is
+                mean[:n], inv_std[:n] = stats.mean, 1.0 / np.sqrt(stats.var + vec_normalize.epsilon)
                 clip_obs = vec_normalize.clip_obs
         self.register_buffer("obs_mean", th.as_tensor(mean, dtype=th.float32))
         self.register_buffer("obs_inv_std", th.as_tensor(inv_std, dtype=th.float32))
         self.clip_obs = float(clip_obs)
 
-    def forward(self, obs: th.Tensor) -> th.Tensor:
+    def forward(self, obs: th.Tensor, alpha: th.Tensor | None = None) -> th.Tensor:
+        if self.risk_input:
+            obs = th.cat([obs, alpha], dim=-1)  # type: ignore[list-item]
         normalized = th.clamp((obs - self.obs_mean) * self.obs_inv_std, -self.clip_obs, self.clip_obs)
         features = self.features_extractor({self.obs_key: normalized} if self.obs_key else normalized)
         mean_action = self.action_net(self.mlp_extractor.forward_actor(features))
@@ -97,19 +109,20 @@ def export(actor: DeterministicActor, out_dir: str | Path, name: str = "policy")
     out_dir.mkdir(parents=True, exist_ok=True)
     onnx_path, torchscript_path = out_dir / f"{name}.onnx", out_dir / f"{name}.pt"
     actor = actor.eval()
-    example = th.zeros(1, actor.obs_dim)
+    example = (th.zeros(1, actor.obs_dim), th.zeros(1, 1)) if actor.risk_input else (th.zeros(1, actor.obs_dim),)
+    names = ["obs", "alpha"] if actor.risk_input else ["obs"]
     # The legacy (TorchScript-based) ONNX exporter needs no onnxscript; both it and torch.jit warn that
     # they are deprecated in favour of torch.export, which is not what deployment runtimes load.
     with th.no_grad(), warnings.catch_warnings():
         warnings.simplefilter("ignore", DeprecationWarning)
         th.onnx.export(
             actor,
-            (example,),
+            example,
             str(onnx_path),
             dynamo=False,
-            input_names=["obs"],
+            input_names=names,
             output_names=["action"],
-            dynamic_axes={"obs": {0: "batch"}, "action": {0: "batch"}},
+            dynamic_axes={**{name: {0: "batch"} for name in names}, "action": {0: "batch"}},
         )
         th.jit.trace(actor, example).save(str(torchscript_path))
     return onnx_path, torchscript_path

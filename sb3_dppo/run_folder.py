@@ -42,6 +42,7 @@ from sb3_dppo.common.checkpoints import (
     saved_timesteps,
     vecnormalize_path,
 )
+from sb3_dppo.common.risk_conditioning import append_alpha
 from sb3_dppo.dppo import DPPO
 from sb3_dppo.ppo import PPO
 from sb3_dppo.safe_format import has_model_files, load_model, load_normalization, model_files, save_model, save_normalization
@@ -158,15 +159,46 @@ def _statistics_of(model_path: Path, params: Path | None) -> Path | None:
 @dataclass
 class TrainedModel:
     """A trained model with what it needs to act: the env settings its run recorded and frozen observation
-    normalization. ``env_kwargs`` are as recorded (an env package may know defaults of runs that recorded none)."""
+    normalization. ``env_kwargs`` are as recorded (an env package may know defaults of runs that recorded none).
+
+    A risk-conditioned model (DPPO with ``alpha_range``, :mod:`sb3_dppo.common.risk_conditioning`) reads its risk
+    parameter as its last observation entry: set ``alpha`` to deploy it at one, and :meth:`act` appends it to the
+    env's observations (before the normalization when the run normalized it, after it otherwise).
+    """
 
     model: BaseAlgorithm
     env_kwargs: dict[str, Any]
     obs_normalization: VecNormalize | None
+    alpha: float | None = None
+
+    @property
+    def alpha_range(self) -> tuple[float, float] | None:
+        """The range of alpha a risk-conditioned model trained over; None for any other model."""
+        return getattr(self.model, "alpha_range", None)
 
     def normalize(self, obs: Any) -> Any:
-        """Raw env observations (one or a batch, Box or Dict) as the model saw them in training."""
-        return obs if self.obs_normalization is None else self.obs_normalization.normalize_obs(obs)
+        """Raw env observations (one or a batch, Box or Dict) as the model saw them in training, with alpha appended
+        for a risk-conditioned model."""
+        normalization = self.obs_normalization
+        if self.alpha_range is None:
+            return obs if normalization is None else normalization.normalize_obs(obs)
+        if self.alpha is None:
+            raise ValueError(
+                f"the model is risk-conditioned (alpha_range={self.alpha_range!r}): set the alpha to act with "
+                "(TrainedModel.alpha, scripts' --alpha)"
+            )
+        batch = obs if not isinstance(obs, dict) else next(iter(obs.values()))
+        alphas = np.full(np.shape(batch)[0] if np.ndim(batch) > 1 else 1, self.alpha, dtype=np.float32)
+        single = np.ndim(batch) == 1
+        if single:
+            obs = {key: value[None] for key, value in obs.items()} if isinstance(obs, dict) else obs[None]
+        if normalization is not None and normalization.observation_space == self.model.observation_space:
+            normalized = normalization.normalize_obs(append_alpha(obs, alphas))  # the run normalized alpha too
+        else:
+            normalized = append_alpha(obs if normalization is None else normalization.normalize_obs(obs), alphas)
+        if single:
+            return {key: value[0] for key, value in normalized.items()} if isinstance(normalized, dict) else normalized[0]
+        return normalized
 
     def act(self, obs: Any) -> np.ndarray:
         """Deterministic actions for raw observations."""

@@ -2,7 +2,7 @@
 
 Usage::
 
-    python scripts/deploy_sim.py exported/policy.onnx [--steps 500] [--command 0.3 0 0]
+    python scripts/deploy_sim.py exported/policy.onnx [--steps 500] [--command 0.3 0 0] [--alpha A]
                                  [--robot primitive|menagerie|PATH] [--task-version N] [--realtime]
 
 The loop (:class:`go2_biped_env.deploy.Deployment`) reads the encoders and the IMU, assembles the actor
@@ -14,7 +14,7 @@ is version 3, models/dppo_adaptive_v1 version 1); the robot starts from that ver
 The report gives the policy latency (median, p99), the velocity tracking RMSE in the heading frame (from
 the simulator's ground truth, which the policy never sees) and the first step at which the robot fell, if
 it did. ``--robot menagerie`` uses the official model (set MENAGERIE_ROOT). Without ``--realtime`` the
-loop runs as fast as it can.
+loop runs as fast as it can. A risk-conditioned policy (exported with an ``alpha`` input) runs at ``--alpha A``.
 """
 
 from __future__ import annotations
@@ -52,6 +52,7 @@ def main(argv: list[str] | None = None) -> DeployReport:
         help=f"the Go2Biped-v0 version the policy trained on (default: {TASK_VERSION})",
     )
     parser.add_argument("--realtime", action="store_true", help="pace the loop at 50 Hz wall-clock")
+    parser.add_argument("--alpha", type=float, default=None, help="the risk input of a risk-conditioned policy")
     args = parser.parse_args(argv)
     if args.steps < 1:
         parser.error(f"--steps {args.steps} must be >= 1")
@@ -61,7 +62,11 @@ def main(argv: list[str] | None = None) -> DeployReport:
         parser.error(str(err))
     if not Path(args.policy).is_file():
         parser.error(f"the policy file {args.policy!r} does not exist (export one with scripts/export_policy.py)")
-    report = Deployment(args.policy, args.robot, command, args.task_version).run(args.steps, realtime=args.realtime)
+    try:
+        deployment = Deployment(args.policy, args.robot, command, args.task_version, alpha=args.alpha)
+    except ValueError as err:
+        parser.error(str(err))
+    report = deployment.run(args.steps, realtime=args.realtime)
     print(report.summary())
     return report
 

@@ -23,7 +23,8 @@ Beyond the paper's tables, in the same settings (:mod:`go2_biped_env.evaluation`
 +-0.5 rad/s, half an episode each way), walking straight at 0.3 m/s with no yaw command (the heading's change and the
 yaw-rate RMSE), survival at 0.5 m/s with the task's training pushes and, where ``MENAGERIE_ROOT`` names the
 official Go2 model, on that model. Writes ``results.csv``, ``results.json`` (the pushes and official-model walks as
-their conditions), ``headings.json``, ``tables.md`` and ``fig5_tracking.png`` to ``--out``.
+their conditions), ``headings.json``, ``tables.md`` and ``fig5_tracking.png`` to ``--out``. A risk-conditioned
+model (DPPO with ``alpha_range``) is evaluated at ``--alpha A`` (recorded in every row), and refused without it.
 
     python scripts/evaluate.py --scenario cart --model DPPO_adaptive=logs/dppo/Go2Biped-v0_1
 
@@ -43,6 +44,7 @@ import math
 import sys
 import zlib
 from collections import defaultdict
+from collections.abc import Callable
 from pathlib import Path
 
 import matplotlib
@@ -77,7 +79,7 @@ from go2_biped_env.evaluation import (
 from go2_biped_env.robot import official_model_available
 from go2_biped_env.scenarios import run_scenario_episodes, scenario_env_kwargs
 from go2_biped_env.vec_env import make_go2_vec_env
-from sb3_dppo.run_folder import ALLOW_PICKLE_HELP, PickleRefusedError, load_trained
+from sb3_dppo.run_folder import ALLOW_PICKLE_HELP, PickleRefusedError, TrainedModel, load_trained
 
 NO_FORCE, FOREARM = "none", "forearm_10N"
 #: The conditions beyond the paper's tables at PUSH_TEST_VX: the training pushes, and the official Go2 model.
@@ -120,12 +122,12 @@ def evaluate_run(
     randomizations: list[str],
     allow_other_task: bool = False,
     env_kwargs: dict | None = None,
-    allow_pickle: bool = False,
+    load: Callable[[str], TrainedModel] = load_trained,
     official: bool = False,
 ) -> tuple[Run, Checks]:
     """All protocol conditions for one model, [(randomization, condition, result)], and the heading checks; with
     ``official``, the walk at PUSH_TEST_VX on the official Go2 model too."""
-    trained = load_trained(path, allow_pickle=allow_pickle)
+    trained = load(path)
     recorded = trained.env_kwargs or env_kwargs
     results: Run = []
     checks: Checks = []
@@ -343,14 +345,20 @@ def plot_fig5(per_method: dict[str, list[Run]], path: Path, randomization: str) 
 
 
 def evaluate_scenario(
-    name: str, methods: dict[str, list[str]], n_episodes: int, n_steps: int, seed: int, out: Path, allow_pickle: bool = False
+    name: str,
+    methods: dict[str, list[str]],
+    n_episodes: int,
+    n_steps: int,
+    seed: int,
+    out: Path,
+    load: Callable[[str], TrainedModel] = load_trained,
 ) -> None:
     """Scenario metrics of every run, mean +- std per method, as a markdown table and JSON."""
     per_method = {}
     for method, paths in methods.items():
         runs = []
         for path in paths:
-            trained = load_trained(path, allow_pickle=allow_pickle)
+            trained = load(path)
             runs.append(
                 run_scenario_episodes(
                     SCENARIOS[name],
@@ -415,14 +423,27 @@ def main(argv: list[str] | None = None) -> None:
     parser.add_argument("--scenario", choices=sorted(SCENARIOS), help="evaluate a loco-manipulation scenario instead")
     parser.add_argument("--n-episodes", type=int, default=10, help="episodes per model, with --scenario")
     parser.add_argument("--allow-pickle", action="store_true", help=ALLOW_PICKLE_HELP)
+    parser.add_argument(
+        "--alpha", type=float, default=None, help="the risk input of risk-conditioned models (DPPO with alpha_range)"
+    )
     args = parser.parse_args(argv)
     if not 1 <= args.n_envs <= 4000:
         raise SystemExit(f"--n-envs {args.n_envs} must be in [1, 4000]")
     methods = parse_models(args.model)
+
+    def load(path: str) -> TrainedModel:
+        """A model as the options say: pickles only if allowed, a risk-conditioned one at ``--alpha``."""
+        trained = load_trained(path, allow_pickle=args.allow_pickle)
+        if args.alpha is not None:
+            if trained.alpha_range is None:
+                raise ValueError(f"--alpha {args.alpha}: the model has no risk input (it trained without alpha_range)")
+            trained.alpha = args.alpha
+        return trained
+
     if args.scenario:
         try:
-            evaluate_scenario(args.scenario, methods, args.n_episodes, args.n_steps, args.seed, args.out, args.allow_pickle)
-        except PickleRefusedError as error:
+            evaluate_scenario(args.scenario, methods, args.n_episodes, args.n_steps, args.seed, args.out, load)
+        except (ValueError, PickleRefusedError) as error:
             raise SystemExit(str(error)) from error
         return
     randomizations = list(RANDOMIZATIONS) if args.randomization == "both" else [args.randomization]
@@ -445,7 +466,7 @@ def main(argv: list[str] | None = None) -> None:
                         randomizations,
                         args.allow_other_task,
                         args.env_kwargs,
-                        args.allow_pickle,
+                        load,
                         official,
                     )
                 except (ValueError, PickleRefusedError) as error:
@@ -464,6 +485,7 @@ def main(argv: list[str] | None = None) -> None:
             "randomization": randomization,
             "force": force,
             **result.as_dict(),
+            "alpha": args.alpha,
         }
         for method, runs in per_method.items()
         for path, run in zip(methods[method], runs, strict=True)

@@ -12,7 +12,8 @@ outside a run folder has none unless ``--vecnormalize`` names them). Writes ``ex
 ``torch.jit.load``); both map a batch of raw observations to the action of
 ``model.predict(normalized_obs, deterministic=True)`` (see :mod:`sb3_dppo.export`). For the asymmetric
 policies, the input is the actor's ``observation["policy"]`` alone. ``--algo auto`` takes the run's
-algorithm, or for a zip on its own, tells DPPO from PPO by the data saved in it.
+algorithm, or for a zip on its own, tells DPPO from PPO by the data saved in it. A risk-conditioned DPPO
+(``alpha_range``) gets a second input, ``alpha`` (batch, 1), its risk parameter at run time.
 """
 
 from __future__ import annotations
@@ -42,13 +43,14 @@ def main(argv: list[str] | None = None) -> None:
         trained = load_trained(args.model, algo=algo, vecnormalize=args.vecnormalize, allow_pickle=args.allow_pickle)
     except PickleRefusedError as error:
         raise SystemExit(str(error)) from error
-    actor = DeterministicActor(trained.model.policy, trained.obs_normalization)
+    actor = DeterministicActor(trained.model.policy, trained.obs_normalization, risk_input=trained.alpha_range is not None)
     for path in export(actor, args.out_dir, args.name):
         print(f"wrote {path}")
     source = f"observation[{actor.obs_key!r}]" if actor.obs_key else "observation"
     normalization = "VecNormalize folded in" if trained.obs_normalization is not None else "no normalization"
+    alpha = f", input 'alpha' (1,): the risk parameter (trained over {trained.alpha_range})" if actor.risk_input else ""
     print(
-        f"input 'obs': the raw {source} ({actor.obs_dim},), {normalization}; output 'action' "
+        f"input 'obs': the raw {source} ({actor.obs_dim},), {normalization}{alpha}; output 'action' "
         f"{tuple(trained.model.policy.action_space.shape)}"
     )
 

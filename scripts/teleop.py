@@ -2,13 +2,13 @@
 
 Usage::
 
-    python scripts/teleop.py exported/policy.onnx [--robot primitive|menagerie|PATH]
+    python scripts/teleop.py exported/policy.onnx [--robot primitive|menagerie|PATH] [--alpha A]
 
 The control loop is ``scripts/deploy_sim.py``'s, :class:`go2_biped_env.deploy.Deployment` (sensor-only
 observation, ONNX policy, PD at 50 Hz), paced in real time, with MuJoCo's passive viewer
 (``mujoco.viewer.launch_passive``) and its key callback changing the command. MuJoCo's viewer binds almost every
 letter key (rendering toggles), so the command uses the arrow and navigation keys; the key map is printed at
-start and by ``--help``.
+start and by ``--help``. A risk-conditioned policy starts at ``--alpha``, and Insert / Delete raise and lower it.
 Commands stay within Go2Biped-v0's training ranges. It needs a display: without one (no DISPLAY
 on Linux, or a viewer that fails to open) it exits with a message and status 1; use
 ``scripts/deploy_sim.py`` for a headless run.
@@ -30,7 +30,10 @@ from go2_biped_env.deploy import Deployment
 # GLFW key codes, as the viewer's key callback receives them.
 KEY_UP, KEY_DOWN, KEY_LEFT, KEY_RIGHT = 265, 264, 263, 262
 KEY_PAGE_UP, KEY_PAGE_DOWN, KEY_HOME, KEY_END = 266, 267, 268, 269
+KEY_INSERT, KEY_DELETE = 260, 261
 VELOCITY_STEP = 0.1
+#: The change of a risk-conditioned policy's alpha per key press.
+ALPHA_STEP = 0.1
 #: key -> (command component: 0 vx, 1 vy, 2 wyaw; change)
 VELOCITY_KEYS = {
     KEY_UP: (0, VELOCITY_STEP),
@@ -45,7 +48,8 @@ KEY_HELP = """keys:
   Page Up / Down     vy   +/- 0.1 m/s   (left / right)
   Left / Right       wyaw +/- 0.1 rad/s (turn left / right)
   Home               stop (zero velocity command)
-  End                reset the robot to the four-legged stand"""
+  End                reset the robot to the four-legged stand
+  Insert / Delete    alpha +/- 0.1 (a risk-conditioned policy: more averse / more seeking)"""
 
 
 def display_available() -> bool:
@@ -65,6 +69,10 @@ class KeyboardCommand:
 
     def __call__(self, key: int) -> None:
         command = self.deployment.command.copy()
+        if key in (KEY_INSERT, KEY_DELETE) and self.deployment.alpha is not None:
+            self.deployment.alpha += ALPHA_STEP if key == KEY_INSERT else -ALPHA_STEP
+            print(f"alpha: {self.deployment.alpha:+.2f}", flush=True)
+            return
         if key in VELOCITY_KEYS:
             index, change = VELOCITY_KEYS[key]
             command[index] = np.clip(command[index] + change, *self.bounds[index])
@@ -87,12 +95,16 @@ def main(argv: list[str] | None = None) -> None:
     parser.add_argument(
         "--robot", default="primitive", help="'primitive' (ours), 'menagerie' (official; set MENAGERIE_ROOT) or an MJCF path"
     )
+    parser.add_argument("--alpha", type=float, default=None, help="the starting risk input of a risk-conditioned policy")
     args = parser.parse_args(argv)
     if not display_available():
         sys.exit("teleop.py needs a display, and DISPLAY is not set; for a headless run use scripts/deploy_sim.py")
     import mujoco.viewer
 
-    deployment = Deployment(args.policy, args.robot)
+    try:
+        deployment = Deployment(args.policy, args.robot, alpha=args.alpha)
+    except ValueError as err:
+        parser.error(str(err))
     keyboard = KeyboardCommand(deployment)
     try:
         viewer = mujoco.viewer.launch_passive(deployment.model, deployment.data, key_callback=keyboard)

@@ -3,6 +3,11 @@ given, on a two-step lottery with a known answer."""
 
 from __future__ import annotations
 
+import csv
+import subprocess
+import sys
+from pathlib import Path
+
 import gymnasium as gym
 import numpy as np
 import pytest
@@ -16,6 +21,7 @@ from sb3_dppo import DPPO, RiskConditionedVecEnv
 from sb3_dppo.common.risk_conditioning import PerEnvRiskWeights, alpha_preserving_mirror
 from sb3_dppo.common.risk_measures import WangRiskMeasure, distorted_expectation
 
+ROOT = Path(__file__).resolve().parent.parent
 SURE, PRIZE = 0.5, 1.2
 #: Wang's distorted value of the lottery (0 or PRIZE, even odds) is (1 - Phi(alpha)) * PRIZE: indifferent here.
 INDIFFERENCE_ALPHA = float(norm.ppf(1 - SURE / PRIZE))
@@ -140,3 +146,57 @@ def test_dppo_names_the_missing_wrapper() -> None:
     wrapped = RiskConditionedVecEnv(make_vec_env(Lottery, n_envs=2), alpha_range=(0.0, 0.5))
     with pytest.raises(ValueError, match=r"the env draws alpha from \(0.0, 0.5\)"):
         DPPO("MlpPolicy", wrapped, alpha_range=(-0.5, 1.0), n_steps=8, batch_size=16)
+
+
+def test_a_risk_conditioned_go2_model_is_evaluated_exported_and_deployed_at_a_chosen_alpha(tmp_path: Path) -> None:
+    import onnxruntime as ort
+    from stable_baselines3.common.vec_env import VecNormalize
+
+    from go2_biped_env.deploy import Deployment
+    from go2_biped_env.vec_env import make_go2_vec_env
+    from sb3_dppo.common.checkpoints import save_model_files, save_statistics
+    from sb3_dppo.common.risk_conditioning import append_alpha
+    from sb3_dppo.export import DeterministicActor, export
+    from sb3_dppo.run_folder import load_trained
+
+    settings = {"task_version": 3, "privileged_obs": True}
+    env = VecNormalize(
+        RiskConditionedVecEnv(make_go2_vec_env(2, seed=0, **settings), alpha_range=(-0.3, 0.5)), norm_reward=False
+    )
+    model = DPPO(
+        "MultiInputPolicy", env, alpha_range=(-0.3, 0.5), n_steps=8, batch_size=16, n_epochs=1, n_quantiles=8, seed=0,
+        policy_kwargs=dict(net_arch=[16]),
+    ).learn(16)  # fmt: skip
+    run = tmp_path / "run"
+    (run / "Go2Biped-v0").mkdir(parents=True)
+    (run / "Go2Biped-v0" / "config.yml").write_text("env_kwargs:\n  task_version: 3\n  privileged_obs: true\n")
+    save_model_files(model, run / "Go2Biped-v0.zip")
+    save_statistics(env, run / "Go2Biped-v0" / "vecnormalize.pkl")
+
+    trained = load_trained(run)
+    obs = make_go2_vec_env(3, seed=5, **settings).reset()
+    with pytest.raises(ValueError, match=r"risk-conditioned \(alpha_range=\(-0.3, 0.5\)\)"):
+        trained.act(obs)
+    trained.alpha = 0.4
+    expected = model.predict(env.normalize_obs(append_alpha(obs, np.full(3, 0.4, np.float32))), deterministic=True)[0]
+    assert np.array_equal(trained.act(obs), expected)
+    trained.alpha = -0.3
+    assert not np.allclose(trained.act(obs), expected)  # the policy reads its alpha
+
+    paths = export(DeterministicActor(trained.model.policy, trained.obs_normalization, risk_input=True), tmp_path / "out")
+    session = ort.InferenceSession(str(paths[0]))
+    assert [entry.name for entry in session.get_inputs()] == ["obs", "alpha"]
+    onnx = session.run(None, {"obs": obs["policy"], "alpha": np.full((3, 1), -0.3, np.float32)})[0]
+    np.testing.assert_allclose(onnx, trained.act(obs), atol=1e-5)
+    assert Deployment(str(paths[0]), alpha=0.2).run(5).steps == 5
+    with pytest.raises(ValueError, match="is risk-conditioned: give its alpha"):
+        Deployment(str(paths[0]))
+
+    command = [sys.executable, str(ROOT / "scripts" / "evaluate.py"), f"--model=RC={run}", "--n-envs=2", "--n-steps=5"]
+    command += ["--randomization=off"]
+    result = subprocess.run([*command, "--alpha=0.4", f"--out={tmp_path / 'e'}"], capture_output=True, text=True)
+    assert result.returncode == 0, result.stderr[-2000:]
+    rows = list(csv.DictReader((tmp_path / "e" / "results.csv").open()))
+    assert {row["alpha"] for row in rows} == {"0.4"}
+    result = subprocess.run([*command, f"--out={tmp_path / 'f'}"], capture_output=True, text=True)
+    assert result.returncode != 0 and "--alpha" in result.stderr
