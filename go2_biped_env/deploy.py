@@ -228,7 +228,7 @@ class Deployment:
             d, self.command, self.last_action, self.gait_phase if self.gait_clock else None, self.gyro
         )
         start = time.perf_counter()
-        action = self.policy(obs, self.alpha)
+        action = self.policy(obs) if self.alpha is None else self.policy(obs, self.alpha)
         latency = time.perf_counter() - start
         self.last_action = np.clip(action.astype(np.float64), -1.0, 1.0)
         d.ctrl[:] = joint_targets(self.last_action, self.scales)
