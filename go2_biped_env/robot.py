@@ -218,7 +218,10 @@ def _menagerie_spec() -> mujoco.MjSpec:
             "menagerie cache, and this package never downloads at run time. Set MENAGERIE_ROOT "
             "to a folder holding unitree_go2/ (e.g. ../shared/menagerie)."
         )
-    return robot.spec("go2", cache)
+    try:
+        return robot.spec("go2", cache)
+    except mujoco_menagerie.MenagerieError as err:  # e.g. a MENAGERIE_ROOT without unitree_go2/
+        raise FileNotFoundError(f"robot_model='menagerie': {err}") from err
 
 
 def load_robot_spec(robot_model: str | os.PathLike) -> mujoco.MjSpec:
