@@ -12,7 +12,6 @@ from typing import Any
 
 import numpy as np
 from stable_baselines3.common.callbacks import BaseCallback
-from stable_baselines3.common.vec_env import VecEnv
 
 from go2_biped_env.commands import check_velocity_scale
 from go2_biped_env.config import check_balance_assist
@@ -280,7 +279,11 @@ class HoldMilestone(BaseCallback):
 
     def check(self) -> int:
         """The number of the check's episodes that live ``seconds`` now."""
-        go2_env = _go2_vec_env(self.training_env)
+        go2_env = self.training_env.unwrapped
+        if not isinstance(go2_env, Go2BipedVecEnv):
+            raise TypeError(
+                f"HoldMilestone needs the batched Go2BipedVecEnv under the training env, not {type(go2_env).__name__}"
+            )
         statistics = self.model.get_vec_normalize_env()
         kwargs = evaluation_env_kwargs(go2_env.env_kwargs, upright_start_fraction=1.0, command=(0.0, 0.0, 0.0))
         n_steps = round(self.seconds / CONTROL_DT)
@@ -290,12 +293,3 @@ class HoldMilestone(BaseCallback):
             return self.model.predict(normalized, deterministic=True)[0]
 
         return hold_count(policy, make_go2_vec_env, self.n_episodes, n_steps, self.seed, **kwargs)
-
-
-def _go2_vec_env(env: VecEnv) -> Go2BipedVecEnv:
-    """The batched Go2 env under a VecEnv's wrappers."""
-    while not isinstance(env, Go2BipedVecEnv):
-        if not hasattr(env, "venv"):
-            raise TypeError(f"HoldMilestone needs the batched Go2BipedVecEnv under the training env, not {type(env).__name__}")
-        env = env.venv
-    return env

@@ -174,12 +174,3 @@ class PerEnvRiskWeights:
             self._weights[index] = self.measure.weights(self.n_quantiles, float(alphas[index]))
         self._alphas = alphas.copy()
         return self._weights.clone()
-
-
-def find_risk_conditioning(env: VecEnv | None) -> RiskConditionedVecEnv | None:
-    """The :class:`RiskConditionedVecEnv` among ``env``'s wrappers, or None."""
-    while env is not None:
-        if isinstance(env, RiskConditionedVecEnv):
-            return env
-        env = getattr(env, "venv", None)
-    return None

@@ -9,16 +9,16 @@ from stable_baselines3.common.on_policy_algorithm import OnPolicyAlgorithm
 from stable_baselines3.common.policies import BasePolicy
 from stable_baselines3.common.type_aliases import GymEnv, MaybeCallback, Schedule
 from stable_baselines3.common.utils import FloatSchedule, explained_variance, obs_as_tensor
-from stable_baselines3.common.vec_env import VecEnv
+from stable_baselines3.common.vec_env import VecEnv, unwrap_vec_wrapper
 
 from sb3_dppo.common.adaptive_lr import DEFAULT_LEARNING_RATE_BOUNDS, KLAdaptiveLearningRate
 from sb3_dppo.common.buffers import QuantileDictRolloutBuffer, QuantileRolloutBuffer
 from sb3_dppo.common.gradient_clipping import GradientClipping
 from sb3_dppo.common.risk_conditioning import (
     PerEnvRiskWeights,
+    RiskConditionedVecEnv,
     alpha_preserving_mirror,
     check_alpha_range,
-    find_risk_conditioning,
 )
 from sb3_dppo.common.risk_measures import DistortionRiskMeasure, distorted_expectation, get_risk_measure
 from sb3_dppo.common.symmetry import Mirror, SymmetryAugmentation
@@ -284,7 +284,7 @@ class DPPO(KLAdaptiveLearningRate, SymmetryAugmentation, GradientClipping, OnPol
         """With ``alpha_range``, the env must draw alpha from that range and show it (``RiskConditionedVecEnv``)."""
         if self.alpha_range is None or env is None:
             return
-        conditioning = find_risk_conditioning(env)
+        conditioning = unwrap_vec_wrapper(env, RiskConditionedVecEnv)
         if conditioning is None:
             raise ValueError(
                 f"alpha_range={self.alpha_range!r} needs an env wrapped in RiskConditionedVecEnv(env, "
@@ -307,7 +307,7 @@ class DPPO(KLAdaptiveLearningRate, SymmetryAugmentation, GradientClipping, OnPol
         """Each env's weights for the alpha its current observation carries (risk conditioning), else None."""
         if self._per_env_weights is None:
             return None
-        conditioning = find_risk_conditioning(env)
+        conditioning = unwrap_vec_wrapper(env, RiskConditionedVecEnv)
         assert conditioning is not None, "checked at set_env"
         return self._per_env_weights(conditioning.alphas).to(self.device)
 
