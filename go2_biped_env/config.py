@@ -117,6 +117,13 @@ class RandomizationConfig:
     Defaults are walk-these-ways' training ranges. The items it ships switched off (CoM shift
     +-0.15 m, Kp factor [0.8, 1.3], Kd factor [0.5, 1.5]) default to no change here.
     ``enabled=False`` switches all of it off in one place.
+
+    ``foot_softness`` (ours, off by default) blends the feet's contact, per episode, from the robot model's own
+    (0) to a soft foot (1): the solver impedance ``soft_foot_solimp`` and the contact margin ``soft_foot_margin``,
+    which default to the official Go2 model's (MuJoCo Menagerie: ``solimp`` 0.015 1 0.022 and 1 mm, where our
+    primitive model has MuJoCo's hard default, 0.9 0.95 0.001, and no margin). The blend is linear in each of the
+    three ``solimp`` numbers and in the margin. It is not in the privileged observation, whose 12 domain entries
+    keep the shape that trained critics read.
     """
 
     enabled: bool = True
@@ -131,9 +138,22 @@ class RandomizationConfig:
     kd_factor: Range = (1.0, 1.0)
     gravity_offset: Range = (-1.0, 1.0)  # m/s^2 per axis
     gravity_resample_interval_s: float = 8.0
+    foot_softness: Range = (0.0, 0.0)  # 0: the model's own foot contact, 1: the soft foot below
+    soft_foot_solimp: tuple[float, float, float] = (0.015, 1.0, 0.022)  # dmin, dmax, width [m]: the official Go2's
+    soft_foot_margin: float = 0.001  # m, the official Go2's
 
     def __post_init__(self) -> None:
         _check_range("RandomizationConfig", "friction", self.friction, 0.0)
+        _check_range("RandomizationConfig", "foot_softness", self.foot_softness, 0.0, 1.0)
+        _check_vector("RandomizationConfig", "soft_foot_solimp", self.soft_foot_solimp, 3)
+        dmin, dmax, width = self.soft_foot_solimp
+        if not (0.0 < dmin <= dmax <= 1.0 and width > 0.0):
+            raise ValueError(
+                f"RandomizationConfig.soft_foot_solimp={self.soft_foot_solimp!r} must be (dmin, dmax, width) "
+                "with 0 < dmin <= dmax <= 1 and width > 0"
+            )
+        if not 0.0 <= self.soft_foot_margin < 0.1:
+            raise ValueError(f"RandomizationConfig.soft_foot_margin={self.soft_foot_margin!r} must be in [0, 0.1) m")
         _check_range("RandomizationConfig", "restitution", self.restitution, 0.0, 0.99)
         _check_range("RandomizationConfig", "added_base_mass", self.added_base_mass, -5.0)
         _check_range("RandomizationConfig", "com_shift", self.com_shift, -0.3, 0.3)

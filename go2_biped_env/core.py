@@ -507,7 +507,7 @@ class Go2BipedTask:
     def reset(self, index: int) -> None:
         """Starts a new episode in env ``index``: domain, command, pose (four legs unless the env starts upright)."""
         s, rng, model, data = self.settings, self.rngs[index], self.models[index], self.datas[index]
-        self.domain[index] = dr.sample_domain(rng, s.randomization, nominal_friction=self.nominal.geom_friction[0, 0])
+        self.domain[index] = dr.sample_domain(rng, s.randomization, self.nominal)
         self.domain_vectors[index] = self.domain[index].vector()
         if s.randomization.enabled:
             dr.apply_domain(model, self.nominal, self.domain[index], self.layout.base_body)

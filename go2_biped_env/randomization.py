@@ -3,7 +3,9 @@
 from __future__ import annotations
 
 import copy
+import dataclasses
 from dataclasses import dataclass
+from typing import Any
 
 import mujoco
 import numpy as np
@@ -13,7 +15,18 @@ from go2_biped_env.config import RandomizationConfig
 GRAVITY = np.array([0.0, 0.0, -9.81])
 #: The MjModel arrays that :func:`apply_domain` writes, besides ``opt.gravity``: what a physics backend with its own
 #: copy of the models takes per env.
-MODEL_FIELDS = ("geom_friction", "geom_solref", "body_mass", "body_ipos", "actuator_gainprm", "actuator_biasprm")
+MODEL_FIELDS = (
+    "geom_friction",
+    "geom_solref",
+    "geom_solimp",
+    "geom_margin",
+    "body_mass",
+    "body_ipos",
+    "actuator_gainprm",
+    "actuator_biasprm",
+)
+#: The feet's collision geoms, named after their legs (:mod:`go2_biped_env.robot`): what ``foot_softness`` changes.
+FOOT_GEOMS = ("FL", "FR", "RL", "RR")
 
 
 @dataclass(frozen=True)
@@ -22,6 +35,9 @@ class NominalModel:
 
     geom_friction: np.ndarray
     geom_solref: np.ndarray
+    geom_solimp: np.ndarray
+    geom_margin: np.ndarray
+    foot_geoms: np.ndarray
     base_mass: float
     base_ipos: np.ndarray
     gainprm: np.ndarray
@@ -32,6 +48,9 @@ class NominalModel:
         return cls(
             model.geom_friction.copy(),
             model.geom_solref.copy(),
+            model.geom_solimp.copy(),
+            model.geom_margin.copy(),
+            np.array([model.geom(name).id for name in FOOT_GEOMS]),
             float(model.body_mass[base_body]),
             model.body_ipos[base_body].copy(),
             model.actuator_gainprm.copy(),
@@ -51,9 +70,13 @@ class DomainParams:
     kp_factor: float = 1.0
     kd_factor: float = 1.0
     gravity_offset: tuple[float, float, float] = (0.0, 0.0, 0.0)
+    foot_solimp: tuple[float, float, float] | None = None  # the feet's (dmin, dmax, width); None: the model's own
+    foot_margin: float | None = None  # m; None: the model's own
 
     def vector(self) -> np.ndarray:
-        """(12,) friction, restitution, added mass, CoM shift (3), motor strength, Kp and Kd factors, gravity offset (3)."""
+        """(12,) friction, restitution, added mass, CoM shift (3), motor strength, Kp and Kd factors, gravity offset (3).
+
+        The foot contact is not in it (see :class:`~go2_biped_env.config.RandomizationConfig`)."""
         return np.array(
             [
                 self.friction,
@@ -72,12 +95,15 @@ def sample_gravity_offset(rng: np.random.Generator, config: RandomizationConfig)
     return tuple(rng.uniform(*config.gravity_offset, size=3))
 
 
-def sample_domain(rng: np.random.Generator, config: RandomizationConfig, nominal_friction: float) -> DomainParams:
-    """Uniform draws in the configured ranges; the nominal values when randomization is off."""
+def sample_domain(rng: np.random.Generator, config: RandomizationConfig, nominal: NominalModel) -> DomainParams:
+    """Uniform draws in the configured ranges; the nominal values when randomization is off.
+
+    The foot softness is drawn last, so that the other parameters of an episode are those a configuration without
+    it draws, and only from a range of nonzero width, so that such a configuration's random stream is unchanged."""
     if not config.enabled:
-        return DomainParams(friction=nominal_friction)
+        return DomainParams(friction=float(nominal.geom_friction[0, 0]))
     u = rng.uniform
-    return DomainParams(
+    params = DomainParams(
         friction=u(*config.friction),
         restitution=u(*config.restitution),
         added_base_mass=u(*config.added_base_mass),
@@ -87,6 +113,21 @@ def sample_domain(rng: np.random.Generator, config: RandomizationConfig, nominal
         kd_factor=u(*config.kd_factor),
         gravity_offset=sample_gravity_offset(rng, config),
     )
+    low, high = config.foot_softness
+    if high == 0.0:
+        return params
+    softness = low if low == high else float(u(low, high))
+    return dataclasses.replace(params, **soft_foot(nominal, config, softness))
+
+
+def soft_foot(nominal: NominalModel, config: RandomizationConfig, softness: float) -> dict[str, Any]:
+    """The feet's ``solimp`` (dmin, dmax, width) and margin at ``softness`` between the model's own (0) and
+    ``config.soft_foot_solimp`` / ``soft_foot_margin`` (1), as :class:`DomainParams` fields."""
+    own_solimp = nominal.geom_solimp[nominal.foot_geoms[0], :3]
+    own_margin = float(nominal.geom_margin[nominal.foot_geoms[0]])
+    solimp = (1.0 - softness) * own_solimp + softness * np.asarray(config.soft_foot_solimp)
+    margin = (1.0 - softness) * own_margin + softness * config.soft_foot_margin
+    return {"foot_solimp": tuple(float(v) for v in solimp), "foot_margin": float(margin)}
 
 
 def damping_ratio(restitution: float) -> float:
@@ -102,12 +143,18 @@ def damping_ratio(restitution: float) -> float:
 
 
 def apply_domain(model: mujoco.MjModel, nominal: NominalModel, params: DomainParams, base_body: int) -> None:
-    """Writes ``params`` into ``model``: friction and contact damping of every geom, base mass and CoM,
-    PD gains scaled by motor strength and the Kp/Kd factors, and gravity."""
+    """Writes ``params`` into ``model``: friction and contact damping of every geom, the feet's contact softness,
+    base mass and CoM, PD gains scaled by motor strength and the Kp/Kd factors, and gravity."""
     model.geom_friction[:] = nominal.geom_friction
     model.geom_friction[:, 0] = params.friction
     model.geom_solref[:] = nominal.geom_solref
     model.geom_solref[:, 1] = damping_ratio(params.restitution)
+    model.geom_solimp[:] = nominal.geom_solimp
+    model.geom_margin[:] = nominal.geom_margin
+    if params.foot_solimp is not None:
+        model.geom_solimp[nominal.foot_geoms, :3] = params.foot_solimp
+    if params.foot_margin is not None:
+        model.geom_margin[nominal.foot_geoms] = params.foot_margin
     model.body_mass[base_body] = nominal.base_mass + params.added_base_mass
     model.body_ipos[base_body] = nominal.base_ipos + np.asarray(params.com_shift)
     kp_scale = params.motor_strength * params.kp_factor
@@ -121,8 +168,8 @@ def randomized_copy(model: mujoco.MjModel, config: RandomizationConfig, rng: np.
     """A copy of the instrumented ``model`` with one domain drawn from ``config`` written into it."""
     base = model.body("base").id
     robot = copy.copy(model)
-    params = sample_domain(rng, config, nominal_friction=model.geom_friction[0, 0])
-    apply_domain(robot, NominalModel.of(model, base), params, base)
+    nominal = NominalModel.of(model, base)
+    apply_domain(robot, nominal, sample_domain(rng, config, nominal), base)
     return robot
 
 

@@ -165,6 +165,54 @@ def test_randomization_writes_model_and_privileged_obs() -> None:
     np.testing.assert_allclose(obs["critic"][:12], [0.3, 0.2, 2.0, 0.05, 0.05, 0.05, 0.9, 1.2, 0.5, 0.5, 0.5, 0.5], rtol=1e-6)
 
 
+def test_foot_softness_blends_the_feet_toward_the_official_contact_and_they_sink() -> None:
+    fixed = dict(friction=(1.0, 1.0), added_base_mass=(0.0, 0.0), motor_strength=(1.0, 1.0), gravity_offset=(0.0, 0.0))
+
+    def settled(softness: float) -> tuple[mujoco.MjModel, float]:
+        env = Go2BipedEnv(randomization={**fixed, "foot_softness": (softness, softness)}, perturbations=QUIET["perturbations"])
+        env.reset(seed=0)
+        for _ in range(100):  # 2 s on four legs with zero action: the stance settles on its feet
+            env.step(np.zeros(12))
+        return env.model, float(env.data.qpos[2])
+
+    (hard, hard_z), (half, half_z), (soft, soft_z) = settled(0.0), settled(0.5), settled(1.0)
+    feet = [hard.geom(leg).id for leg in ("FL", "FR", "RL", "RR")]
+    others = np.setdiff1d(np.arange(hard.ngeom), feet)
+    np.testing.assert_array_equal(hard.geom_solimp, compile_go2().geom_solimp)  # 0: the model's own (0.9, 0.95, 0.001)
+    np.testing.assert_allclose(soft.geom_solimp[feet, :3], [[0.015, 1.0, 0.022]] * 4)  # 1: the official Go2's
+    np.testing.assert_allclose(half.geom_solimp[feet, :3], [[0.4575, 0.975, 0.0115]] * 4)
+    np.testing.assert_allclose(soft.geom_margin[feet], 0.001)
+    np.testing.assert_allclose(half.geom_margin[feet], 0.0005)
+    np.testing.assert_array_equal(soft.geom_solimp[others], hard.geom_solimp[others])
+    np.testing.assert_array_equal(soft.geom_margin[others], 0.0)
+    # the soft foot gives under the robot's weight: measured 0.2256, 0.2206 and 0.2099 m
+    assert hard_z - soft_z > 0.01 and soft_z < half_z < hard_z
+
+
+def test_foot_softness_leaves_every_other_draw_as_it_was() -> None:
+    def domains(**extra: object) -> list[dict]:
+        env = Go2BipedEnv(randomization=extra)
+        draws = []
+        for seed in range(3):
+            env.reset(seed=seed)
+            draws.append(env.task.domain[0].__dict__)
+        return draws
+
+    plain, softened = domains(), domains(foot_softness=(0.0, 1.0))
+
+    def without_foot(draws: list[dict]) -> list[dict]:
+        return [{k: v for k, v in d.items() if k not in ("foot_solimp", "foot_margin")} for d in draws]
+
+    assert without_foot(softened) == without_foot(plain)
+    assert all(d["foot_solimp"] is None for d in plain)
+    dmins = [d["foot_solimp"][0] for d in softened]
+    assert len(set(dmins)) == 3 and all(0.015 < dmin < 0.9 for dmin in dmins)
+    with pytest.raises(ValueError, match=r"foot_softness=\(0.5, 1.5\)"):
+        Go2BipedEnv(randomization={"foot_softness": (0.5, 1.5)})
+    with pytest.raises(ValueError, match=r"soft_foot_solimp=\(0.5, 0.2, 0.01\)"):
+        Go2BipedEnv(randomization={"soft_foot_solimp": (0.5, 0.2, 0.01)})
+
+
 def test_randomization_off_keeps_nominal_model() -> None:
     env = Go2BipedEnv(randomization={"enabled": False})
     nominal = compile_go2()

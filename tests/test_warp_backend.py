@@ -23,12 +23,14 @@ slow = pytest.mark.slow
 
 N_ENVS, N_STEPS = 3, 20
 #: Pushes from step 5, gravity resampled at step 10, episodes truncated after 15 steps, half the envs upright,
-#: the CoM and Kp randomized too: every env has its own model, and the models change during the run.
+#: the CoM, Kp and foot softness randomized too: every env has its own model, and the models change during the run.
 SETTINGS = dict(
     privileged_obs=True,
     upright_start_fraction=0.5,
     perturbations=dict(push_interval_s=0.1, push_duration_s=0.1, push_force_max=120.0, forearm_force=(0.0, 0.0, -10.0)),
-    randomization=dict(com_shift=(-0.03, 0.03), kp_factor=(0.8, 1.3), gravity_resample_interval_s=0.2),
+    randomization=dict(
+        com_shift=(-0.03, 0.03), kp_factor=(0.8, 1.3), foot_softness=(0.0, 1.0), gravity_resample_interval_s=0.2
+    ),
 )
 DIVERGE_AT, DIVERGING_ENV = 12, 1
 
@@ -112,7 +114,7 @@ def test_resetting_some_envs_leaves_the_others_untouched(mujoco_warp) -> None:
     go on, bit for bit as in an env where nothing resets, and the resetting ones agree with the C backend."""
     settings = dict(upright_start_fraction=0.5, stand_min_height_fraction=0.0, randomization=SETTINGS["randomization"])
     resetting, reference, c = (
-        make_go2_vec_env(4, seed=0, backend=backend, stand_deadline_s=deadline, **settings, **kwargs)
+        make_go2_vec_env(4, seed=1, backend=backend, stand_deadline_s=deadline, **settings, **kwargs)
         for backend, deadline, kwargs in (
             ("warp", 0.0, {"device": "cpu"}),
             ("warp", None, {"device": "cpu"}),
