@@ -333,6 +333,26 @@ def assemble_actor_observation(
     return np.concatenate(parts, axis=1).astype(np.float32)
 
 
+def assemble_privileged_observation(
+    domain: np.ndarray, state: RobotState, push_force: np.ndarray, forearm_force: np.ndarray
+) -> np.ndarray:
+    """Privileged observations (N, 29) float32 of N envs: domain parameters (N, 12)
+    (:meth:`~go2_biped_env.randomization.DomainParams.vector`), base velocity in the heading frame (3), base angular
+    velocity in the body frame (3), base height (1), push force on the base (3), forearm force (3), foot contacts (4)."""
+    return np.concatenate(
+        [
+            domain,
+            LIN_VEL_SCALE * state.lin_vel,
+            ANG_VEL_SCALE * state.ang_vel,
+            state.base_height[:, None],
+            PUSH_FORCE_SCALE * push_force,
+            FOREARM_FORCE_SCALE * forearm_force,
+            state.foot_contact.astype(np.float64),
+        ],
+        axis=1,
+    ).astype(np.float32)
+
+
 def replace_diverged(
     qpos: np.ndarray, qvel: np.ndarray, sensordata: np.ndarray
 ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
@@ -711,20 +731,7 @@ class Go2BipedTask:
         )
 
     def privileged_observation(self, state: RobotState, envs: np.ndarray | slice = slice(None)) -> np.ndarray:
-        """Privileged observation (29 float32 per env) of the envs ``envs``: domain parameters (12), base velocity
-        in the heading frame (3), base angular velocity in the body frame (3), base height (1), push force on the
-        base (3), forearm force (3), foot contacts (4)."""
-        domain = self.domain_vectors[envs]
-        forearm = self.applied_forearm_force(envs)
-        return np.concatenate(
-            [
-                domain,
-                LIN_VEL_SCALE * state.lin_vel,
-                ANG_VEL_SCALE * state.ang_vel,
-                state.base_height[:, None],
-                PUSH_FORCE_SCALE * self.push_force[envs],
-                FOREARM_FORCE_SCALE * forearm,
-                state.foot_contact.astype(np.float64),
-            ],
-            axis=1,
-        ).astype(np.float32)
+        """Privileged observation (29 float32 per env) of the envs ``envs`` (:func:`assemble_privileged_observation`)."""
+        return assemble_privileged_observation(
+            self.domain_vectors[envs], state, self.push_force[envs], self.applied_forearm_force(envs)
+        )

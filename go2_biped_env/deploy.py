@@ -14,12 +14,17 @@ The loop is what runs on the robot, with MuJoCo in place of the hardware:
 The action scales and joint dynamics are those of the task version the policy was trained on. The robot
 starts from the four-legged stand of its task version, at rest. ``scripts/deploy_sim.py`` runs it headless
 and ``scripts/teleop.py`` in MuJoCo's viewer.
+
+A risk-conditioned policy (an ``alpha`` input) runs at a fixed alpha, or at one that a rule sets at every step from
+the exported critic's predicted quantiles (``alpha_rule``; ``deploy_sim.py --alpha cv`` passes the paper's eq. (8)).
+The critic reads the privileged observation, which a robot does not measure: here it comes from the simulator's
+ground truth, with the nominal domain parameters and no external forces, as the task assembles it.
 """
 
 from __future__ import annotations
 
 import time
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -35,10 +40,12 @@ from go2_biped_env.core import (
     action_scales,
     advance_gait_phase,
     assemble_actor_observation,
+    assemble_privileged_observation,
     joint_targets,
     termination_causes,
 )
 from go2_biped_env.kinematics import quat_to_mat, robot_state
+from go2_biped_env.randomization import DomainParams
 from go2_biped_env.robot import JOINT_NAMES, NOMINAL_BASE_HEIGHT, NOMINAL_JOINT_POS, SensorLayout
 from go2_biped_env.stance import settled_four_legged_stand
 
@@ -141,10 +148,43 @@ class OnnxPolicy:
         return self.session.run(None, feed)[0][0]
 
 
+class OnnxCritic:
+    """An exported quantile critic (:class:`sb3_dppo.export.QuantileCritic`, ``export_policy.py --critic``) on
+    onnxruntime: the Go2's actor (``"policy"``) and privileged (``"critic"``) observations, and ``alpha`` -> the sorted
+    predicted quantiles of the return (N,)."""
+
+    def __init__(self, path: str) -> None:
+        import onnxruntime
+
+        if not Path(path).is_file():
+            raise FileNotFoundError(f"critic file {path!r} does not exist; export one with export_policy.py --critic")
+        self.session = onnxruntime.InferenceSession(path, providers=["CPUExecutionProvider"])
+        self.input_names = [entry.name for entry in self.session.get_inputs()]
+        if sorted(self.input_names) != ["alpha", "critic", "policy"]:
+            raise ValueError(
+                f"{path!r} takes the inputs {self.input_names}; the critic of a risk-conditioned Go2Biped DPPO with "
+                "privileged observations takes 'policy', 'critic' and 'alpha'"
+            )
+
+    def __call__(self, actor_obs: np.ndarray, privileged_obs: np.ndarray, alpha: float) -> np.ndarray:
+        feed = {
+            "policy": actor_obs[None].astype(np.float32),
+            "critic": privileged_obs[None].astype(np.float32),
+            "alpha": np.array([[alpha]], dtype=np.float32),
+        }
+        return self.session.run(None, feed)[0][0]
+
+
+#: A rule that sets alpha from one state's predicted quantiles: quantiles (N,) -> (alpha, CV).
+AlphaRule = Callable[[np.ndarray], tuple[float, float]]
+
+
 @dataclass(frozen=True)
 class DeployReport:
     """Latency [ms] of the policy calls, tracking RMSE [m/s] of (vx, vy) in the heading frame and [rad/s] of the yaw
-    rate (world z) against the commanded one, first fall."""
+    rate (world z) against the commanded one, first fall; the wall time of a whole control step [ms] (sense, the
+    critic and the rule if any, the policy, actuate, the physics); with an alpha rule, the alpha it set and the CV
+    it read (median, min, max) and the critic's latency."""
 
     steps: int
     latency_median_ms: float
@@ -152,14 +192,27 @@ class DeployReport:
     tracking_rmse: float
     fell_at_step: int | None
     yaw_rate_rmse: float = float("nan")
+    step_median_ms: float = float("nan")
+    step_p99_ms: float = float("nan")
+    alpha: tuple[float, float, float] | None = None
+    cv: tuple[float, float, float] | None = None
+    critic_latency_median_ms: float | None = None
 
     def summary(self) -> str:
         fall = "no fall" if self.fell_at_step is None else f"fell at step {self.fell_at_step}"
-        return (
+        text = (
             f"{self.steps} control steps: policy latency median {self.latency_median_ms:.3f} ms, "
             f"p99 {self.latency_p99_ms:.3f} ms; velocity tracking RMSE {self.tracking_rmse:.3f} m/s, "
-            f"yaw rate RMSE {self.yaw_rate_rmse:.3f} rad/s; {fall}"
+            f"yaw rate RMSE {self.yaw_rate_rmse:.3f} rad/s; {fall}; a control step takes {self.step_median_ms:.2f} ms "
+            f"(p99 {self.step_p99_ms:.2f}) of its 20 ms"
         )
+        if self.alpha is not None and self.cv is not None:
+            text += (
+                f"\nalpha from the critic's CV: median {self.alpha[0]:.4f} (min {self.alpha[1]:.4f}, max "
+                f"{self.alpha[2]:.4f}); CV median {self.cv[0]:.4f} (min {self.cv[1]:.4f}, max {self.cv[2]:.4f}); "
+                f"critic latency median {self.critic_latency_median_ms:.3f} ms"
+            )
+        return text
 
 
 class Deployment:
@@ -171,7 +224,10 @@ class Deployment:
         command: (vx, vy, wyaw) or (vx, vy, wyaw, z^c, f^c); :attr:`command` can change between steps.
         task_version: the Go2Biped-v0 version the policy trained on (action scales, joint dynamics).
         alpha: the risk parameter of a risk-conditioned policy (its ``alpha`` input); :attr:`alpha` can change
-            between steps. A policy without that input refuses one.
+            between steps. A policy without that input refuses one. With ``alpha_rule``, the first step's critic
+            reads this alpha.
+        critic_path, alpha_rule: an exported critic of the same model and a rule that sets alpha from its predicted
+            quantiles at every step, before the policy acts (the critic reads the alpha of the step before).
     """
 
     def __init__(
@@ -181,6 +237,8 @@ class Deployment:
         command: Sequence[float] = (0.0, 0.0, 0.0),
         task_version: int = TASK_VERSION,
         alpha: float | None = None,
+        critic_path: str | None = None,
+        alpha_rule: AlphaRule | None = None,
     ) -> None:
         # Kp 25, Kd 0.6, 5 ms x 4, action scales and joint dynamics of that version
         self.settings = TaskSettings.from_kwargs(robot_model=robot_model, task_version=task_version)
@@ -195,7 +253,14 @@ class Deployment:
                 if alpha is None
                 else f"alpha={alpha!r}, but {policy_path!r} has no risk input"
             )
+        if (critic_path is None) != (alpha_rule is None):
+            raise ValueError("an alpha rule needs the critic it reads (critic_path), and a critic needs a rule")
+        self.critic = None if critic_path is None else OnnxCritic(critic_path)
+        self.alpha_rule = alpha_rule
         self.alpha = alpha
+        self.cv = self.critic_latency = float("nan")  # the CV that the rule read last, and the critic's latency [s]
+        # the privileged observation's domain entries: the nominal ones, as the task reports them with randomization off
+        self.nominal_domain = DomainParams(friction=float(self.model.geom_friction[0, 0])).vector()[None]
         self.gait_clock, self.gyro = OBS_LAYOUTS[self.policy.obs_dim]
         self.scales = action_scales(self.settings)
         self.command = fixed_command(command)
@@ -220,13 +285,26 @@ class Deployment:
         self.steps = 0
         self.has_stood = False  # whether this episode has been upright yet (the task's front-leg rule)
 
+    def privileged_observation(self) -> np.ndarray:
+        """The critic's privileged observation (29,) from the simulator's state: the nominal domain, no push, no
+        forearm force (:func:`~go2_biped_env.core.assemble_privileged_observation`)."""
+        d = self.data
+        state = robot_state(d.qpos[None], d.qvel[None], d.sensordata[None], self.layout, self.settings.upright_threshold)
+        return assemble_privileged_observation(self.nominal_domain, state, np.zeros((1, 3)), np.zeros((1, 3)))[0]
+
     def step(self) -> float:
-        """One control step: sense, infer, actuate, 4 physics steps. Returns the policy's latency [s]."""
+        """One control step: sense, (the critic and the alpha rule,) infer, actuate, 4 physics steps. Returns the
+        policy's latency [s]; the critic's is :attr:`critic_latency`."""
         m, d = self.model, self.data
         mujoco.mj_step1(m, d)  # positions and velocities, and the sensors that read them, at the current state
         obs = self.sensors.observation(
             d, self.command, self.last_action, self.gait_phase if self.gait_clock else None, self.gyro
         )
+        if self.critic is not None and self.alpha_rule is not None:
+            start = time.perf_counter()
+            quantiles = self.critic(obs, self.privileged_observation(), self.alpha)
+            self.alpha, self.cv = self.alpha_rule(quantiles)
+            self.critic_latency = time.perf_counter() - start
         start = time.perf_counter()
         action = self.policy(obs) if self.alpha is None else self.policy(obs, self.alpha)
         latency = time.perf_counter() - start
@@ -257,17 +335,28 @@ class Deployment:
         """Runs ``steps`` control steps (paced at 50 Hz with ``realtime``) and reports."""
         if not (isinstance(steps, int) and steps >= 1):
             raise ValueError(f"steps={steps!r} must be an integer >= 1")
-        latencies, errors, fell_at = [], [], None
+        latencies, step_times, errors, fell_at = [], [], [], None
+        alphas, cvs, critic_latencies = [], [], []
         next_tick = time.perf_counter()
         for k in range(steps):
+            start = time.perf_counter()
             latencies.append(self.step())
+            step_times.append(time.perf_counter() - start)
+            if self.alpha_rule is not None:
+                alphas.append(self.alpha)
+                cvs.append(self.cv)
+                critic_latencies.append(self.critic_latency)
             errors.append(self.ground_truth_velocity_error())
             if fell_at is None and self.termination() is not None:
                 fell_at = k
             if realtime:
                 next_tick += self.settings.control_dt
                 time.sleep(max(0.0, next_tick - time.perf_counter()))
-        latency_ms = 1e3 * np.array(latencies)
+        latency_ms, step_ms = 1e3 * np.array(latencies), 1e3 * np.array(step_times)
+
+        def spread(values: list[float]) -> tuple[float, float, float] | None:
+            return (float(np.median(values)), float(np.min(values)), float(np.max(values))) if values else None
+
         return DeployReport(
             steps=steps,
             latency_median_ms=float(np.median(latency_ms)),
@@ -275,4 +364,9 @@ class Deployment:
             tracking_rmse=float(np.sqrt(np.mean(np.sum(np.square(np.asarray(errors)[:, :2]), axis=1)))),
             fell_at_step=fell_at,
             yaw_rate_rmse=float(np.sqrt(np.mean(np.square(np.asarray(errors)[:, 2])))),
+            step_median_ms=float(np.median(step_ms)),
+            step_p99_ms=float(np.percentile(step_ms, 99)),
+            alpha=spread(alphas),
+            cv=spread(cvs),
+            critic_latency_median_ms=float(1e3 * np.median(critic_latencies)) if critic_latencies else None,
         )

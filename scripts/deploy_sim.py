@@ -2,7 +2,8 @@
 
 Usage::
 
-    python scripts/deploy_sim.py exported/policy.onnx [--steps 500] [--command 0.3 0 0] [--alpha A]
+    python scripts/deploy_sim.py exported/policy.onnx [--steps 500] [--command 0.3 0 0] [--alpha A|cv]
+                                 [--critic exported/critic.onnx] [--alpha-0 0] [--alpha-T -0.2]
                                  [--robot primitive|menagerie|PATH] [--task-version N] [--realtime]
 
 The loop (:class:`go2_biped_env.deploy.Deployment`) reads the encoders and the IMU, assembles the actor
@@ -14,7 +15,13 @@ is version 3, models/dppo_adaptive_v1 version 1); the robot starts from that ver
 The report gives the policy latency (median, p99), the velocity tracking RMSE in the heading frame (from
 the simulator's ground truth, which the policy never sees) and the first step at which the robot fell, if
 it did. ``--robot menagerie`` uses the official model (set MENAGERIE_ROOT). Without ``--realtime`` the
-loop runs as fast as it can. A risk-conditioned policy (exported with an ``alpha`` input) runs at ``--alpha A``.
+loop runs as fast as it can; the report gives the wall time of a control step either way.
+
+A risk-conditioned policy (exported with an ``alpha`` input) runs at ``--alpha A``, or with ``--alpha cv`` at the
+alpha that the paper's eq. (8) gives at the end of training, ``(alpha_0 - alpha_T) exp(-1 / CV) + alpha_T``, from the
+CV of its own critic's predicted return at every step (:class:`sb3_dppo.common.callbacks.OnlineRiskRule`; the
+critic from ``export_policy.py --critic``, ``critic.onnx`` beside the policy by default). The critic reads the
+privileged observation from the simulator's ground truth. The report adds the alpha and CV it saw.
 """
 
 from __future__ import annotations
@@ -25,6 +32,16 @@ from pathlib import Path
 from go2_biped_env.commands import fixed_command
 from go2_biped_env.core import TASK_REVISIONS, TASK_VERSION
 from go2_biped_env.deploy import Deployment, DeployReport
+
+
+def alpha_argument(value: str) -> float | str:
+    """``--alpha``: a number, or ``cv``."""
+    if value == "cv":
+        return value
+    try:
+        return float(value)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"--alpha {value!r} must be a number or 'cv'") from None
 
 
 def main(argv: list[str] | None = None) -> DeployReport:
@@ -52,7 +69,12 @@ def main(argv: list[str] | None = None) -> DeployReport:
         help=f"the Go2Biped-v0 version the policy trained on (default: {TASK_VERSION})",
     )
     parser.add_argument("--realtime", action="store_true", help="pace the loop at 50 Hz wall-clock")
-    parser.add_argument("--alpha", type=float, default=None, help="the risk input of a risk-conditioned policy")
+    parser.add_argument(
+        "--alpha", type=alpha_argument, default=None, help="the risk input of a risk-conditioned policy: a number, or cv"
+    )
+    parser.add_argument("--critic", default=None, help="with --alpha cv: the exported critic (default: critic.onnx beside it)")
+    parser.add_argument("--alpha-0", type=float, default=0.0, help="with --alpha cv: eq. (8)'s alpha_0 (default: 0)")
+    parser.add_argument("--alpha-T", type=float, default=-0.2, help="with --alpha cv: eq. (8)'s alpha_T (default: -0.2)")
     args = parser.parse_args(argv)
     if args.steps < 1:
         parser.error(f"--steps {args.steps} must be >= 1")
@@ -62,9 +84,19 @@ def main(argv: list[str] | None = None) -> DeployReport:
         parser.error(str(err))
     if not Path(args.policy).is_file():
         parser.error(f"the policy file {args.policy!r} does not exist (export one with scripts/export_policy.py)")
+    rule = critic = None
+    alpha = args.alpha
+    if alpha == "cv":
+        from sb3_dppo.common.callbacks import OnlineRiskRule  # torch and SB3: only for the rule
+
+        rule = OnlineRiskRule(alpha_0=args.alpha_0, alpha_T=args.alpha_T)
+        critic = args.critic or str(Path(args.policy).with_name("critic.onnx"))
+        alpha = rule.alpha_0  # what the critic reads at the first step
+    elif args.critic is not None:
+        parser.error("--critic is read by --alpha cv only")
     try:
-        deployment = Deployment(args.policy, args.robot, command, args.task_version, alpha=args.alpha)
-    except ValueError as err:
+        deployment = Deployment(args.policy, args.robot, command, args.task_version, alpha, critic, rule)
+    except (ValueError, FileNotFoundError) as err:
         parser.error(str(err))
     report = deployment.run(args.steps, realtime=args.realtime)
     print(report.summary())

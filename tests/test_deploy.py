@@ -77,6 +77,29 @@ def test_deploy_loop_reproduces_the_env_step_for_step(tmp_path: Path, settings: 
     np.testing.assert_allclose(deployment.data.qpos[:19], env.data.qpos, atol=1e-5)
 
 
+def test_the_privileged_observation_is_the_one_the_env_builds(tiny_policy: str) -> None:
+    """What an exported critic reads in deployment (``--alpha cv``): the env's privileged observation with the
+    randomization off and no pushes, assembled from the simulator's state, here at a random start and then step
+    for step (foot contacts, base height and velocities included)."""
+    env = Go2BipedEnv(
+        privileged_obs=True, randomization={"enabled": False}, perturbations={"push_force_max": 0.0}, command=(0.3, 0.0, 0.0)
+    )
+    obs, _ = env.reset(seed=3)
+    deployment = Deployment(tiny_policy, command=(0.3, 0.0, 0.0))
+    deployment.data.qpos[:], deployment.data.ctrl[:] = env.data.qpos, env.data.ctrl
+    mujoco.mj_forward(deployment.model, deployment.data)
+    actions = np.random.default_rng(1).uniform(-1.0, 1.0, size=(15, 12))
+    deployment.policy = lambda observation: actions[deployment.steps]
+    seen = []
+    for action in actions:
+        np.testing.assert_allclose(deployment.privileged_observation(), obs["critic"], atol=1e-5)
+        seen.append(obs["critic"])
+        deployment.step()
+        obs, *_ = env.step(action)
+    seen = np.array(seen)
+    assert seen[:, 25:29].any() and seen[:, 12:15].any()  # feet on the floor, the base moving
+
+
 def test_gravity_and_body_rates_come_from_a_rotated_imu() -> None:
     def pitched_imu(spec: mujoco.MjSpec) -> None:
         spec.site("imu").quat = (np.cos(0.3), 0.0, np.sin(0.3), 0.0)  # mounted pitched by 0.6 rad

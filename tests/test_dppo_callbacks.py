@@ -139,3 +139,17 @@ def test_invalid_arguments():
         RiskAdaptiveCallback(mu_floor=0.0)
     with pytest.raises(ValueError, match="'average'"):
         RiskAdaptiveCallback(cv_reduction="average")
+
+
+def test_the_online_rule_is_eq8_at_the_end_of_training_for_one_state():
+    from sb3_dppo.common.callbacks import OnlineRiskRule
+
+    rule = OnlineRiskRule(alpha_0=ALPHA_0, alpha_T=ALPHA_T)
+    two_point = np.array([1.0, 3.0])  # mu 2, sigma 1: CV 0.5
+    alpha, cv = rule(two_point)
+    assert cv == pytest.approx(0.5) and alpha == pytest.approx(0.3 * math.exp(-2.0) - 0.2)
+    assert alpha == pytest.approx(eq8(1000, 1000, 0.5))
+    assert rule(-two_point) == (alpha, cv)  # |mu|: a negative return as uncertain as a positive one
+    assert rule(np.full(8, 5.0)) == (pytest.approx(ALPHA_T), 0.0)  # certain: CV 0 clipped to cv_min, alpha_T
+    uncertain_alpha, uncertain_cv = rule(np.array([-1.0, 1.0]))  # mu 0 floored: CV 1e6, alpha_0
+    assert uncertain_cv == pytest.approx(1e6) and uncertain_alpha == pytest.approx(ALPHA_0, abs=1e-6)

@@ -37,7 +37,7 @@ def test_cartpole():
 
 
 def train_pendulum(algo: type[DPPO] | type[PPO]) -> tuple[float, float]:
-    """rl-zoo PPO hyperparameters for Pendulum-v1 (with smaller networks and budget)."""
+    """rl-zoo PPO hyperparameters for Pendulum-v1 (with smaller networks and a budget of 32,768 steps)."""
     model = algo(
         "MlpPolicy",
         make_vec_env("Pendulum-v1", n_envs=4, seed=0),
@@ -52,7 +52,8 @@ def train_pendulum(algo: type[DPPO] | type[PPO]) -> tuple[float, float]:
         seed=0,
     )
     initial_return = evaluate(model, "Pendulum-v1")
-    model.learn(60_000)
+    # 8 rollouts: DPPO scored -221 and -180 here (seeds 0 and 1), PPO -204; 60k steps gave -207 / -204 / -203
+    model.learn(32_768)
     return initial_return, evaluate(model, "Pendulum-v1")
 
 

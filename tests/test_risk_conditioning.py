@@ -156,7 +156,8 @@ def test_a_risk_conditioned_go2_model_is_evaluated_exported_and_deployed_at_a_ch
     from go2_biped_env.vec_env import make_go2_vec_env
     from sb3_dppo.common.checkpoints import save_model_files, save_statistics
     from sb3_dppo.common.risk_conditioning import append_alpha
-    from sb3_dppo.export import DeterministicActor, export
+    from sb3_dppo.common.callbacks import OnlineRiskRule
+    from sb3_dppo.export import DeterministicActor, QuantileCritic, export
     from sb3_dppo.run_folder import load_trained
 
     settings = {"task_version": 3, "privileged_obs": True}
@@ -191,6 +192,43 @@ def test_a_risk_conditioned_go2_model_is_evaluated_exported_and_deployed_at_a_ch
     assert Deployment(str(paths[0]), alpha=0.2).run(5).steps == 5
     with pytest.raises(ValueError, match="is risk-conditioned: give its alpha"):
         Deployment(str(paths[0]))
+
+    # the critic exported: the model's own quantiles, sorted, from raw observations at a chosen alpha
+    critic = QuantileCritic(trained.model.policy, trained.obs_normalization, risk_input=True)
+    critic_path = export(critic, tmp_path / "out", "critic")[0]
+    session = ort.InferenceSession(str(critic_path))
+    assert sorted(entry.name for entry in session.get_inputs()) == ["alpha", "critic", "policy"]
+    feed = {"policy": obs["policy"], "critic": obs["critic"], "alpha": np.full((3, 1), 0.1, np.float32)}
+    normalized = env.normalize_obs(append_alpha(obs, np.full(3, 0.1, np.float32)))
+    with th.no_grad():
+        expected = model.policy.predict_quantiles(model.policy.obs_to_tensor(normalized)[0]).sort(dim=-1).values.numpy()
+    np.testing.assert_allclose(session.run(None, feed)[0], expected, atol=1e-5)
+
+    # --alpha cv: each step the critic reads the alpha of the step before, and the policy acts at the rule's alpha
+    critic_alphas, rule_outputs, policy_alphas = [], [], []
+    deployment = Deployment(str(paths[0]), alpha=0.0, critic_path=str(critic_path), alpha_rule=OnlineRiskRule())
+    onnx_critic, onnx_policy = deployment.critic, deployment.policy
+
+    def critic_call(actor_obs: np.ndarray, privileged_obs: np.ndarray, alpha: float) -> np.ndarray:
+        critic_alphas.append(alpha)
+        return onnx_critic(actor_obs, privileged_obs, alpha)
+
+    def rule(quantiles: np.ndarray) -> tuple[float, float]:
+        rule_outputs.append(OnlineRiskRule()(quantiles))
+        return rule_outputs[-1]
+
+    deployment.critic, deployment.alpha_rule = critic_call, rule
+    deployment.policy = lambda observation, alpha: policy_alphas.append(alpha) or onnx_policy(observation, alpha)
+    report = deployment.run(6)
+    assert critic_alphas[0] == 0.0 and critic_alphas[1:] == policy_alphas[:-1]
+    assert policy_alphas == [alpha for alpha, _ in rule_outputs] and all(-0.2 <= a <= 0.0 for a in policy_alphas)
+    assert report.alpha == (np.median(policy_alphas), min(policy_alphas), max(policy_alphas))
+    result = subprocess.run(
+        [sys.executable, str(ROOT / "scripts" / "deploy_sim.py"), str(paths[0]), "--alpha=cv", "--steps=5"],
+        capture_output=True,
+        text=True,
+    )
+    assert result.returncode == 0 and "alpha from the critic's CV: median -0." in result.stdout, result.stderr[-2000:]
 
     command = [sys.executable, str(ROOT / "scripts" / "evaluate.py"), f"--model=RC={run}", "--n-envs=2", "--n-steps=5"]
     command += ["--randomization=off"]

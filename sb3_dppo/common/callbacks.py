@@ -1,6 +1,8 @@
-"""Callbacks scheduling the risk parameter of DPPO."""
+"""Eq. (8) of Zhang et al. (2025), the risk-adaptive alpha: the callback that schedules it in training, and its
+online form at deployment."""
 
 import math
+from dataclasses import dataclass
 
 import numpy as np
 import torch as th
@@ -11,6 +13,43 @@ from sb3_dppo.common.utils import coefficient_of_variation
 
 #: How ``RiskAdaptiveCallback`` reduces the per-state CVs of a rollout to the ``CV_t`` of eq. (8).
 CV_REDUCTIONS = ("median", "mean", "ratio_of_means")
+
+
+def adaptive_alpha(progress: float, cv: float, alpha_0: float = 0.0, alpha_T: float = -0.2) -> float:
+    """
+    Eq. (8): ``alpha = (alpha_0 - alpha_T) * exp(-progress / cv) + alpha_T``.
+
+    :param progress: ``t / T``, the fraction of training done (1 at its end, and at deployment)
+    :param cv: The coefficient of variation of the predicted return, positive
+    :param alpha_0: The risk parameter at ``t = 0`` (or at ``cv`` -> infinity)
+    :param alpha_T: The one that ``alpha`` approaches as ``progress / cv`` grows
+    """
+    return (alpha_0 - alpha_T) * math.exp(-progress / cv) + alpha_T
+
+
+@dataclass(frozen=True)
+class OnlineRiskRule:
+    """
+    Eq. (8) at the end of training, applied online to one state: ``alpha(CV) = (alpha_0 - alpha_T) exp(-1 / CV)
+    + alpha_T`` with ``CV`` the coefficient of variation of the critic's predicted quantiles for that state. It is
+    risk-neutral (``alpha_0``) where the predicted return is uncertain and optimistic (``alpha_T``) where it is not.
+    A risk-conditioned policy (``DPPO(alpha_range=...)``) can then take its alpha from its own critic at deployment
+    (``scripts/deploy_sim.py --alpha cv``). ``|mu|`` is floored and ``CV`` clipped as in :class:`RiskAdaptiveCallback`.
+    """
+
+    alpha_0: float = 0.0
+    alpha_T: float = -0.2
+    mu_floor: float = 1e-6
+    cv_min: float = 1e-6
+    cv_max: float = 1e6
+
+    def __call__(self, quantiles: np.ndarray) -> tuple[float, float]:
+        """
+        :param quantiles: One state's predicted quantiles, shape ``(N,)``, in return units
+        :return: ``alpha`` and the (unclipped) ``CV``
+        """
+        cv = float(coefficient_of_variation(th.as_tensor(np.asarray(quantiles, dtype=np.float64)), self.mu_floor))
+        return adaptive_alpha(1.0, float(np.clip(cv, self.cv_min, self.cv_max)), self.alpha_0, self.alpha_T), cv
 
 
 class RiskAdaptiveCallback(BaseCallback):
@@ -87,7 +126,7 @@ class RiskAdaptiveCallback(BaseCallback):
         """
         :return: ``alpha_t`` of eq. (8) for a (clipped) ``cv``
         """
-        return (self.alpha_0 - self.alpha_T) * math.exp(-(timestep / total_timesteps) / cv) + self.alpha_T
+        return adaptive_alpha(timestep / total_timesteps, cv, self.alpha_0, self.alpha_T)
 
     def rollout_cv(self) -> float:
         """
