@@ -154,9 +154,9 @@ def test_a_risk_conditioned_go2_model_is_evaluated_exported_and_deployed_at_a_ch
 
     from go2_biped_env.deploy import Deployment
     from go2_biped_env.vec_env import make_go2_vec_env
+    from sb3_dppo.common.callbacks import OnlineRiskRule
     from sb3_dppo.common.checkpoints import save_model_files, save_statistics
     from sb3_dppo.common.risk_conditioning import append_alpha
-    from sb3_dppo.common.callbacks import OnlineRiskRule
     from sb3_dppo.export import DeterministicActor, QuantileCritic, export
     from sb3_dppo.run_folder import load_trained
 
