@@ -20,7 +20,7 @@ from go2_biped_env.evaluation import trained_env_kwargs
 from go2_biped_env.robot import official_model_available
 from go2_biped_env.sb3 import BalanceAssistCurriculum, CommandCurriculum, Go2TrainingCallback, HoldMilestone
 from go2_biped_env.sb3.zoo import LEGACY_CALLBACKS, upgrade_callbacks, with_recorded_env_kwargs
-from sb3_dppo import EnvStages
+from sb3_dppo import EnvStages, RiskConditionedVecEnv
 from sb3_dppo.run_folder import load_trained
 
 ROOT = Path(__file__).resolve().parent.parent
@@ -65,9 +65,10 @@ def test_methods_share_every_hyperparameter_that_applies() -> None:
         "ppo",
         "dppo_adaptive_wo_support",
         "dppo_adaptive_wo_balance",
+        "dppo_risk_conditioned",
     }
     reference = configs["dppo_adaptive"]
-    method_specific = {"alpha", "callback", "policy", "env_kwargs"}
+    method_specific = {"alpha", "callback", "policy", "env_kwargs", "alpha_range", "vec_env_wrapper"}
     for name, config in configs.items():
         for key in set(config) & set(reference) - method_specific:
             assert config[key] == reference[key], f"{name}.{key} differs from dppo_adaptive"
@@ -82,6 +83,11 @@ def test_methods_share_every_hyperparameter_that_applies() -> None:
                 name,
                 callback,
             )
+    risk_conditioned = configs["dppo_risk_conditioned"]  # alpha an input: drawn by the wrapper, from DPPO's range
+    ((wrapper, wrapper_kwargs),) = risk_conditioned["vec_env_wrapper"][0].items()
+    assert get_class_by_name(wrapper) is RiskConditionedVecEnv
+    assert wrapper_kwargs["alpha_range"] == risk_conditioned["alpha_range"] == [-0.3, 0.5]
+    assert not any("RiskAdaptiveCallback" in str(callback) for callback in risk_conditioned["callback"])
     assert configs["dppo_adaptive_wo_support"]["env_kwargs"]["reward_scales"] == {"support_polygon": 0.0}
     assert configs["dppo_adaptive_wo_balance"]["env_kwargs"]["reward_scales"] == {"upright_balance": 0.0}
 

@@ -138,6 +138,11 @@ def test_the_mirror_keeps_alpha() -> None:
     mirror = alpha_preserving_mirror(lambda obs, actions: (-obs, -actions))
     obs, actions = mirror(np.array([[1.0, 2.0, 0.3]]), np.array([[1.0]]))
     assert obs.tolist() == [[-1.0, -2.0, 0.3]] and actions.tolist() == [[-1.0]]
+    # a Dict: each entry keeps its own alpha, so that the mirror is an involution on the space's own samples,
+    # whose entries draw their alphas apart (the check every symmetry_augmentation passes)
+    dict_mirror = alpha_preserving_mirror(lambda obs, actions: ({key: -entry for key, entry in obs.items()}, -actions))
+    obs, _ = dict_mirror({"critic": np.array([[5.0, 0.1]]), "policy": np.array([[1.0, 2.0, -0.2]])}, np.array([[1.0]]))
+    assert obs["critic"].tolist() == [[-5.0, 0.1]] and obs["policy"].tolist() == [[-1.0, -2.0, -0.2]]
 
 
 def test_dppo_names_the_missing_wrapper() -> None:
@@ -153,6 +158,7 @@ def test_a_risk_conditioned_go2_model_is_evaluated_exported_and_deployed_at_a_ch
     from stable_baselines3.common.vec_env import VecNormalize
 
     from go2_biped_env.deploy import Deployment
+    from go2_biped_env.symmetry import mirror_batch
     from go2_biped_env.vec_env import make_go2_vec_env
     from sb3_dppo.common.callbacks import OnlineRiskRule
     from sb3_dppo.common.checkpoints import save_model_files, save_statistics
@@ -166,7 +172,7 @@ def test_a_risk_conditioned_go2_model_is_evaluated_exported_and_deployed_at_a_ch
     )
     model = DPPO(
         "MultiInputPolicy", env, alpha_range=(-0.3, 0.5), n_steps=8, batch_size=16, n_epochs=1, n_quantiles=8, seed=0,
-        policy_kwargs=dict(net_arch=[16]),
+        policy_kwargs=dict(net_arch=[16]), symmetry_augmentation=mirror_batch,
     ).learn(16)  # fmt: skip
     run = tmp_path / "run"
     (run / "Go2Biped-v0").mkdir(parents=True)

@@ -70,6 +70,10 @@ def alpha_preserving_mirror(mirror: Callable[[Observations, np.ndarray], tuple[O
     mirrored state is as risky as the state)."""
 
     def mirrored(obs: Observations, actions: np.ndarray) -> tuple[Observations, np.ndarray]:
+        if isinstance(obs, dict):  # each entry keeps its own alpha (they are equal in rollouts, not in every batch)
+            mirrored_obs, mirrored_actions = mirror({key: entry[..., :-1] for key, entry in obs.items()}, actions)
+            with_alphas = {key: np.concatenate([mirrored_obs[key], entry[..., -1:]], axis=-1) for key, entry in obs.items()}
+            return with_alphas, mirrored_actions
         stripped, alphas = strip_alpha(obs)
         mirrored_obs, mirrored_actions = mirror(stripped, actions)
         return append_alpha(mirrored_obs, alphas), mirrored_actions
