@@ -5,7 +5,8 @@ the learning curves of what finished.
     python scripts/grid.py --methods dppo_adaptive ppo --seeds 1 2 --cpus-per-run 2 --address auto -- -n 5000000
     python scripts/grid.py --methods dppo_adaptive --variant lr3e-4="-params learning_rate:3e-4" --no-ray
 
-Every ``--methods`` name is a YAML of ``--conf-dir`` (all of them by default), trained with ``ppo`` when its name
+Every ``--methods`` name is a YAML of ``--conf-dir`` (by default all but the risk-conditioned ones, which set
+``alpha_range`` and are evaluated at an alpha of one's choice: ``evaluate.py --alpha A``), trained with ``ppo`` when its name
 starts with ``ppo``, else with ``dppo`` (``NAME:ALGO`` says otherwise). Arguments after ``--`` go to every run's
 ``scripts/train.py``; each ``--variant NAME=ARGS`` adds a grid axis of its own overrides, as ``<method>+<NAME>``.
 Dict arguments (``-params``, ``--env-kwargs``, ``--eval-env-kwargs``) are merged key by key, the variant's last,
@@ -20,7 +21,8 @@ reported with its log and does not stop the others; the exit code is 1 when any 
 By default the runs are Ray tasks: on a local Ray with the machine's cores (``--num-cpus`` to set them), or on
 the cluster at ``--address``; ``--no-ray`` (or Ray not installed: ``pip install -e '.[cluster]'``) runs them one
 after another. At the end, ``scripts/evaluate.py`` makes Tables II-IV (mean +- std over seeds) and Fig. 5 of the
-finished runs, and ``scripts/plot_learning_curves.py`` their learning curves (mean +- standard error over seeds),
+finished runs but the risk-conditioned ones, and ``scripts/plot_learning_curves.py`` the learning curves of all
+(mean +- standard error over seeds),
 in ``--log-folder/results/``; ``--eval-n-envs`` and ``--eval-n-steps`` size the evaluation, ``--no-evaluate``
 leaves both out.
 """
@@ -35,6 +37,8 @@ import sys
 from collections import defaultdict
 from pathlib import Path
 
+import yaml
+
 from go2_biped_env.evaluation import PAPER_PROTOCOL
 from sb3_dppo.grid import FORWARDED_ENV, Grid, GridRun, Method, report, run_environment, run_sequentially, run_with_ray
 
@@ -44,11 +48,19 @@ SCRIPTS = ROOT / "scripts"
 GO2_ENV = (*FORWARDED_ENV, "MENAGERIE_ROOT", "MUJOCO_GL")
 
 
+def risk_conditioned(conf_file: Path) -> bool:
+    """Whether the YAML trains a risk-conditioned DPPO (``alpha_range``), whose evaluation takes an alpha."""
+    configs = yaml.safe_load(conf_file.read_text()).values()
+    return any(isinstance(config, dict) and "alpha_range" in config for config in configs)
+
+
 def parse_methods(specs: list[str] | None, conf_dir: Path) -> list[Method]:
-    """``NAME[:ALGO]`` specs as methods of the YAMLs in ``conf_dir`` (all of them when none is given)."""
+    """``NAME[:ALGO]`` specs as methods of the YAMLs in ``conf_dir`` (when none is given, all but the risk-conditioned
+    ones)."""
     available = sorted(path.stem for path in conf_dir.glob("*.yml"))
+    default = [name for name in available if not risk_conditioned(conf_dir / f"{name}.yml")]
     methods = []
-    for spec in specs or available:
+    for spec in specs or default:
         name, _, algo = spec.partition(":")
         if name not in available:
             raise SystemExit(f"--methods {spec!r}: no {name}.yml in {conf_dir} (there are {available})")
@@ -82,7 +94,10 @@ def evaluate_and_plot(runs: list[GridRun], out: Path, n_envs: int, n_steps: int)
     models: dict[str, list[str]] = defaultdict(list)
     curves: dict[str, list[str]] = defaultdict(list)
     for run in runs:
-        models[label(run.group)].append(str(run.run_dir))
+        if risk_conditioned(run.method.conf_file):
+            print(f"[grid] {run.group} seed {run.seed} is risk-conditioned: evaluate it at an alpha, evaluate.py --alpha A")
+        else:
+            models[label(run.group)].append(str(run.run_dir))
         tensorboard = run.tensorboard_run()
         if tensorboard is not None:
             curves[label(run.group)].append(str(tensorboard))
@@ -91,7 +106,7 @@ def evaluate_and_plot(runs: list[GridRun], out: Path, n_envs: int, n_steps: int)
     plot = [str(SCRIPTS / "plot_learning_curves.py"), "--out", str(out / "learning_curves.png")]
     plot += [item for name, paths in curves.items() for item in ("--runs", f"{name}={','.join(paths)}")]
     ok = True
-    for command in (evaluate, plot):
+    for command in (evaluate, plot) if models else (plot,):
         print(f"[grid] {Path(command[0]).name} of {len(runs)} runs", flush=True)
         ok = subprocess.run([sys.executable, *command], check=False).returncode == 0 and ok
     return ok

@@ -96,6 +96,10 @@ def test_bad_grids_are_refused_with_the_bad_value(tmp_path: Path) -> None:
         ("dppo_neutral", "dppo"),
         ("dppo_averse", "ppo"),
     ]
+    # by default every YAML but the risk-conditioned one, which evaluate.py evaluates at a chosen alpha only
+    defaults = [m.name for m in script.parse_methods(None, CONFS)]
+    assert "dppo_risk_conditioned" not in defaults and {"ppo", "dppo_adaptive", "dppo_neutral", "dppo_averse"} <= set(defaults)
+    assert [m.name for m in script.parse_methods(["dppo_risk_conditioned"], CONFS)] == ["dppo_risk_conditioned"]
     # names as the paper's tables write them, so that its rows show beside ours
     assert [script.label(g) for g in ("dppo_adaptive", "ppo+lr", "dppo_adaptive_wo_support+lr_x")] == [
         "DPPO_adaptive",
