@@ -74,6 +74,7 @@ WORKFLOW: dict[str, tuple[str, dict[str, tuple[str, ...]]]] = {
     "export": (r"^scripts/export_policy\.py", {}),
     "deploy_sim": (r"^scripts/deploy_sim\.py", {"--steps": ("50",)}),
     "stance": (r"^scripts/stance_report\.py", {"--n-envs": ("2",), "--seconds": ("2.5",)}),
+    "risk_sensitivity": (r"^scripts/risk_sensitivity\.py", {"--n-envs": ("2",), "--steps": ("20",)}),
     "balance_reference": (r"^scripts/stance_lqr\.py", {"--episodes": ("2",), "--seconds": ("2",)}),
     "benchmark": (
         r"^scripts/benchmark\.py",
@@ -92,7 +93,7 @@ WORKFLOW: dict[str, tuple[str, dict[str, tuple[str, ...]]]] = {
 #: The steps that need earlier ones (the run that the train step writes, the exported policy).
 NEEDS = {
     **{step: ("train",) for step in ("resume", "enjoy", "zoo_video", "video", "tables", "scenario", "learning_curves")},
-    **{step: ("train",) for step in ("uncertainty", "export", "stance")},
+    **{step: ("train",) for step in ("uncertainty", "export", "stance", "risk_sensitivity")},
     "deploy_sim": ("export",),
 }
 #: README commands this test does not run: regular expression -> why.
@@ -359,6 +360,14 @@ def test_deploy_sim(work: Workspace) -> None:
     output = work.run("deploy_sim")
     assert "50 control steps: policy latency median" in output
     work.passed.add("deploy_sim")
+
+
+@slow
+def test_risk_sensitivity(work: Workspace) -> None:
+    output = work.run("risk_sensitivity")
+    assert "20 steps x 2 envs (upright starts)" in output
+    assert "alpha -0.20 against +0.00: values shift +" in output and "alpha +0.20 against +0.00: values shift -" in output
+    work.passed.add("risk_sensitivity")
 
 
 @slow
