@@ -108,6 +108,22 @@ def test_bad_grids_are_refused_with_the_bad_value(tmp_path: Path) -> None:
     ]
 
 
+def test_a_risk_conditioned_run_is_plotted_but_left_out_of_the_tables(tmp_path: Path, monkeypatch, capsys) -> None:
+    script = _load_script()
+    methods = script.parse_methods(["dppo_risk_conditioned", "ppo"], CONFS)
+    runs = Grid(methods, [1], "Go2Biped-v0", tmp_path).runs()
+    commands = []
+    monkeypatch.setattr(
+        script.subprocess, "run", lambda command, check: commands.append(command) or subprocess.CompletedProcess(command, 0)
+    )
+    assert script.evaluate_and_plot(runs, tmp_path / "results", 2, 10)
+    evaluate, plot = commands
+    models = [evaluate[i + 1] for i, word in enumerate(evaluate) if word == "--model"]
+    assert evaluate[1].endswith("evaluate.py") and models == [f"PPO={runs[1].run_dir}"]  # the tables: PPO's run alone
+    assert plot[1].endswith("plot_learning_curves.py")
+    assert "dppo_risk_conditioned seed 1 is risk-conditioned: evaluate it at an alpha" in capsys.readouterr().out
+
+
 def grid(root: Path, *args: str, backend: str) -> subprocess.CompletedProcess:
     backend_args = ["--num-cpus", "2"] if backend == "ray" else ["--no-ray"]
     command = [sys.executable, str(ROOT / "scripts" / "grid.py"), "--methods", "dppo_neutral", "ppo", "--seeds", "1"]
