@@ -446,6 +446,8 @@ class Go2BipedTask:
         self.command = np.zeros((n, 5))
         #: Per env, the factor on the sampled velocity ranges (a command curriculum; 1 = the full ranges).
         self.command_velocity_scale = np.ones(n)
+        #: Per env, the width of the randomization ranges that its next draws take (a curriculum's; 1: all of them).
+        self.randomization_scale = np.ones(n)
         self.action = np.zeros((n, 12))
         self.last_action = np.zeros((n, 12))
         self.last_last_action = np.zeros((n, 12))
@@ -495,6 +497,15 @@ class Go2BipedTask:
         """From the next sampled command on, envs ``envs`` draw (vx, vy, wyaw) from their ranges times ``scale``."""
         self.command_velocity_scale[envs] = cmd.check_velocity_scale(scale)
 
+    def set_randomization_scale(self, scale: float, envs: np.ndarray | slice = slice(None)) -> None:
+        """From their next episode (and gravity draw) on, envs ``envs`` draw their domain from the randomization ranges
+        narrowed to ``scale`` of their width about the nominal model (:func:`~go2_biped_env.randomization.scaled_ranges`)."""
+        self.randomization_scale[envs] = dr.check_randomization_scale(scale)
+
+    def randomization(self, index: int) -> RandomizationConfig:
+        """The ranges that env ``index`` draws from now: the settings' at its :attr:`randomization_scale`."""
+        return dr.scaled_ranges(self.settings.randomization, self.randomization_scale[index], self.nominal.geom_friction[0, 0])
+
     def applied_forearm_force(self, envs: np.ndarray | slice = slice(None)) -> np.ndarray:
         """The force on each front calf of envs ``envs`` this step, (n, 3): ``forearm_force``, or with
         ``forearm_force_after_standing`` zero until the episode's first upright step."""
@@ -527,7 +538,7 @@ class Go2BipedTask:
     def reset(self, index: int) -> None:
         """Starts a new episode in env ``index``: domain, command, pose (four legs unless the env starts upright)."""
         s, rng, model, data = self.settings, self.rngs[index], self.models[index], self.datas[index]
-        self.domain[index] = dr.sample_domain(rng, s.randomization, self.nominal)
+        self.domain[index] = dr.sample_domain(rng, self.randomization(index), self.nominal)
         self.domain_vectors[index] = self.domain[index].vector()
         if s.randomization.enabled:
             dr.apply_domain(model, self.nominal, self.domain[index], self.layout.base_body)
@@ -698,9 +709,8 @@ class Go2BipedTask:
                 self.command[i] = cmd.sample_command(self.rngs[i], s.commands, self.command_velocity_scale[i])
         if s.randomization.enabled:
             for i in np.flatnonzero(live & (self.episode_step % gravity_period == 0)):
-                self.domain[i] = dr.DomainParams(
-                    **{**self.domain[i].__dict__, "gravity_offset": dr.sample_gravity_offset(self.rngs[i], s.randomization)}
-                )
+                offset = dr.sample_gravity_offset(self.rngs[i], self.randomization(i))
+                self.domain[i] = dr.DomainParams(**{**self.domain[i].__dict__, "gravity_offset": offset})
                 dr.apply_gravity(self.models[i], self.domain[i].gravity_offset)
                 self.model_changed[i] = True
                 self.domain_vectors[i] = self.domain[i].vector()

@@ -158,6 +158,11 @@ class Go2BipedEnv(gym.Env):
         """A command curriculum's hook: later commands draw (vx, vy, wyaw) from their ranges times ``scale``."""
         self.task.set_command_velocity_scale(scale, 0)
 
+    def set_randomization_scale(self, scale: float) -> None:
+        """A randomization curriculum's hook: later episodes draw from the ranges narrowed to ``scale`` of their width
+        about the nominal model (0: none, 1: all of them)."""
+        self.task.set_randomization_scale(scale, 0)
+
     def set_balance_assist(self, stiffness: float) -> None:
         """A balance-assist curriculum's hook: from the next step on, the assist's stiffness [N/m] (0: none)."""
         self.task.set_balance_assist(stiffness, 0)

@@ -91,6 +91,42 @@ class DomainParams:
         )
 
 
+#: Each randomized parameter's value of no change, about which :func:`scaled_ranges` narrows its range (friction's
+#: is the model's own).
+NO_CHANGE = {
+    "restitution": 0.0,
+    "added_base_mass": 0.0,
+    "com_shift": 0.0,
+    "motor_strength": 1.0,
+    "kp_factor": 1.0,
+    "kd_factor": 1.0,
+    "gravity_offset": 0.0,
+    "foot_softness": 0.0,
+}
+
+
+def check_randomization_scale(scale: float) -> float:
+    """``scale`` of a randomization curriculum, validated: a number in [0, 1]."""
+    if not (isinstance(scale, (int, float)) and 0.0 <= scale <= 1.0):
+        raise ValueError(f"randomization scale={scale!r} must be in [0, 1]")
+    return float(scale)
+
+
+def scaled_ranges(config: RandomizationConfig, scale: float, nominal_friction: float) -> RandomizationConfig:
+    """``config`` with every range narrowed about its value of no change (:data:`NO_CHANGE`; friction about the
+    model's nominal ``nominal_friction``) to ``scale`` of its width: the nominal model at 0, ``config`` itself at 1.
+    The draws stay as many, so a curriculum over the scale keeps each env's random stream in step."""
+    if scale == 1.0:
+        return config
+
+    def narrowed(name: str, center: float) -> tuple[float, float]:
+        low, high = getattr(config, name)
+        return center + scale * (low - center), center + scale * (high - center)
+
+    ranges = {name: narrowed(name, center) for name, center in NO_CHANGE.items()}
+    return dataclasses.replace(config, friction=narrowed("friction", nominal_friction), **ranges)
+
+
 def sample_gravity_offset(rng: np.random.Generator, config: RandomizationConfig) -> tuple[float, float, float]:
     return tuple(rng.uniform(*config.gravity_offset, size=3))
 

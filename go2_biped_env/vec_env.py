@@ -66,8 +66,8 @@ class Go2BipedVecEnv(VecEnv):
         """A staged curriculum's hook (``sb3_dppo.EnvStages``): the task rebuilt from the settings this env was
         created with, updated by ``overrides`` as keywords would update them (so each stage is relative to the
         creation settings, not to the stage before). The spaces must stay the same. Each env keeps its random
-        stream and draws its start kind anew; the training hooks (command velocity scale, balance assist) keep their
-        values. Every env must be reset after it, as a new episode."""
+        stream and draws its start kind anew; the training hooks (command velocity and randomization scales, balance
+        assist) keep their values. Every env must be reset after it, as a new episode."""
         env_kwargs = {**self._created_with, **overrides}
         settings = TaskSettings.from_kwargs(**env_kwargs)
         if settings.observation_space() != self.observation_space or settings.action_space() != self.action_space:
@@ -78,6 +78,7 @@ class Go2BipedVecEnv(VecEnv):
         for i, rng in enumerate(old.rngs):
             self.task.set_rng(i, rng)
         self.task.command_velocity_scale[:] = old.command_velocity_scale
+        self.task.randomization_scale[:] = old.randomization_scale
         self.task.balance_assist[:] = old.balance_assist
         self._build_physics()
 
@@ -154,7 +155,8 @@ class Go2BipedVecEnv(VecEnv):
     def env_method(
         self, method_name: str, *method_args: Any, indices: VecEnvIndices = None, **method_kwargs: Any
     ) -> list[Any]:
-        """Only the training hooks ``set_command_velocity_scale(scale)`` and ``set_balance_assist(stiffness)``, as
+        """Only the training hooks ``set_command_velocity_scale(scale)``, ``set_randomization_scale(scale)`` and
+        ``set_balance_assist(stiffness)``, as
         :class:`Go2BipedEnv`'s, and ``configure(**settings)``, which rebuilds all envs at once (indices None)."""
         if method_name == "configure":
             if indices is not None or method_args:
@@ -163,6 +165,7 @@ class Go2BipedVecEnv(VecEnv):
             return [None for _ in range(self.num_envs)]
         methods = {
             "set_command_velocity_scale": self.task.set_command_velocity_scale,
+            "set_randomization_scale": self.task.set_randomization_scale,
             "set_balance_assist": self.task.set_balance_assist,
         }
         if method_name not in methods:

@@ -18,7 +18,13 @@ from tensorboard.backend.event_processing.event_accumulator import EventAccumula
 
 from go2_biped_env.evaluation import trained_env_kwargs
 from go2_biped_env.robot import official_model_available
-from go2_biped_env.sb3 import BalanceAssistCurriculum, CommandCurriculum, Go2TrainingCallback, HoldMilestone
+from go2_biped_env.sb3 import (
+    BalanceAssistCurriculum,
+    CommandCurriculum,
+    Go2TrainingCallback,
+    HoldMilestone,
+    RandomizationCurriculum,
+)
 from go2_biped_env.sb3.zoo import LEGACY_CALLBACKS, upgrade_callbacks, with_recorded_env_kwargs
 from sb3_dppo import EnvStages, RiskConditionedVecEnv
 from sb3_dppo.run_folder import load_trained
@@ -410,6 +416,30 @@ def test_command_curriculum_ramps_from_start_scale_to_full() -> None:
     for bad in (dict(ramp_fraction=0), dict(start_scale=1.5), dict(total_timesteps=0)):
         with pytest.raises(ValueError, match=f"{next(iter(bad.values()))!r}"):
             curriculum_cls(**bad)
+
+
+def test_randomization_curriculum_widens_the_ranges_from_the_nominal_model() -> None:
+    from stable_baselines3 import PPO
+
+    from go2_biped_env.vec_env import make_go2_vec_env
+
+    # every range fixed, so that each draw shows the scale: mass +2 kg, Kp x1.2, friction 0.3 (the nominal: 0.8)
+    ranges = dict(added_base_mass=(2.0, 2.0), kp_factor=(1.2, 1.2), friction=(0.3, 0.3), gravity_offset=(0.5, 0.5))
+    assert RandomizationCurriculum(start_scale=0.0, ramp_fraction=0.5).value(125, 1000) == pytest.approx(0.25)
+    env = make_go2_vec_env(2, seed=0, randomization=ranges)
+    model = PPO("MlpPolicy", env, n_steps=8, batch_size=16, n_epochs=1, policy_kwargs=dict(net_arch=[8]))
+    model.learn(32, callback=RandomizationCurriculum(start_scale=0.0, ramp_fraction=1.0))  # 0.5 at the last rollout
+    assert env.task.randomization_scale == pytest.approx([0.5, 0.5])
+    env.task.reset(0)
+    domain = env.task.domain[0]
+    assert (domain.added_base_mass, domain.kp_factor, domain.friction) == pytest.approx((1.0, 1.1, 0.55))
+    assert domain.gravity_offset == pytest.approx((0.25,) * 3)
+    env.env_method("set_randomization_scale", 0.0)
+    env.configure(upright_start_fraction=1.0)  # a stage switch keeps the hook's value
+    env.task.reset(1)
+    assert env.task.randomization_scale[1] == 0.0 and env.task.domain[1].added_base_mass == 0.0
+    with pytest.raises(ValueError, match=r"randomization scale=1\.5 must be in"):
+        RandomizationCurriculum(start_scale=1.5)
 
 
 def test_balance_assist_curriculum_follows_the_crash_rate_of_upright_starts(tmp_path: Path) -> None:

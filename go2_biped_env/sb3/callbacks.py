@@ -17,6 +17,7 @@ from go2_biped_env.commands import check_velocity_scale
 from go2_biped_env.config import check_balance_assist
 from go2_biped_env.core import TERMINATION_CAUSES
 from go2_biped_env.evaluation import CONTROL_DT, evaluation_env_kwargs, hold_count
+from go2_biped_env.randomization import check_randomization_scale
 from go2_biped_env.vec_env import Go2BipedVecEnv, make_go2_vec_env
 
 
@@ -133,6 +134,23 @@ class CommandCurriculum(LinearRamp):
         self, start_scale: float = 0.25, ramp_fraction: float = 0.5, total_timesteps: int | None = None, verbose: int = 0
     ) -> None:
         super().__init__(check_velocity_scale(start_scale), 1.0, ramp_fraction, total_timesteps, verbose)
+
+
+class RandomizationCurriculum(LinearRamp):
+    """Widens the domain randomization during training: every range narrowed about the nominal model to
+    ``start_scale`` of its width at t = 0, the env settings' full ranges from t = ``ramp_fraction`` T on, linearly in
+    between (:class:`LinearRamp`; :func:`~go2_biped_env.randomization.scaled_ranges`).
+
+    The envs' ``set_randomization_scale`` sets the ranges of the episodes (and gravity draws) after it; it is logged
+    as ``go2/randomization_scale``. Evaluation and deployment take the settings' ranges as they are.
+    """
+
+    env_method_name, log_key = "set_randomization_scale", "go2/randomization_scale"
+
+    def __init__(
+        self, start_scale: float = 0.0, ramp_fraction: float = 0.5, total_timesteps: int | None = None, verbose: int = 0
+    ) -> None:
+        super().__init__(check_randomization_scale(start_scale), 1.0, ramp_fraction, total_timesteps, verbose)
 
 
 class BalanceAssistCurriculum(BaseCallback):
