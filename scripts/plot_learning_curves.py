@@ -6,8 +6,9 @@
 Each ``--runs METHOD=DIR[,DIR...]`` lists TensorBoard run folders (one per seed; a glob such as
 ``'logs/tb/Go2Biped-v0/DPPO_*'`` works too). Panels: total reward per episode
 (``rollout/ep_rew_mean``), the Linear Tracking reward (``go2/reward/linear_tracking``) and the
-policy entropy (``-train/entropy_loss``), against environment steps. Seeds are aligned on the
-steps of the first one by linear interpolation.
+policy entropy (``-train/entropy_loss``), against environment steps; ``--tags`` plots other scalars instead
+(for example ``go2/balance_assist``, the stage-1 curriculum). Seeds are aligned on the steps of the first one by
+linear interpolation.
 """
 
 from __future__ import annotations
@@ -23,12 +24,12 @@ import matplotlib.pyplot as plt
 import numpy as np
 from tensorboard.backend.event_processing.event_accumulator import EventAccumulator
 
-#: (tag, panel title, sign): the entropy is logged as a loss, its negative.
-PANELS = (
-    ("rollout/ep_rew_mean", "Total reward", 1.0),
-    ("go2/reward/linear_tracking", "Linear tracking reward", 1.0),
-    ("train/entropy_loss", "Policy entropy", -1.0),
-)
+#: The default panels: tag -> (panel title, sign); the entropy is logged as a loss, its negative.
+PANELS = {
+    "rollout/ep_rew_mean": ("Total reward", 1.0),
+    "go2/reward/linear_tracking": ("Linear tracking reward", 1.0),
+    "train/entropy_loss": ("Policy entropy", -1.0),
+}
 
 
 def read_scalars(run_dir: str, tag: str) -> tuple[np.ndarray, np.ndarray] | None:
@@ -62,14 +63,17 @@ def main(argv: list[str] | None = None) -> None:
     )
     parser.add_argument("--runs", action="append", required=True, metavar="METHOD=DIR[,DIR...]")
     parser.add_argument("--out", type=Path, default=Path("learning_curves.png"))
+    parser.add_argument("--tags", nargs="+", default=list(PANELS), help="TensorBoard scalars, one panel each")
     args = parser.parse_args(argv)
-    fig, axes = plt.subplots(1, len(PANELS), figsize=(5 * len(PANELS), 4))
+    panels = [(tag, *PANELS.get(tag, (tag, 1.0))) for tag in args.tags]
+    fig, axes = plt.subplots(1, len(panels), figsize=(5 * len(panels), 4), squeeze=False)
+    axes = axes[0]
     for spec in args.runs:
         method, _, paths = spec.partition("=")
         if not method or not paths:
             raise SystemExit(f"--runs {spec!r}: expected METHOD=DIR[,DIR...]")
         run_dirs = expand(paths)
-        for ax, (tag, title, sign) in zip(axes, PANELS, strict=True):
+        for ax, (tag, title, sign) in zip(axes, panels, strict=True):
             curves = [c for c in (read_scalars(d, tag) for d in run_dirs) if c is not None]
             if not curves:
                 continue

@@ -329,6 +329,10 @@ def test_plots_write_pngs(trained: Path, tmp_path: Path) -> None:
         cwd=ROOT,
     )
     assert curves.stat().st_size > 10_000 and fig7.stat().st_size > 10_000
+    assist = tmp_path / "assist.png"  # other scalars: the stage-1 curriculum's assist, one panel
+    run("plot_learning_curves.py", "--runs", f"DPPO={trained / 'tb' / 'Go2Biped-v0' / 'DPPO_*'}", "--out", str(assist),
+        "--tags", "go2/balance_assist", cwd=ROOT)  # fmt: skip
+    assert assist.stat().st_size > 10_000
     # header + (2 pushes + 1) periods of 2 s at 50 Hz
     assert len((tmp_path / "fig7.csv").read_text().splitlines()) == 1 + 300
 
