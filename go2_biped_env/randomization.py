@@ -11,6 +11,7 @@ import mujoco
 import numpy as np
 
 from go2_biped_env.config import RandomizationConfig
+from go2_biped_env.robot import LEGS
 
 GRAVITY = np.array([0.0, 0.0, -9.81])
 #: The MjModel arrays that :func:`apply_domain` writes, besides ``opt.gravity``: what a physics backend with its own
@@ -25,8 +26,6 @@ MODEL_FIELDS = (
     "actuator_gainprm",
     "actuator_biasprm",
 )
-#: The feet's collision geoms, named after their legs (:mod:`go2_biped_env.robot`): what ``foot_softness`` changes.
-FOOT_GEOMS = ("FL", "FR", "RL", "RR")
 
 
 @dataclass(frozen=True)
@@ -50,7 +49,7 @@ class NominalModel:
             model.geom_solref.copy(),
             model.geom_solimp.copy(),
             model.geom_margin.copy(),
-            np.array([model.geom(name).id for name in FOOT_GEOMS]),
+            np.array([model.geom(leg).id for leg in LEGS]),  # the feet's collision geoms are named after their legs
             float(model.body_mass[base_body]),
             model.body_ipos[base_body].copy(),
             model.actuator_gainprm.copy(),
