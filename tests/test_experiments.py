@@ -529,6 +529,17 @@ def test_the_milestone_is_checked_in_the_stage_settings_and_can_end_training() -
     fresh = PPO("MlpPolicy", env, n_steps=8, batch_size=16, n_epochs=1, policy_kwargs=dict(net_arch=[8]), seed=0)
     fresh.learn(48, callback=never)
     assert fresh.num_timesteps == 48 and getattr(fresh, "milestone_reached", None) is None
+
+    # the check draws none of training's random numbers: the same seed trains the same weights without it
+    def trained(callback: HoldMilestone | None) -> PPO:  # built and trained in turn: the seed sets torch's global RNG
+        env = make_go2_vec_env(2, seed=0, task_version=3, upright_start_fraction=1.0)
+        ppo = PPO("MlpPolicy", env, n_steps=8, batch_size=16, n_epochs=1, policy_kwargs=dict(net_arch=[8]), seed=0)
+        return ppo.learn(48, callback=callback)
+
+    unchecked, checked = trained(None), trained(HoldMilestone(check_every=16, n_episodes=2, seconds=0.1, target=2))
+    assert checked.milestone_reached["steps"] == 16
+    for name, weight in unchecked.policy.state_dict().items():
+        np.testing.assert_array_equal(checked.policy.state_dict()[name].numpy(), weight.numpy(), err_msg=name)
     with pytest.raises(ValueError, match="target=5"):
         HoldMilestone(n_episodes=4, target=5)
 
