@@ -430,6 +430,14 @@ def test_randomization_curriculum_widens_the_ranges_from_the_nominal_model() -> 
     # every range fixed, so that each draw shows the scale: mass +2 kg, Kp x1.2, friction 0.3 (the nominal: 0.8)
     ranges = dict(added_base_mass=(2.0, 2.0), kp_factor=(1.2, 1.2), friction=(0.3, 0.3), gravity_offset=(0.5, 0.5))
     assert RandomizationCurriculum(start_scale=0.0, ramp_fraction=0.5).value(125, 1000) == pytest.approx(0.25)
+    # a branched run's ramp starts at its first step: 0.25 until 20 M, all of it from 22 M
+    branched = RandomizationCurriculum(start_scale=0.25, ramp_fraction=0.5, total_timesteps=44_000_000, ramp_start=20_000_000)
+    steps = (0, 20_000_000, 21_000_000, 22_000_000, 30_000_000)
+    assert [branched.value(t, 44_000_000) for t in steps] == pytest.approx([0.25, 0.25, 0.625, 1.0, 1.0])
+    with pytest.raises(ValueError, match="ramp_start=500"):
+        RandomizationCurriculum(ramp_fraction=0.5, total_timesteps=1000, ramp_start=500)
+    with pytest.raises(ValueError, match="ramp_start=600 is not before the ramp's end, step 500"):
+        RandomizationCurriculum(ramp_fraction=0.5, ramp_start=600).value(0, 1000)
     env = make_go2_vec_env(2, seed=0, randomization=ranges)
     model = PPO("MlpPolicy", env, n_steps=8, batch_size=16, n_epochs=1, policy_kwargs=dict(net_arch=[8]))
     model.learn(32, callback=RandomizationCurriculum(start_scale=0.0, ramp_fraction=1.0))  # 0.5 at the last rollout

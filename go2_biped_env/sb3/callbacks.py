@@ -76,8 +76,9 @@ class Go2TrainingCallback(BaseCallback):
 
 
 class LinearRamp(BaseCallback):
-    """Sets a training hook of the envs to a value that moves linearly from ``start`` at t = 0 to ``end`` at
-    t = ``ramp_fraction`` T and stays there.
+    """Sets a training hook of the envs to a value that moves linearly from ``start`` at t = ``ramp_start`` (0 by
+    default) to ``end`` at t = ``ramp_fraction`` T and stays there: a ramp of a branched run (``-i``, whose step
+    count goes on from its source's) or of a later stage starts at that run's or stage's first step.
 
     T is ``total_timesteps``, or else the run's total steps as SB3 counts them (which grow at each resume
     with ``-n``: pass the first run's T to keep the ramp where it was, as for the alpha schedule). At the
@@ -89,19 +90,33 @@ class LinearRamp(BaseCallback):
     log_key: str
 
     def __init__(
-        self, start: float, end: float, ramp_fraction: float, total_timesteps: int | None = None, verbose: int = 0
+        self,
+        start: float,
+        end: float,
+        ramp_fraction: float,
+        total_timesteps: int | None = None,
+        verbose: int = 0,
+        ramp_start: int = 0,
     ) -> None:
         super().__init__(verbose)
         if not 0.0 < ramp_fraction <= 1.0:
             raise ValueError(f"ramp_fraction={ramp_fraction!r} must be in (0, 1]")
         if total_timesteps is not None and total_timesteps < 1:
             raise ValueError(f"total_timesteps={total_timesteps!r} must be >= 1")
+        if ramp_start < 0 or (total_timesteps is not None and ramp_start >= ramp_fraction * total_timesteps):
+            raise ValueError(
+                f"ramp_start={ramp_start!r} must be >= 0 and before the ramp's end, ramp_fraction * total_timesteps"
+                f" = {ramp_fraction!r} * {total_timesteps!r}"
+            )
         self.start, self.end = start, end
-        self.ramp_fraction, self.total_timesteps = ramp_fraction, total_timesteps
+        self.ramp_fraction, self.total_timesteps, self.ramp_start = ramp_fraction, total_timesteps, ramp_start
 
     def value(self, num_timesteps: int, total_timesteps: int) -> float:
         """The value at step ``num_timesteps`` of ``total_timesteps``."""
-        progress = min(1.0, num_timesteps / (self.ramp_fraction * total_timesteps))
+        ramp_end = self.ramp_fraction * total_timesteps
+        if self.ramp_start >= ramp_end:
+            raise ValueError(f"ramp_start={self.ramp_start!r} is not before the ramp's end, step {ramp_end:g}")
+        progress = min(1.0, max(0.0, (num_timesteps - self.ramp_start) / (ramp_end - self.ramp_start)))
         return self.start + (self.end - self.start) * progress
 
     def _apply(self) -> float:
@@ -120,8 +135,8 @@ class LinearRamp(BaseCallback):
 
 
 class CommandCurriculum(LinearRamp):
-    """Widens the command velocity ranges during training: ``start_scale`` of them at t = 0, all of them from
-    t = ``ramp_fraction`` T on, linearly in between (:class:`LinearRamp`).
+    """Widens the command velocity ranges during training: ``start_scale`` of them at t = ``ramp_start`` (0), all of
+    them from t = ``ramp_fraction`` T on, linearly in between (:class:`LinearRamp`).
 
     The envs' ``set_command_velocity_scale`` scales (vx, vy, wyaw) of the commands sampled after it (the first
     ones, drawn before training starts, are full range); it is logged as ``go2/command_velocity_scale``.
@@ -131,15 +146,20 @@ class CommandCurriculum(LinearRamp):
     env_method_name, log_key = "set_command_velocity_scale", "go2/command_velocity_scale"
 
     def __init__(
-        self, start_scale: float = 0.25, ramp_fraction: float = 0.5, total_timesteps: int | None = None, verbose: int = 0
+        self,
+        start_scale: float = 0.25,
+        ramp_fraction: float = 0.5,
+        total_timesteps: int | None = None,
+        verbose: int = 0,
+        ramp_start: int = 0,
     ) -> None:
-        super().__init__(check_velocity_scale(start_scale), 1.0, ramp_fraction, total_timesteps, verbose)
+        super().__init__(check_velocity_scale(start_scale), 1.0, ramp_fraction, total_timesteps, verbose, ramp_start)
 
 
 class RandomizationCurriculum(LinearRamp):
     """Widens the domain randomization during training: every range narrowed about the nominal model to
-    ``start_scale`` of its width at t = 0, the env settings' full ranges from t = ``ramp_fraction`` T on, linearly in
-    between (:class:`LinearRamp`; :func:`~go2_biped_env.randomization.scaled_ranges`).
+    ``start_scale`` of its width at t = ``ramp_start`` (0), the env settings' full ranges from t = ``ramp_fraction`` T
+    on, linearly in between (:class:`LinearRamp`; :func:`~go2_biped_env.randomization.scaled_ranges`).
 
     The envs' ``set_randomization_scale`` sets the ranges of the episodes (and gravity draws) after it; it is logged
     as ``go2/randomization_scale``. Evaluation and deployment take the settings' ranges as they are.
@@ -148,9 +168,14 @@ class RandomizationCurriculum(LinearRamp):
     env_method_name, log_key = "set_randomization_scale", "go2/randomization_scale"
 
     def __init__(
-        self, start_scale: float = 0.0, ramp_fraction: float = 0.5, total_timesteps: int | None = None, verbose: int = 0
+        self,
+        start_scale: float = 0.0,
+        ramp_fraction: float = 0.5,
+        total_timesteps: int | None = None,
+        verbose: int = 0,
+        ramp_start: int = 0,
     ) -> None:
-        super().__init__(check_randomization_scale(start_scale), 1.0, ramp_fraction, total_timesteps, verbose)
+        super().__init__(check_randomization_scale(start_scale), 1.0, ramp_fraction, total_timesteps, verbose, ramp_start)
 
 
 class BalanceAssistCurriculum(BaseCallback):
