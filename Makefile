@@ -12,12 +12,17 @@ export MUJOCO_GL ?= egl
 # The shipped policy that `make demo` evaluates and films.
 DEMO_MODEL ?= models/dppo_adaptive
 # The demo's evaluation: 48 episodes per velocity and randomization condition (a comparison's default is 1000).
+# `make tables`: Tables II-IV with a row for every method shipped in models/ (PPO, DPPO_neutral, DPPO_averse,
+# DPPO_adaptive, as far as they ship), 48 episodes per velocity unless TABLES_ARGS says otherwise.
+SHIPPED_METHODS := PPO=models/ppo DPPO_neutral=models/dppo_neutral DPPO_averse=models/dppo_averse \
+	DPPO_adaptive=models/dppo_adaptive
+TABLES_ARGS ?=
 # Options passed on to the demos' scripts, e.g. `make demo-train DEMO_TRAIN_ARGS="--timesteps 500000"`.
 DEMO_EVALUATE_ARGS ?=
 DEMO_VIDEO_ARGS ?=
 DEMO_TRAIN_ARGS ?=
 
-.PHONY: demo demo-train test lint install clean
+.PHONY: demo demo-train tables test lint install clean
 
 $(STAMP): setup.cfg pyproject.toml
 	test -x $(PY) || $(PYTHON) -m venv $(VENV)
@@ -35,6 +40,10 @@ install: $(STAMP)
 demo: $(STAMP)
 	$(PY) scripts/evaluate.py --model DPPO_adaptive=$(DEMO_MODEL) --n-envs 48 --out results/demo $(DEMO_EVALUATE_ARGS)
 	$(PY) scripts/record_video.py --model $(DEMO_MODEL) --out videos/demo.mp4 $(DEMO_VIDEO_ARGS)
+
+tables: $(STAMP)
+	$(PY) scripts/evaluate.py --n-envs 48 --out results/shipped $(TABLES_ARGS) \
+		$(foreach method,$(SHIPPED_METHODS),$(if $(wildcard $(lastword $(subst =, ,$(method)))),--model $(method)))
 
 demo-train: $(STAMP)
 	$(PY) scripts/demo.py $(DEMO_TRAIN_ARGS)

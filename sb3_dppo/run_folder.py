@@ -43,6 +43,7 @@ from sb3_dppo.common.checkpoints import (
     vecnormalize_path,
 )
 from sb3_dppo.common.risk_conditioning import append_alpha
+from sb3_dppo.common.stages import recorded_stages, stage_index, staged_env_kwargs
 from sb3_dppo.dppo import DPPO
 from sb3_dppo.ppo import PPO
 from sb3_dppo.safe_format import has_model_files, load_model, load_normalization, model_files, save_model, save_normalization
@@ -159,7 +160,8 @@ def _statistics_of(model_path: Path, params: Path | None) -> Path | None:
 @dataclass
 class TrainedModel:
     """A trained model with what it needs to act: the env settings its run recorded and frozen observation
-    normalization. ``env_kwargs`` are as recorded (an env package may know defaults of runs that recorded none).
+    normalization. ``env_kwargs`` are as recorded (an env package may know defaults of runs that recorded none),
+    updated by the settings of the stage the model was in when its run trains in stages (:class:`sb3_dppo.EnvStages`).
 
     A risk-conditioned model (DPPO with ``alpha_range``, :mod:`sb3_dppo.common.risk_conditioning`) reads its risk
     parameter as its last observation entry: set ``alpha`` to deploy it at one, and :meth:`act` appends it to the
@@ -253,7 +255,18 @@ def load_trained(
         raise _refuse(zip_path, f"{model_files(stem)[0].name} and {model_files(stem)[1].name}", run_dir)
     stats = Path(vecnormalize) if vecnormalize is not None else _statistics_of(stem, params)
     normalization = load_statistics(stats, allow_pickle) if stats is not None else None
-    return TrainedModel(model, dict(config.get("env_kwargs") or {}), normalization)
+    return TrainedModel(model, trained_stage_env_kwargs(config, model), normalization)
+
+
+def trained_stage_env_kwargs(config: dict[str, Any], model: BaseAlgorithm) -> dict[str, Any]:
+    """A run's recorded ``env_kwargs``; for a run in stages (:class:`sb3_dppo.EnvStages`), updated by the settings of the
+    stage that ``model`` was in (its saved ``env_stage``, else the stage of its step count)."""
+    env_kwargs = dict(config.get("env_kwargs") or {})
+    stages = recorded_stages(config.get("callback"))
+    if not stages:
+        return env_kwargs
+    index = getattr(model, "env_stage", None)
+    return staged_env_kwargs(env_kwargs, stages, stage_index(stages, model.num_timesteps) if index is None else index)
 
 
 def _convert_model(zip_path: Path, stats: Path | None, algo: str) -> list[Path]:

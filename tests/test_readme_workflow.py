@@ -82,6 +82,7 @@ WORKFLOW: dict[str, tuple[str, dict[str, tuple[str, ...]]]] = {
     ),
     "rsl_rl": (r"^\.venv/bin/python scripts/train_rsl_rl\.py", {"-n": ("192",), "--n-envs": ("4",)}),
     "demo_train": (r"^make demo-train\b", {"DEMO_TRAIN_ARGS": ("--timesteps", "192", "--n-envs", "4")}),
+    "shipped_tables": (r"^make tables\b", {"TABLES_ARGS": ("--n-envs", "2", "--n-steps", "20")}),
     "demo": (
         r"^make demo(\s|$)",
         {
@@ -420,3 +421,10 @@ def test_make_demo(work: Workspace) -> None:
     assert "| DPPO_adaptive (paper) |" in tables and tables in output
     check_file(work.folder / "videos" / "demo.mp4")
     work.passed.add("demo")
+
+
+@slow
+def test_make_tables(work: Workspace) -> None:
+    output = work.run("shipped_tables")
+    tables = (work.folder / "results" / "shipped" / "tables.md").read_text()
+    assert "| PPO |" in tables and "| DPPO_adaptive |" in tables and "| PPO (paper) |" in tables and tables in output

@@ -1,7 +1,8 @@
-"""The policy that ships under models/ (what `make demo` shows) still works in today's environment.
+"""The policies that ship under models/ (DPPO_adaptive, what `make demo` shows, and PPO) still work in today's
+environment.
 
-A change to the observation layout, the action mapping or the model would break the shipped
-policy silently; this test runs it from four legs, as the evaluation does.
+A change to the observation layout, the action mapping or the model would break a shipped
+policy silently; this test runs each from four legs, as the evaluation does.
 """
 
 from __future__ import annotations
@@ -9,16 +10,18 @@ from __future__ import annotations
 from pathlib import Path
 
 import numpy as np
+import pytest
 
 from go2_biped_env.evaluation import evaluation_env_kwargs
 from go2_biped_env.vec_env import make_go2_vec_env
 from sb3_dppo.run_folder import load_trained
 
-SHIPPED = Path(__file__).resolve().parents[1] / "models" / "dppo_adaptive"
+MODELS = Path(__file__).resolve().parents[1] / "models"
 
 
-def test_shipped_policy_stands_up_from_four_legs_and_stays_up() -> None:
-    trained = load_trained(SHIPPED)
+@pytest.mark.parametrize("method", ["dppo_adaptive", "ppo"])
+def test_shipped_policy_stands_up_from_four_legs_and_stays_up(method: str) -> None:
+    trained = load_trained(MODELS / method)
     n_envs, n_steps = 8, 300  # 6 s; the stand-up takes about 1 s
     env_kwargs = evaluation_env_kwargs(trained.env_kwargs)
     env = make_go2_vec_env(n_envs, seed=0, max_episode_steps=n_steps + 1, command=(0.0, 0.0, 0.0), **env_kwargs)

@@ -103,3 +103,26 @@ def test_a_stage_may_not_change_the_spaces() -> None:
     assert env.settings.upright_start_fraction == 1.0
     env.env_method("configure")  # back to the creation settings
     assert env.settings.upright_start_fraction == 0.0
+
+
+def test_a_staged_run_loads_with_the_settings_of_the_stage_its_model_was_in() -> None:
+    from types import SimpleNamespace
+
+    from sb3_dppo.run_folder import trained_stage_env_kwargs
+
+    unimportable = [{"nowhere.Curriculum": {}}]  # read as data: a recorded callback is never imported
+    stages = [{**STAGES[0], "callbacks": unimportable}, STAGES[1]]
+    config = {
+        "env_kwargs": {"privileged_obs": True, "upright_start_fraction": 0.5, "init_joint_noise": 0.02},
+        "callback": ["go2_biped_env.sb3.Go2TrainingCallback", {"sb3_dppo.EnvStages": {"stages": stages}}],
+    }
+    stage_0 = {"privileged_obs": True, "init_joint_noise": 0.02, **STAGES[0]["env"]}
+    stage_1 = {"privileged_obs": True, "init_joint_noise": 0.02, "upright_start_fraction": 0.0}
+    assert trained_stage_env_kwargs(config, SimpleNamespace(num_timesteps=319)) == stage_0
+    assert trained_stage_env_kwargs(config, SimpleNamespace(num_timesteps=320)) == stage_1
+    # the stage saved with the model wins over its step count (a run whose schedule was edited later)
+    assert trained_stage_env_kwargs(config, SimpleNamespace(num_timesteps=400, env_stage=0)) == stage_0
+    unstaged = {"env_kwargs": config["env_kwargs"], "callback": "go2_biped_env.sb3.Go2TrainingCallback"}
+    assert trained_stage_env_kwargs(unstaged, SimpleNamespace(num_timesteps=400)) == config["env_kwargs"]
+    with pytest.raises(ValueError, match="stage index 2 is not one of the 2 stages"):
+        trained_stage_env_kwargs(config, SimpleNamespace(num_timesteps=400, env_stage=2))

@@ -73,6 +73,34 @@ def make_callback(spec: str | Mapping[str, Any]) -> BaseCallback:
     return cls(**(kwargs or {}))
 
 
+#: The import paths under which a run's recorded ``callback`` hyperparameter names :class:`EnvStages`.
+ENV_STAGES_PATHS = ("sb3_dppo.EnvStages", "sb3_dppo.common.stages.EnvStages")
+
+
+def recorded_stages(callbacks: Any) -> list[dict[str, Any]] | None:
+    """The stages of the :class:`EnvStages` in a run's recorded ``callback`` hyperparameter (rl_zoo3's: an import
+    path, ``{path: kwargs}``, or a list of them), read as data: nothing is imported. None when it has none."""
+    for spec in callbacks if isinstance(callbacks, list | tuple) else [callbacks]:
+        if isinstance(spec, Mapping) and len(spec) == 1:
+            path, kwargs = next(iter(spec.items()))
+            if path in ENV_STAGES_PATHS:
+                return [dict(stage) for stage in (kwargs or {}).get("stages", [])]
+    return None
+
+
+def stage_index(stages: Sequence[Mapping[str, Any]], num_timesteps: int) -> int:
+    """The index of the stage that step ``num_timesteps`` is in (as :meth:`EnvStages.stage_at`)."""
+    return sum(num_timesteps >= int(float(stage["until"])) for stage in stages if "until" in stage)
+
+
+def staged_env_kwargs(env_kwargs: Mapping[str, Any], stages: Sequence[Mapping[str, Any]], index: int) -> dict[str, Any]:
+    """The env settings of stage ``index``: the creation settings ``env_kwargs`` updated by the stage's ``env``, as
+    the envs' ``configure`` takes them (each stage relative to the creation settings)."""
+    if not 0 <= index < len(stages):
+        raise ValueError(f"stage index {index!r} is not one of the {len(stages)} stages")
+    return {**env_kwargs, **dict(stages[index].get("env") or {})}
+
+
 class EnvStages(BaseCallback):
     """
     Trains through stages of env settings, switched at step counts (module docstring).
@@ -109,7 +137,7 @@ class EnvStages(BaseCallback):
 
     def stage_at(self, num_timesteps: int) -> int:
         """The index of the stage that step ``num_timesteps`` is in."""
-        return sum(num_timesteps >= end for end in self.ends)
+        return stage_index(self.stages, num_timesteps)
 
     def _start_stage(self, index: int) -> None:
         self._active.on_training_end()
