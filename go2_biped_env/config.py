@@ -110,6 +110,20 @@ SOLVERS = {"pgs": 0, "cg": 1, "newton": 2}  # mjtSolver
 INTEGRATORS = {"euler": 0, "rk4": 1, "implicit": 2, "implicitfast": 3}  # mjtIntegrator
 
 
+#: The randomized ranges of :class:`RandomizationConfig`, each drawn uniformly per episode.
+RANDOMIZED_RANGES = (
+    "friction",
+    "restitution",
+    "added_base_mass",
+    "com_shift",
+    "motor_strength",
+    "kp_factor",
+    "kd_factor",
+    "gravity_offset",
+    "foot_softness",
+)
+
+
 @dataclass(frozen=True)
 class RandomizationConfig:
     """Domain randomization, sampled per episode and written into the env's own MjModel.
@@ -124,6 +138,10 @@ class RandomizationConfig:
     primitive model has MuJoCo's hard default, 0.9 0.95 0.001, and no margin). The blend is linear in each of the
     three ``solimp`` numbers and in the margin. It is not in the privileged observation, whose 12 domain entries
     keep the shape that trained critics read.
+
+    ``curriculum_ranges`` names the ranges that a randomization curriculum (the envs' ``set_randomization_scale``,
+    ``go2_biped_env.sb3.RandomizationCurriculum``) narrows about the nominal model; None narrows all of them. For
+    example ``("gravity_offset", "added_base_mass")`` widens those two and keeps every other range at its full width.
     """
 
     enabled: bool = True
@@ -141,8 +159,18 @@ class RandomizationConfig:
     foot_softness: Range = (0.0, 0.0)  # 0: the model's own foot contact, 1: the soft foot below
     soft_foot_solimp: tuple[float, float, float] = (0.015, 1.0, 0.022)  # dmin, dmax, width [m]: the official Go2's
     soft_foot_margin: float = 0.001  # m, the official Go2's
+    curriculum_ranges: tuple[str, ...] | None = None  # the ranges a curriculum's scale narrows; None: all
 
     def __post_init__(self) -> None:
+        if self.curriculum_ranges is not None:
+            names = tuple(self.curriculum_ranges)
+            unknown = sorted(set(names) - set(RANDOMIZED_RANGES))
+            if unknown or not names:
+                raise ValueError(
+                    f"RandomizationConfig.curriculum_ranges={self.curriculum_ranges!r} must name some of "
+                    f"{RANDOMIZED_RANGES}; unknown: {unknown}"
+                )
+            object.__setattr__(self, "curriculum_ranges", names)  # a YAML's list, as a tuple
         _check_range("RandomizationConfig", "friction", self.friction, 0.0)
         _check_range("RandomizationConfig", "foot_softness", self.foot_softness, 0.0, 1.0)
         _check_vector("RandomizationConfig", "soft_foot_solimp", self.soft_foot_solimp, 3)

@@ -112,9 +112,10 @@ def check_randomization_scale(scale: float) -> float:
 
 
 def scaled_ranges(config: RandomizationConfig, scale: float, nominal_friction: float) -> RandomizationConfig:
-    """``config`` with every range narrowed about its value of no change (:data:`NO_CHANGE`; friction about the
-    model's nominal ``nominal_friction``) to ``scale`` of its width: the nominal model at 0, ``config`` itself at 1.
-    The draws stay as many, so a curriculum over the scale keeps each env's random stream in step."""
+    """``config`` with every range of its ``curriculum_ranges`` (all by default) narrowed about its value of no change
+    (:data:`NO_CHANGE`; friction about the model's nominal ``nominal_friction``) to ``scale`` of its width: the
+    nominal model at 0, ``config`` itself at 1. The draws stay as many, so a curriculum over the scale keeps each
+    env's random stream in step."""
     if scale == 1.0:
         return config
 
@@ -122,8 +123,9 @@ def scaled_ranges(config: RandomizationConfig, scale: float, nominal_friction: f
         low, high = getattr(config, name)
         return center + scale * (low - center), center + scale * (high - center)
 
-    ranges = {name: narrowed(name, center) for name, center in NO_CHANGE.items()}
-    return dataclasses.replace(config, friction=narrowed("friction", nominal_friction), **ranges)
+    centers = {**NO_CHANGE, "friction": nominal_friction}
+    names = config.curriculum_ranges or tuple(centers)
+    return dataclasses.replace(config, **{name: narrowed(name, centers[name]) for name in names})
 
 
 def sample_gravity_offset(rng: np.random.Generator, config: RandomizationConfig) -> tuple[float, float, float]:

@@ -16,7 +16,9 @@ import yaml
 from rl_zoo3.utils import get_class_by_name
 from tensorboard.backend.event_processing.event_accumulator import EventAccumulator
 
+from go2_biped_env.config import RANDOMIZED_RANGES
 from go2_biped_env.evaluation import trained_env_kwargs
+from go2_biped_env.randomization import NO_CHANGE
 from go2_biped_env.robot import official_model_available
 from go2_biped_env.sb3 import (
     BalanceAssistCurriculum,
@@ -452,6 +454,16 @@ def test_randomization_curriculum_widens_the_ranges_from_the_nominal_model() -> 
     assert env.task.randomization_scale[1] == 0.0 and env.task.domain[1].added_base_mass == 0.0
     with pytest.raises(ValueError, match=r"randomization scale=1\.5 must be in"):
         RandomizationCurriculum(start_scale=1.5)
+    # a curriculum of some ranges only: the gravity offset narrowed, every other range at its full width
+    some = make_go2_vec_env(1, seed=0, randomization={**ranges, "curriculum_ranges": ["gravity_offset"]})
+    some.env_method("set_randomization_scale", 0.5)
+    some.task.reset(0)
+    domain = some.task.domain[0]
+    assert (domain.added_base_mass, domain.kp_factor, domain.friction) == pytest.approx((2.0, 1.2, 0.3))
+    assert domain.gravity_offset == pytest.approx((0.25,) * 3)
+    assert set(RANDOMIZED_RANGES) == {*NO_CHANGE, "friction"}  # every range has its value of no change
+    with pytest.raises(ValueError, match=r"curriculum_ranges=\('gravity',\) must name some of .*unknown: \['gravity'\]"):
+        make_go2_vec_env(1, seed=0, randomization={"curriculum_ranges": ["gravity"]})
 
 
 def test_balance_assist_curriculum_follows_the_crash_rate_of_upright_starts(tmp_path: Path) -> None:
