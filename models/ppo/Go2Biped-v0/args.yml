@@ -2,7 +2,7 @@
 - - - algo
     - ppo
   - - conf_file
-    - zoo_hyperparams/ppo.yml
+    - runs/probe_yaml/ppo_widen.yml
   - - device
     - auto
   - - env
@@ -20,7 +20,7 @@
   - - hyperparams
     - null
   - - log_folder
-    - runs/ppo_s1
+    - runs/probe_widen_ppo_s1
   - - log_interval
     - -1
   - - max_total_trials
@@ -34,7 +34,7 @@
   - - n_startup_trials
     - 10
   - - n_timesteps
-    - 14699264
+    - -1
   - - n_trials
     - 500
   - - no_optim_plots
@@ -62,11 +62,11 @@
   - - study_name
     - null
   - - tensorboard_log
-    - runs/ppo_s1/tb
+    - runs/probe_widen_ppo_s1/tb
   - - track
     - false
   - - trained_agent
-    - runs/ppo_pb_s1/ppo/Go2Biped-v0_1/Go2Biped-v0.zip
+    - runs/ppo_s1/ppo/Go2Biped-v0_1/Go2Biped-v0.zip
   - - trial_id
     - null
   - - truncate_last_trajectory

@@ -3,37 +3,14 @@
     - 384
   - - callback
     - - go2_biped_env.sb3.Go2TrainingCallback
-      - sb3_dppo.EnvStages:
-          stages:
-          - callbacks:
-            - go2_biped_env.sb3.BalanceAssistCurriculum:
-                start_stiffness: 1000.0
-                target_episode_s: 2.0
-            env:
-              command:
-              - 0.0
-              - 0.0
-              - 0.0
-              randomization:
-                enabled: false
-              upright_start_fraction: 1.0
-            until: 5300000
-          - callbacks:
-            - go2_biped_env.sb3.CommandCurriculum:
-                ramp_fraction: 0.5
-                start_scale: 0.0
-                total_timesteps: 30000000
-            - go2_biped_env.sb3.BalanceAssistCurriculum:
-                start_stiffness: 300.0
-                target_episode_s: 2.0
-            env:
-              randomization:
-                added_base_mass:
-                - -0.5
-                - 0.5
-                gravity_offset:
-                - 0.0
-                - 0.0
+      - go2_biped_env.sb3.RandomizationCurriculum:
+          ramp_fraction: 1.0
+          ramp_start: 20000000
+          start_scale: 0.25
+          total_timesteps: 22000000
+      - go2_biped_env.sb3.BalanceAssistCurriculum:
+          start_stiffness: 300.0
+          target_episode_s: 2.0
   - - clip_grad_separately
     - true
   - - clip_range
@@ -65,7 +42,7 @@
   - - n_steps
     - 24
   - - n_timesteps
-    - 20000000.0
+    - 3000000.0
   - - normalize
     - '{''norm_obs'': True, ''norm_reward'': False}'
   - - policy
