@@ -35,7 +35,7 @@ from __future__ import annotations
 
 import json
 import math
-from collections.abc import Callable, Iterable, Mapping
+from collections.abc import Callable, Iterable, Mapping, Sequence
 from dataclasses import asdict, dataclass
 from importlib.resources import files
 from typing import Any
@@ -251,6 +251,38 @@ def bootstrap_rmse_interval(
     rmse = np.sqrt(squared_error_sums[picks].sum(axis=1) / np.maximum(counts[picks].sum(axis=1), 1))
     low, high = np.quantile(rmse, [(1 - confidence) / 2, (1 + confidence) / 2])
     return float(low), float(high)
+
+
+def success_difference(
+    a: Sequence[tuple[int, int]],
+    b: Sequence[tuple[int, int]],
+    n_resamples: int = 10_000,
+    confidence: float = CONFIDENCE,
+    seed: int = 0,
+) -> tuple[float, float, float]:
+    """Method ``a``'s success rate minus method ``b``'s, each the mean over its runs (seeds), with a percentile interval
+    from a two-level bootstrap: each resample draws a method's runs with replacement, then each drawn run's episodes
+    with replacement (a binomial draw at that run's own rate). The interval so widens with the spread between seeds,
+    which one run per method cannot show (its interval is then over episodes only).
+
+    :param a: (successes, episodes) of each of method ``a``'s runs
+    :param b: the same for method ``b``
+    :return: (the difference of the means over runs, the interval's low and high ends)
+    """
+    rng = np.random.default_rng(seed)
+
+    def resampled_means(runs: Sequence[tuple[int, int]]) -> tuple[float, np.ndarray]:
+        successes, episodes = (np.asarray(column, dtype=np.int64) for column in zip(*runs, strict=True))
+        if len(runs) == 0 or (episodes < 1).any() or (successes < 0).any() or (successes > episodes).any():
+            raise ValueError(f"runs {list(runs)!r} must be (successes, episodes) with 0 <= successes <= episodes >= 1")
+        rates = successes / episodes
+        picks = rng.integers(0, len(runs), size=(n_resamples, len(runs)))
+        return float(rates.mean()), (rng.binomial(episodes[picks], rates[picks]) / episodes[picks]).mean(axis=1)
+
+    mean_a, samples_a = resampled_means(a)
+    mean_b, samples_b = resampled_means(b)
+    low, high = np.quantile(samples_a - samples_b, [(1 - confidence) / 2, (1 + confidence) / 2])
+    return mean_a - mean_b, float(low), float(high)
 
 
 def tracking_metrics(

@@ -11,6 +11,9 @@ for RMSE). For every target velocity vx in {0, +-0.2, +-0.5, +-0.8} (in distribu
 distribution), with vy = wyaw = 0, ``--n-envs`` episodes (default 1000) run ``--n-steps`` steps each, every one
 starting on four legs; then the same at 1 m/s with 10 N down on each forearm. Success requires standing up
 within 2 s and living to the time limit on the hind legs; metrics are defined in :mod:`go2_biped_env.evaluation`.
+Where DPPO_adaptive and other methods are evaluated, the paper's claim is measured below Table IV: DPPO_adaptive's
+success under the forearm force minus each other method's, with a bootstrap interval over runs and then their
+episodes (:func:`go2_biped_env.evaluation.success_difference`).
 
 Every model is judged in the same env, the protocol ``paper_v3``
 (:data:`go2_biped_env.evaluation.PAPER_PROTOCOL`): task version 3's terminations, observation noise and
@@ -74,6 +77,7 @@ from go2_biped_env.evaluation import (
     paper_tables,
     run_heading,
     run_protocol,
+    success_difference,
     success_rate_drop,
 )
 from go2_biped_env.robot import official_model_available
@@ -257,7 +261,48 @@ def tables(per_method: dict[str, list[Run]], n_episodes: int, randomization: str
         cells = [cell(forced, "success_rate"), fmt(drop), cell(forced, "x_rmse"), cell(forced, "y_rmse")]
         lines.append(f"| {method} | " + " | ".join(cells) + " |")
     lines += paper_rows("IV", list(per_method))
+    forced_outcomes = {
+        method: [(round(r[0].success_rate * r[0].n_envs), r[0].n_envs) for r in select(runs, FOREARM, (FOREARM_TEST_VX,))]
+        for method, runs in per_method.items()
+    }
+    lines += claim_rows(forced_outcomes)
     return "\n".join(lines) + "\n"
+
+
+#: The method whose Table IV success the paper claims is higher than every other's.
+CLAIM_METHOD = "DPPO_adaptive"
+
+
+def claim_rows(forced_outcomes: dict[str, list[tuple[int, int]]]) -> list[str]:
+    """The paper's claim, measured: :data:`CLAIM_METHOD`'s success under the forearm force minus each other method's,
+    with a bootstrap interval over runs and their episodes, beside the paper's difference; nothing unless both are
+    evaluated."""
+    if CLAIM_METHOD not in forced_outcomes or len(forced_outcomes) < 2:
+        return []
+    ours = forced_outcomes[CLAIM_METHOD]
+    lines = [
+        "",
+        f"The paper's claim (Table IV): {CLAIM_METHOD} keeps more success under the forearm force than the other "
+        "methods. Its success minus each one's (means over runs), with a 95 % interval from a bootstrap over runs and "
+        "then their episodes (over episodes only where a method has one run):",
+        "",
+        f"| {CLAIM_METHOD} minus | ours [95 % interval] | runs | the paper's | here |",
+        "|---|---|---|---|---|",
+    ]
+    for method, theirs in forced_outcomes.items():
+        if method == CLAIM_METHOD:
+            continue
+        difference, low, high = success_difference(ours, theirs)
+        paper = (
+            f"{PAPER_TABLES[CLAIM_METHOD]['IV'][0][0] - PAPER_TABLES[method]['IV'][0][0]:+.3f}"
+            if method in PAPER_TABLES
+            else "–"
+        )
+        verdict = "higher" if low > 0 else "lower" if high < 0 else "no difference shown"
+        lines.append(
+            f"| {method} | {difference:+.3f} [{low:+.3f}, {high:+.3f}] | {len(ours)} vs {len(theirs)} | {paper} | {verdict} |"
+        )
+    return lines
 
 
 def beyond_table(

@@ -225,3 +225,17 @@ def test_paper_tables_are_package_data() -> None:
     setup = configparser.ConfigParser()
     setup.read(Path(__file__).resolve().parents[1] / "setup.cfg")  # shipped by a non-editable install too
     assert "paper_tables.json" in setup["options.package_data"]["go2_biped_env"]
+
+
+def test_the_success_difference_interval_widens_with_the_spread_between_seeds() -> None:
+    from go2_biped_env.evaluation import success_difference
+
+    difference, low, high = success_difference([(30, 32)], [(1, 32)])
+    assert difference == pytest.approx(29 / 32) and 0.75 < low < difference < high <= 1.0
+    same, low, high = success_difference([(16, 32)], [(16, 32)])
+    assert same == 0.0 and low < -0.15 and high > 0.15  # episodes alone: half a success rate is uncertain
+    # the same pooled episodes, but one seed that always succeeds and one that never does: the seeds' spread counts
+    difference, low, high = success_difference([(32, 32), (0, 32)], [(16, 32), (16, 32)])
+    assert difference == 0.0 and low <= -0.45 and high >= 0.45
+    with pytest.raises(ValueError, match=r"\(33, 32\)"):
+        success_difference([(33, 32)], [(1, 32)])

@@ -428,3 +428,4 @@ def test_make_tables(work: Workspace) -> None:
     output = work.run("shipped_tables")
     tables = (work.folder / "results" / "shipped" / "tables.md").read_text()
     assert "| PPO |" in tables and "| DPPO_adaptive |" in tables and "| PPO (paper) |" in tables and tables in output
+    assert "| DPPO_adaptive minus | ours [95 % interval] |" in tables and "| PPO | " in tables.split("minus")[-1]
