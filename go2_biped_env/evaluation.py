@@ -272,7 +272,7 @@ def success_difference(
     rng = np.random.default_rng(seed)
 
     def resampled_means(runs: Sequence[tuple[int, int]]) -> tuple[float, np.ndarray]:
-        successes, episodes = (np.asarray(column, dtype=np.int64) for column in zip(*runs, strict=True))
+        successes, episodes = np.asarray(runs, dtype=np.int64).reshape(-1, 2).T
         if len(runs) == 0 or (episodes < 1).any() or (successes < 0).any() or (successes > episodes).any():
             raise ValueError(f"runs {list(runs)!r} must be (successes, episodes) with 0 <= successes <= episodes >= 1")
         rates = successes / episodes

@@ -239,3 +239,5 @@ def test_the_success_difference_interval_widens_with_the_spread_between_seeds() 
     assert difference == 0.0 and low <= -0.45 and high >= 0.45
     with pytest.raises(ValueError, match=r"\(33, 32\)"):
         success_difference([(33, 32)], [(1, 32)])
+    with pytest.raises(ValueError, match=r"runs \[\] must be"):
+        success_difference([], [(1, 32)])
