@@ -91,6 +91,13 @@ def test_methods_share_every_hyperparameter_that_applies() -> None:
                 name,
                 callback,
             )
+    # the recipe ends in the judge's randomization (the task's whole ranges), at full width before the run's end
+    last = schedule[0]["sb3_dppo.EnvStages"]["stages"][-1]
+    assert last["env"]["randomization"] == {}
+    (widening,) = [c["go2_biped_env.sb3.RandomizationCurriculum"] for c in last["callbacks"] if "Randomization" in str(c)]
+    curriculum = RandomizationCurriculum(**widening)
+    end, horizon = int(reference["n_timesteps"]), curriculum.total_timesteps or int(reference["n_timesteps"])
+    assert curriculum.value(curriculum.ramp_start, horizon) == 0.25 and curriculum.value(end - 10**6, horizon) == 1.0
     risk_conditioned = configs["dppo_risk_conditioned"]  # alpha an input: drawn by the wrapper, from DPPO's range
     ((wrapper, wrapper_kwargs),) = risk_conditioned["vec_env_wrapper"][0].items()
     assert get_class_by_name(wrapper) is RiskConditionedVecEnv
