@@ -76,6 +76,8 @@ UPRIGHT_START_POSES = ("fixed", "loaded_stance")
 DIVERGENCE_LIMIT = 1e8
 PAPER_OBS_DIM = 44
 PRIVILEGED_OBS_DIM = 29
+#: The most frames an actor observation may stack (``obs_history``): up to 22 every size names one layout.
+MAX_OBS_HISTORY = 16
 
 #: The task's revision. When a default changes (rewards, action map, physics, observations), the revision goes up
 #: and :data:`TASK_REVISIONS` keeps the old defaults, so that a model trained before evaluates as it was trained:
@@ -141,6 +143,7 @@ class TaskSettings:
     rear_thigh_action_scale: float = 2.2
     gait_clock: bool = True
     imu_gyro: bool = False
+    obs_history: int = 1
     privileged_obs: bool = False
     command: tuple[float, ...] | None = None
     commands: CommandConfig = CommandConfig()
@@ -192,8 +195,7 @@ class TaskSettings:
         for name in positive:
             if not getattr(self, name) > 0:
                 raise ValueError(f"{name}={getattr(self, name)!r} must be > 0")
-        if not (isinstance(self.n_substeps, int) and self.n_substeps >= 1):
-            raise ValueError(f"n_substeps={self.n_substeps!r} must be an integer >= 1")
+        self._check_counts()
         for name in ("kd", "joint_damping", "joint_armature", "joint_frictionloss"):
             value = getattr(self, name)
             if value is not None and not value >= 0:
@@ -217,6 +219,11 @@ class TaskSettings:
                 f"min_base_height={self.min_base_height!r} and init_joint_noise={self.init_joint_noise!r} must be >= 0"
             )
 
+    def _check_counts(self) -> None:
+        for name, high in (("n_substeps", math.inf), ("obs_history", MAX_OBS_HISTORY)):
+            if not (isinstance(getattr(self, name), int) and 1 <= getattr(self, name) <= high):
+                raise ValueError(f"{name}={getattr(self, name)!r} must be an integer in [1, {high}]")
+
     @property
     def control_dt(self) -> float:
         return self.sim_dt * self.n_substeps
@@ -234,8 +241,14 @@ class TaskSettings:
         )
 
     @property
-    def actor_obs_dim(self) -> int:
+    def actor_frame_dim(self) -> int:
+        """The size of one frame of the actor observation: 44 to 49."""
         return PAPER_OBS_DIM + (2 if self.gait_clock else 0) + (3 if self.imu_gyro else 0)
+
+    @property
+    def actor_obs_dim(self) -> int:
+        """The actor observation's size: ``obs_history`` frames of :attr:`actor_frame_dim`."""
+        return self.actor_frame_dim * self.obs_history
 
     @property
     def joint_dynamics(self) -> JointDynamics:
@@ -253,6 +266,16 @@ class TaskSettings:
     @staticmethod
     def action_space() -> spaces.Box:
         return spaces.Box(-1.0, 1.0, shape=(12,), dtype=np.float32)
+
+
+#: Actor observation sizes and the layouts they mean: (gait_clock, imu_gyro, obs_history). Up to
+#: :data:`MAX_OBS_HISTORY` frames, every size names one layout, so that a size alone tells a policy's inputs.
+ACTOR_LAYOUTS = {
+    TaskSettings(gait_clock=clock, imu_gyro=gyro, obs_history=history).actor_obs_dim: (clock, gyro, history)
+    for clock in (False, True)
+    for gyro in (False, True)
+    for history in range(1, MAX_OBS_HISTORY + 1)
+}
 
 
 def action_scales(settings: TaskSettings) -> np.ndarray:
@@ -453,6 +476,10 @@ class Go2BipedTask:
         self.last_last_action = np.zeros((n, 12))
         self.last_joint_vel = np.zeros((n, 12))
         self.gait_phase = np.zeros(n)
+        #: Per env, the actor observation's last ``obs_history`` frames, newest first, and whether its next
+        #: observation starts an episode (which fills every frame with it).
+        self.actor_frames = np.zeros((n, settings.obs_history, settings.actor_frame_dim), dtype=np.float32)
+        self.history_starts = np.ones(n, dtype=bool)
         self.episode_step = np.zeros(n, dtype=np.int64)
         #: Per env, whether its episode has been upright yet (for ``front_leg_contact_terminates``).
         self.has_stood = np.zeros(n, dtype=bool)
@@ -538,6 +565,7 @@ class Go2BipedTask:
     def reset(self, index: int) -> None:
         """Starts a new episode in env ``index``: domain, command, pose (four legs unless the env starts upright)."""
         s, rng, model, data = self.settings, self.rngs[index], self.models[index], self.datas[index]
+        self.history_starts[index] = True
         self.domain[index] = dr.sample_domain(rng, self.randomization(index), self.nominal)
         self.domain_vectors[index] = self.domain[index].vector()
         if s.randomization.enabled:
@@ -718,9 +746,24 @@ class Go2BipedTask:
     # observations -------------------------------------------------------------------------------
 
     def actor_observation(self, state: RobotState, envs: np.ndarray | slice = slice(None)) -> np.ndarray:
-        """Actor observation (44 to 49 float32 per env) of the envs ``envs``, whose ``state`` is given.
+        """Actor observation of the envs ``envs``, whose ``state`` is given: their current frame (:meth:`actor_frame`)
+        and, with ``obs_history`` H > 1, the H - 1 frames before it, newest first (an episode's first observation
+        repeats its frame H times). Each call is one control step: it shifts the history."""
+        frame = self.actor_frame(state, envs)
+        if self.settings.obs_history == 1:
+            return frame
+        index = np.arange(self.n_envs)[envs]
+        frames = self.actor_frames[index]
+        frames[:, 1:] = frames[:, :-1].copy()
+        frames[:, 0] = frame
+        starts = self.history_starts[index]
+        frames[starts] = frame[starts, None, :]
+        self.actor_frames[index], self.history_starts[index] = frames, False
+        return frames.reshape(len(index), -1)
 
-        The layout is documented in :class:`go2_biped_env.Go2BipedEnv`.
+    def actor_frame(self, state: RobotState, envs: np.ndarray | slice = slice(None)) -> np.ndarray:
+        """One frame of the actor observation (44 to 49 float32 per env) of the envs ``envs``, whose ``state`` is
+        given. The layout is documented in :class:`go2_biped_env.Go2BipedEnv`.
         """
         s = self.settings
         joint_pos, joint_vel = state.joint_pos, state.joint_vel

@@ -33,7 +33,8 @@ import numpy as np
 
 from go2_biped_env.commands import fixed_command
 from go2_biped_env.core import (
-    PAPER_OBS_DIM,
+    ACTOR_LAYOUTS,
+    MAX_OBS_HISTORY,
     TASK_VERSION,
     TERMINATION_CAUSES,
     TaskSettings,
@@ -50,13 +51,6 @@ from go2_biped_env.robot import JOINT_NAMES, NOMINAL_BASE_HEIGHT, NOMINAL_JOINT_
 from go2_biped_env.stance import settled_four_legged_stand
 
 _ENCODER_POS, _ENCODER_VEL, _IMU_QUAT, _IMU_GYRO = "{joint}_encoder_pos", "{joint}_encoder_vel", "imu_quat", "imu_gyro"
-#: Actor input sizes: (gait clock, gyro) of each.
-OBS_LAYOUTS = {
-    PAPER_OBS_DIM: (False, False),
-    PAPER_OBS_DIM + 2: (True, False),
-    PAPER_OBS_DIM + 3: (False, True),
-    PAPER_OBS_DIM + 5: (True, True),
-}
 
 
 def add_hardware_sensors(spec: mujoco.MjSpec) -> None:
@@ -104,7 +98,7 @@ class HardwareSensors:
     def observation(
         self, data: mujoco.MjData, command: np.ndarray, last_action: np.ndarray, gait_phase: float | None, gyro: bool = False
     ) -> np.ndarray:
-        """The actor observation (44 to 49,) of Go2Biped-v0 from the current sensor readings."""
+        """One frame of the actor observation (44 to 49,) of Go2Biped-v0 from the current sensor readings."""
         phase = None if gait_phase is None else np.array([gait_phase])
         rate = self.base_angular_velocity(data)[None] if gyro else None
         return assemble_actor_observation(
@@ -133,10 +127,11 @@ class OnnxPolicy:
         self.input_name = inputs[0].name
         self.obs_dim = inputs[0].shape[-1]
         self.risk_input = any(entry.name == "alpha" for entry in inputs[1:])
-        if self.obs_dim not in OBS_LAYOUTS:
+        if self.obs_dim not in ACTOR_LAYOUTS:
             raise ValueError(
                 f"{path!r} takes {self.obs_dim} inputs; a Go2Biped actor takes one of "
-                f"{sorted(OBS_LAYOUTS)} (the paper's layout, with the gait clock, the gyro, or both)"
+                f"{sorted(ACTOR_LAYOUTS)} (the paper's layout, with the gait clock, the gyro, or both, in 1 to "
+                f"{MAX_OBS_HISTORY} frames)"
             )
 
     def __call__(self, obs: np.ndarray, alpha: float | None = None) -> np.ndarray:
@@ -261,7 +256,7 @@ class Deployment:
         self.cv = self.critic_latency = float("nan")  # the CV that the rule read last, and the critic's latency [s]
         # the privileged observation's domain entries: the nominal ones, as the task reports them with randomization off
         self.nominal_domain = DomainParams(friction=float(self.model.geom_friction[0, 0])).vector()[None]
-        self.gait_clock, self.gyro = OBS_LAYOUTS[self.policy.obs_dim]
+        self.gait_clock, self.gyro, self.obs_history = ACTOR_LAYOUTS[self.policy.obs_dim]
         self.scales = action_scales(self.settings)
         self.command = fixed_command(command)
         self.reset()
@@ -282,6 +277,7 @@ class Deployment:
         mujoco.mj_forward(self.model, self.data)
         self.last_action = np.zeros(12)
         self.gait_phase = 0.0
+        self.frames: np.ndarray | None = None  # the actor's last obs_history frames, newest first, as the task keeps them
         self.steps = 0
         self.has_stood = False  # whether this episode has been upright yet (the task's front-leg rule)
 
@@ -297,9 +293,11 @@ class Deployment:
         policy's latency [s]; the critic's is :attr:`critic_latency`."""
         m, d = self.model, self.data
         mujoco.mj_step1(m, d)  # positions and velocities, and the sensors that read them, at the current state
-        obs = self.sensors.observation(
+        frame = self.sensors.observation(
             d, self.command, self.last_action, self.gait_phase if self.gait_clock else None, self.gyro
         )
+        self.frames = np.tile(frame, (self.obs_history, 1)) if self.frames is None else np.vstack([frame, self.frames[:-1]])
+        obs = self.frames.ravel()
         if self.critic is not None and self.alpha_rule is not None:
             start = time.perf_counter()
             quantiles = self.critic(obs, self.privileged_observation(), self.alpha)

@@ -57,7 +57,11 @@ class Go2BipedEnv(gym.Env):
 
     ``gait_clock=False`` gives the paper's exact 44-d layout; the clock (phase advancing at f^c)
     is what makes the stepping-frequency command something a policy can follow. ``imu_gyro``
-    adds what the real Go2's IMU measures and walk-these-ways' actor sees.
+    adds what the real Go2's IMU measures and walk-these-ways' actor sees. ``obs_history=H`` (1 to 16)
+    stacks the last H of these frames, newest first (H x 44 to 49 entries; an episode's first
+    observation repeats its frame H times): a memory that one frame lacks, for what the actor
+    cannot see but can infer from how the state moves (a gravity offset, its yaw rate without the
+    gyro). Walk-these-ways feeds its actor 30 frames.
 
     **Privileged observation** (``privileged_obs=True``): the observation becomes a Dict with
     ``"policy"`` (the vector above) and ``"critic"`` (29,): friction, restitution, added base mass,
@@ -95,6 +99,7 @@ class Go2BipedEnv(gym.Env):
         action_scale, hip_scale_reduction, rear_thigh_action_scale: see Action.
         gait_clock: append the gait clock to the actor observation.
         imu_gyro: append the base angular velocity to the actor observation.
+        obs_history: the number of frames the actor observation stacks, newest first (1: the frame alone).
         privileged_obs: Dict observation with the privileged ``"critic"`` entry.
         command: a fixed command (vx, vy, wyaw) or (vx, vy, wyaw, z^c, f^c), for evaluation.
         commands: :class:`~go2_biped_env.config.CommandConfig`, ranges and resampling interval.

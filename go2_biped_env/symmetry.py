@@ -16,7 +16,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from go2_biped_env.core import PAPER_OBS_DIM, PRIVILEGED_OBS_DIM, TaskSettings
+from go2_biped_env.core import ACTOR_LAYOUTS, PAPER_OBS_DIM, PRIVILEGED_OBS_DIM, TaskSettings
 from go2_biped_env.robot import LEGS
 
 #: Joint order is LEGS x (hip, thigh, calf); the mirror takes each leg's joints from its mirror leg.
@@ -44,12 +44,6 @@ _PRIVILEGED_SIGNS = np.concatenate(
         _VECTOR_SIGNS,
     ]
 )
-#: Actor observation sizes and the layouts they mean: (gait_clock, imu_gyro).
-ACTOR_LAYOUTS = {
-    TaskSettings.from_kwargs(gait_clock=clock, imu_gyro=gyro).actor_obs_dim: (clock, gyro)
-    for clock in (False, True)
-    for gyro in (False, True)
-}
 
 
 def mirror_joints(values: np.ndarray) -> np.ndarray:
@@ -61,10 +55,16 @@ mirror_action = mirror_joints
 
 
 def mirror_actor_observation(obs: np.ndarray, settings: TaskSettings) -> np.ndarray:
-    """Actor observations (..., D) of the mirror image, for the layout of ``settings`` (gait clock, gyro)."""
+    """Actor observations (..., D) of the mirror image, for the layout of ``settings`` (gait clock, gyro, history:
+    each frame mirrored)."""
     obs = np.asarray(obs)
     if obs.shape[-1] != settings.actor_obs_dim:
         raise ValueError(f"observation of size {obs.shape[-1]}, but these settings give {settings.actor_obs_dim}")
+    frames = obs.reshape(*obs.shape[:-1], settings.obs_history, settings.actor_frame_dim)
+    return _mirror_actor_frames(frames, settings).reshape(obs.shape)
+
+
+def _mirror_actor_frames(obs: np.ndarray, settings: TaskSettings) -> np.ndarray:
     out = np.empty_like(obs)
     out[..., 0:12] = mirror_joints(obs[..., 0:12])  # joint positions minus the (symmetric) nominal pose
     out[..., 12:24] = mirror_joints(obs[..., 12:24])  # joint velocities
@@ -96,15 +96,16 @@ def mirror_batch(
     """The mirror images of a batch of Go2Biped-v0 observations (an actor array, or the privileged layout's
     ``{"policy", "critic"}`` dict) and actions: the ``symmetry_augmentation`` of DPPO and sb3_dppo's PPO.
 
-    The actor layout (gait clock, gyro) is read from the observation size, 44 to 49.
+    The actor layout (gait clock, gyro, history) is read from the observation size: 44 to 49 per frame.
     """
 
     def actor(obs: np.ndarray) -> np.ndarray:
         size = np.shape(obs)[-1]
         if size not in ACTOR_LAYOUTS:
             raise ValueError(f"actor observation of size {size}: a Go2Biped-v0 layout has one of {sorted(ACTOR_LAYOUTS)}")
-        clock, gyro = ACTOR_LAYOUTS[size]
-        return mirror_actor_observation(obs, TaskSettings.from_kwargs(gait_clock=clock, imu_gyro=gyro))
+        clock, gyro, history = ACTOR_LAYOUTS[size]
+        settings = TaskSettings.from_kwargs(gait_clock=clock, imu_gyro=gyro, obs_history=history)
+        return mirror_actor_observation(obs, settings)
 
     if isinstance(observations, dict):
         if set(observations) != {"policy", "critic"}:

@@ -53,7 +53,7 @@ def test_deploy_loop_runs_headless_and_reports(tiny_policy: str) -> None:
     assert "yaw rate RMSE" in result.stdout
 
 
-@pytest.mark.parametrize("settings", [{}, {"imu_gyro": True}, {"task_version": 1}])
+@pytest.mark.parametrize("settings", [{}, {"imu_gyro": True}, {"task_version": 1}, {"obs_history": 3}])
 def test_deploy_loop_reproduces_the_env_step_for_step(tmp_path: Path, settings: dict) -> None:
     command = (0.3, 0.1, 0.2, 0.5, 2.5)
     env = Go2BipedEnv(randomization={"enabled": False}, perturbations={"push_force_max": 0.0}, command=command, **settings)

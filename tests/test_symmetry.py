@@ -7,7 +7,7 @@ import numpy as np
 import pytest
 
 from go2_biped_env import Go2BipedEnv
-from go2_biped_env.core import TaskSettings
+from go2_biped_env.core import ACTOR_LAYOUTS, MAX_OBS_HISTORY, TaskSettings
 from go2_biped_env.symmetry import (
     mirror_action,
     mirror_actor_observation,
@@ -37,10 +37,12 @@ def test_the_mirror_swaps_left_and_right_legs_and_negates_hips() -> None:
     np.testing.assert_array_equal(mirror_command(np.array([0.5, 0.2, 0.3, 0.5, 2.5])), [0.5, -0.2, -0.3, 0.5, 2.5])
 
 
-@pytest.mark.parametrize("start_upright", [0.0, 1.0])
-def test_a_mirrored_state_stepped_with_the_mirrored_action_gives_the_mirrored_next_state(start_upright: float) -> None:
+@pytest.mark.parametrize("start_upright, history", [(0.0, 1), (1.0, 1), (1.0, 3)])
+def test_a_mirrored_state_stepped_with_the_mirrored_action_gives_the_mirrored_next_state(
+    start_upright: float, history: int
+) -> None:
     command = np.array([0.4, 0.2, -0.5, 0.5, 2.5])
-    settings = dict(QUIET, imu_gyro=True, privileged_obs=True, upright_start_fraction=start_upright)
+    settings = dict(QUIET, imu_gyro=True, privileged_obs=True, upright_start_fraction=start_upright, obs_history=history)
     env = Go2BipedEnv(command=command, **settings)
     mirrored = Go2BipedEnv(command=mirror_command(command), **settings)
     env.reset(seed=3)
@@ -55,6 +57,12 @@ def test_a_mirrored_state_stepped_with_the_mirrored_action_gives_the_mirrored_ne
     mirrored.task.gait_phase[:] = (env.task.gait_phase + 0.5) % 1.0
     for buffer in ("action", "last_action", "last_last_action", "last_joint_vel"):
         getattr(mirrored.task, buffer)[:] = mirror_joints(getattr(env.task, buffer))
+    frames = env.task.actor_frames  # the history: each past frame mirrored
+    one_frame = TaskSettings.from_kwargs(imu_gyro=True)
+    mirrored.task.actor_frames[:] = mirror_actor_observation(frames.reshape(-1, frames.shape[-1]), one_frame).reshape(
+        frames.shape
+    )
+    mirrored.task.history_starts[:] = env.task.history_starts
     mujoco.mj_forward(mirrored.model, mirrored.data)
     for _ in range(5):
         action = rng.uniform(-0.2, 0.2, 12)
@@ -79,6 +87,16 @@ def test_the_privileged_mirror_flips_lateral_components_and_swaps_feet() -> None
     flipped = {4, 10, 13, 15, 17, 20, 23}  # CoM shift y, gravity offset y, velocity y, angular x and z, push y, forearm y
     np.testing.assert_array_equal(mirrored[:25], [-v if i in flipped else v for i, v in enumerate(obs[:25])])
     np.testing.assert_array_equal(mirrored[25:], obs[[26, 25, 28, 27]])  # FL <-> FR, RL <-> RR
+
+
+def test_a_history_is_mirrored_frame_by_frame() -> None:
+    with_history, one_frame = TaskSettings.from_kwargs(obs_history=4), TaskSettings.from_kwargs()
+    obs = np.random.default_rng(0).normal(size=(3, with_history.actor_obs_dim))
+    frames = obs.reshape(3, 4, one_frame.actor_obs_dim)
+    expected = np.stack([mirror_actor_observation(frames[:, k], one_frame) for k in range(4)], axis=1).reshape(3, -1)
+    np.testing.assert_array_equal(mirror_actor_observation(obs, with_history), expected)
+    np.testing.assert_array_equal(mirror_batch(obs, np.zeros((3, 12)))[0], expected)  # the layout read from the size
+    assert len(ACTOR_LAYOUTS) == 4 * MAX_OBS_HISTORY  # every size names one layout
 
 
 def test_mirror_batch_reads_the_layout_from_the_size() -> None:

@@ -23,10 +23,10 @@ def _flat(obs):
     return np.concatenate([obs["policy"], obs["critic"]], axis=1) if isinstance(obs, dict) else obs
 
 
-@pytest.mark.parametrize("privileged", [False, True])
-def test_batched_env_equals_independent_envs(privileged: bool) -> None:
+@pytest.mark.parametrize("privileged, history", [(False, 1), (True, 1), (True, 3)])
+def test_batched_env_equals_independent_envs(privileged: bool, history: int) -> None:
     n, steps, horizon = 4, 240, 30
-    kwargs = dict(SETTINGS, privileged_obs=privileged, noise=dict(enabled=True))
+    kwargs = dict(SETTINGS, privileged_obs=privileged, noise=dict(enabled=True), obs_history=history)
     batched = make_go2_vec_env(n, seed=7, max_episode_steps=horizon, **kwargs)
     reference = DummyVecEnv([lambda: gym.make("Go2Biped-v0", max_episode_steps=horizon, **kwargs) for _ in range(n)])
     reference.seed(7)
@@ -187,3 +187,20 @@ def test_gymnasium_make_vec_steps_the_batched_env_as_sync_vector_env_of_single_e
     assert ended["terminated"] > 0 and ended["truncated"] > 0
     ours.close()
     sync.close()
+
+
+def test_the_actor_history_shifts_each_step_and_starts_afresh_with_each_episode() -> None:
+    env = make_go2_vec_env(2, seed=0, max_episode_steps=3, obs_history=3)
+    frame = env.settings.actor_frame_dim
+    first = env.reset().reshape(2, 3, frame)
+    assert (first == first[:, :1]).all()  # an episode's first observation repeats its frame
+    second = env.step(np.zeros((2, 12)))[0].reshape(2, 3, frame)
+    np.testing.assert_array_equal(second[:, 1:], first[:, :2])  # newest first, the oldest dropped
+    assert not np.array_equal(second[:, 0], second[:, 1])
+    env.step(np.zeros((2, 12)))
+    obs, _, dones, infos = env.step(np.zeros((2, 12)))  # the time limit: both episodes end
+    assert dones.all()
+    for i in range(2):
+        terminal, fresh = infos[i]["terminal_observation"].reshape(3, frame), obs[i].reshape(3, frame)
+        assert not np.array_equal(terminal[0], terminal[1]) and (fresh == fresh[:1]).all()
+    assert env.observation_space.shape == (3 * frame,)
