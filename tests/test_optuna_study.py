@@ -116,5 +116,6 @@ def test_two_workers_share_one_journal_file_study(tmp_path: Path) -> None:
     config = dict(yaml.unsafe_load((tmp_path / "best" / "dppo" / "Go2Biped-v0_1" / "Go2Biped-v0" / "config.yml").read_text()))
     params = study.trials[1].params
     sampled = {name: params[name] for name in RISK_SCHEDULE_RANGES}
-    assert config["callback"][0] == {"sb3_dppo.RiskAdaptiveCallback": {"cv_reduction": "median", **sampled}}
+    recipe = _callbacks("dppo_adaptive")[0]["sb3_dppo.RiskAdaptiveCallback"]  # the sampled schedule over the YAML's
+    assert config["callback"][0] == {"sb3_dppo.RiskAdaptiveCallback": {"cv_reduction": recipe["cv_reduction"], **sampled}}
     assert config["n_quantiles"] == params["n_quantiles"] and config["learning_rate"] == params["learning_rate"]
