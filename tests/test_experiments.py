@@ -557,6 +557,21 @@ def test_the_milestone_is_checked_in_the_stage_settings_and_can_end_training() -
     fresh.learn(48, callback=never)
     assert fresh.num_timesteps == 48 and getattr(fresh, "milestone_reached", None) is None
 
+    # a run that never holds gives up at the first check from give_up_steps on, and a resumed one ends at once
+    lottery_loser = PPO("MlpPolicy", env, n_steps=8, batch_size=16, n_epochs=1, policy_kwargs=dict(net_arch=[8]), seed=0)
+    lottery_loser.learn(160, callback=HoldMilestone(check_every=16, n_episodes=2, seconds=3.0, give_up_steps=32, target=2))
+    assert lottery_loser.num_timesteps == 32 + 2
+    assert {k: v for k, v in lottery_loser.milestone_given_up.items() if k != "wall_s"} == {"steps": 32, "best_held": 0}
+    lottery_loser.learn(160, callback=HoldMilestone(give_up_steps=500_000), reset_num_timesteps=False)
+    assert lottery_loser.num_timesteps == 34 + 2
+    # one that held once does not, though it holds fewer later (here: a check of 3 episodes, held by 3 until 0.1 s)
+    held_once = PPO("MlpPolicy", env, n_steps=8, batch_size=16, n_epochs=1, policy_kwargs=dict(net_arch=[8]), seed=0)
+    held_once.milestone_best_held = 3
+    checks = HoldMilestone(check_every=16, n_episodes=3, seconds=3.0, target=3, give_up_steps=16, give_up_below=3)
+    held_once.learn(64, callback=checks)
+    assert held_once.num_timesteps == 64 and getattr(held_once, "milestone_given_up", None) is None
+    assert held_once.milestone_best_held == 3
+
     # the check draws none of training's random numbers: the same seed trains the same weights without it
     def trained(callback: HoldMilestone | None) -> PPO:  # built and trained in turn: the seed sets torch's global RNG
         env = make_go2_vec_env(2, seed=0, task_version=3, upright_start_fraction=1.0)
@@ -569,6 +584,10 @@ def test_the_milestone_is_checked_in_the_stage_settings_and_can_end_training() -
         np.testing.assert_array_equal(checked.policy.state_dict()[name].numpy(), weight.numpy(), err_msg=name)
     with pytest.raises(ValueError, match="target=5"):
         HoldMilestone(n_episodes=4, target=5)
+    with pytest.raises(ValueError, match="give_up_steps=10"):
+        HoldMilestone(check_every=16, give_up_steps=10)
+    with pytest.raises(ValueError, match="give_up_below=0"):
+        HoldMilestone(give_up_below=0)
 
 
 def test_zoo_registration_and_optuna_sampler() -> None:

@@ -266,12 +266,20 @@ class HoldMilestone(BaseCallback):
     is saved with the model (``milestone_reached``). With ``stop_when_reached``, training ends there: a study of
     compute settings measures the wall time to it and spends no more steps.
 
+    With ``give_up_steps``, a run whose checks have never held ``give_up_below`` episodes by that step gives up: it
+    saves ``milestone_given_up`` (steps, wall time, the best count) with the model and ends training, and a resumed
+    run that gave up ends at once. Stage 1 is a lottery per seed (RESULTS.md, sessions 15-16): a seed that has not
+    learnt to balance by then has not later, so its steps go to another seed, and the seed is reported as given up.
+
     :param check_every: Steps between checks
     :param n_episodes: Episodes of a check (each check costs ``n_episodes * seconds / 0.02`` env steps of inference)
     :param seconds: The length an episode must live [s]
     :param target: The count that reaches the milestone (28 of 32 in issue 31)
     :param stop_when_reached: End training once reached
     :param seed: Seed of the check's envs (the same every check)
+    :param give_up_steps: The step count by which some check must have held ``give_up_below`` episodes, or the run
+        gives up; None: it never does
+    :param give_up_below: The count that a run must have reached once by ``give_up_steps``
     """
 
     def __init__(
@@ -282,6 +290,8 @@ class HoldMilestone(BaseCallback):
         target: int = 28,
         stop_when_reached: bool = False,
         seed: int = 11,
+        give_up_steps: int | None = None,
+        give_up_below: int = 1,
         verbose: int = 0,
     ) -> None:
         super().__init__(verbose)
@@ -290,13 +300,22 @@ class HoldMilestone(BaseCallback):
                 f"check_every={check_every!r}, n_episodes={n_episodes!r}, seconds={seconds!r} and target={target!r} "
                 "must be positive, with 0 <= target <= n_episodes"
             )
+        if give_up_steps is not None and not give_up_steps >= check_every:
+            raise ValueError(f"give_up_steps={give_up_steps!r} must be None or >= check_every={check_every!r}")
+        if not 1 <= give_up_below <= n_episodes:
+            raise ValueError(f"give_up_below={give_up_below!r} must be in [1, n_episodes={n_episodes!r}]")
         self.check_every, self.n_episodes, self.seconds, self.target = check_every, n_episodes, seconds, target
         self.stop_when_reached, self.seed = stop_when_reached, seed
+        self.give_up_steps, self.give_up_below = give_up_steps, give_up_below
         self._stop = False
 
     def _on_training_start(self) -> None:
         self._started = time.monotonic()
         self._next_check = (self.num_timesteps // self.check_every + 1) * self.check_every
+        given_up = getattr(self.model, "milestone_given_up", None)
+        if given_up is not None:
+            print(f"milestone: this run gave up at {given_up['steps']} steps (best {given_up['best_held']} held); ends")
+            self._stop = True
 
     def _on_step(self) -> bool:
         return not self._stop
@@ -319,6 +338,16 @@ class HoldMilestone(BaseCallback):
             self.logger.record("go2/milestone/reached_steps", reached["steps"])
             self.logger.record("go2/milestone/reached_wall_s", reached["wall_s"])
             self._stop = self.stop_when_reached
+        best = max(held, getattr(self.model, "milestone_best_held", 0))
+        self.model.milestone_best_held = best  # saved with the model, so that a resumed run remembers it
+        if self.give_up_steps is not None and self.num_timesteps >= self.give_up_steps and best < self.give_up_below:
+            self.model.milestone_given_up = {"steps": int(self.num_timesteps), "wall_s": wall_s, "best_held": best}
+            self.logger.record("go2/milestone/given_up_steps", self.num_timesteps)
+            print(
+                f"milestone: gave up at {self.num_timesteps} steps, no check held {self.give_up_below} of "
+                f"{self.n_episodes} for {self.seconds:g} s (best {best})"
+            )
+            self._stop = True
 
     def check(self) -> int:
         """The number of the check's episodes that live ``seconds`` now."""
