@@ -8,8 +8,10 @@ Each cell of the grid is one run of a training command line that wraps ``rl_zoo3
     <root>/<group>/seed_<seed>/tb/<env_id>/<ALGO>_1/     its TensorBoard run
 
 with ``<group>`` the method's name, or ``<method>+<variant>`` for a variant's overrides. Before it starts, a run is
-looked at: a finished one (a complete save at its total steps) is skipped, a cut-short one (a complete checkpoint
-short of it) resumes from its newest checkpoint, and one without any complete save starts again from scratch.
+looked at: a finished one (a complete save at its total steps) is skipped, and so is one that gave up (its model
+saved ``gave_up``, e.g. a stage-1 milestone missed: it is evaluated with the finished ones, not left out), a cut-short
+one (a complete checkpoint short of it) resumes from its newest checkpoint, and one without any complete save starts
+again from scratch.
 A run that fails is reported with its log and does not stop the others.
 
 :func:`run_with_ray` runs every cell as a Ray task of ``cpus_per_run`` CPUs on a local Ray (the machine's cores)
@@ -36,7 +38,7 @@ from typing import Any
 
 import yaml
 
-from sb3_dppo.run_folder import read_run_record, resume_arguments
+from sb3_dppo.run_folder import read_run_record, resume_arguments, run_gave_up
 
 #: rl_zoo3 arguments that the grid sets for each run itself.
 GRID_ARGS = ("--algo", "--env", "--conf-file", "-conf", "--seed", "-f", "--log-folder", "--tensorboard-log", "-tb")
@@ -60,6 +62,7 @@ class State(Enum):
     STALE = "stale"  # a run folder without any complete save: started again from scratch
     CUT_SHORT = "cut short"  # a complete save short of its total steps: resumed
     FINISHED = "finished"  # a complete save at its total steps
+    GAVE_UP = "gave up"  # a complete save whose model gave up (``run_folder.run_gave_up``): over, short of its steps
 
 
 @dataclass(frozen=True)
@@ -124,7 +127,9 @@ def run_state(run: GridRun) -> State:
     if not run.run_dir.exists():
         return State.NEW
     try:
-        return State.FINISHED if resume_arguments(run.run_dir) is None else State.CUT_SHORT
+        if resume_arguments(run.run_dir) is not None:
+            return State.CUT_SHORT
+        return State.GAVE_UP if run_gave_up(run.run_dir) is not None else State.FINISHED
     except FileNotFoundError:
         return State.STALE
 
@@ -134,6 +139,7 @@ class Status(Enum):
 
     SKIPPED = "skipped"  # finished before
     FINISHED = "finished"  # finished now
+    GAVE_UP = "gave up"  # over short of its steps, as a callback of the run decided (now or before): evaluated too
     STOPPED = "stopped"  # exited cleanly short of its total steps (SIGTERM, Ctrl-C): it resumes next time
     FAILED = "failed"
 
@@ -150,7 +156,7 @@ class RunResult:
 
     @property
     def done(self) -> bool:
-        return self.status in (Status.SKIPPED, Status.FINISHED)
+        return self.status in (Status.SKIPPED, Status.FINISHED, Status.GAVE_UP)
 
 
 def split_dict_args(args: Sequence[str]) -> tuple[dict[str, dict[str, str]], list[str]]:
@@ -273,6 +279,8 @@ def execute(run: GridRun, train_command: Sequence[str], env: dict[str, str] | No
     state = run_state(run)
     if state is State.FINISHED:
         return RunResult(run, Status.SKIPPED)
+    if state is State.GAVE_UP:
+        return RunResult(run, Status.GAVE_UP)
     if state is State.STALE:  # nothing to resume from: the run starts again, in a clean folder
         shutil.rmtree(run.folder / run.method.algo)
         shutil.rmtree(run.tensorboard_log, ignore_errors=True)
@@ -297,8 +305,9 @@ def execute(run: GridRun, train_command: Sequence[str], env: dict[str, str] | No
             process.wait()
             raise
     seconds = time.monotonic() - start
-    if returncode == 0 and run_state(run) is State.FINISHED:
-        return RunResult(run, Status.FINISHED, returncode, seconds)
+    if returncode == 0 and run_state(run) in (State.FINISHED, State.GAVE_UP):
+        status = Status.FINISHED if run_state(run) is State.FINISHED else Status.GAVE_UP
+        return RunResult(run, status, returncode, seconds)
     status = Status.STOPPED if returncode == 0 else Status.FAILED
     return RunResult(run, status, returncode, seconds, tail(run.log))
 

@@ -39,6 +39,7 @@ from sb3_dppo.common.checkpoints import (
     is_complete,
     newest_complete_checkpoint,
     normalization_json,
+    saved_gave_up,
     saved_timesteps,
     vecnormalize_path,
 )
@@ -348,24 +349,39 @@ _RESUMED_ARGS = (
 _RESUMED_DICTS = (("--env-kwargs", "env_kwargs"), ("--eval-env-kwargs", "eval_env_kwargs"), ("-params", "hyperparams"))
 
 
+def _newest_complete_save(run_dir: Path) -> Checkpoint:
+    """The newest complete save of the zoo run in ``run_dir``; ``FileNotFoundError`` if it is not one or has none."""
+    env_id = run_env_id(run_dir)
+    if env_id is None or not (run_dir / env_id / "args.yml").is_file():
+        raise FileNotFoundError(f"--resume {run_dir}: no <env_id>/args.yml, not a zoo run folder")
+    normalized = bool(read_yaml(run_dir / env_id / "config.yml").get("normalize"))
+    saved = newest_saved_model(run_dir, env_id, with_vecnormalize=normalized)
+    if saved is None:
+        raise FileNotFoundError(f"--resume {run_dir}: no complete checkpoint (model zip and its statistics)")
+    return saved
+
+
+def run_gave_up(run_dir: Path) -> dict[str, Any] | None:
+    """Whether the zoo run in ``run_dir`` gave up: what its newest complete save's model recorded as ``gave_up`` (a
+    callback that ends the run for good sets it, e.g. ``go2_biped_env.sb3.HoldMilestone``: the reason and the steps),
+    or None. Such a run is over short of its total steps; ``FileNotFoundError`` as :func:`resume_arguments`."""
+    return saved_gave_up(_newest_complete_save(run_dir).model)
+
+
 def resume_arguments(run_dir: Path) -> list[str] | None:
     """rl_zoo3 train arguments that continue the run in ``run_dir`` from its newest complete save to its total steps.
 
     The total is the T that the run's ``run.json`` recorded at its start, so the alpha schedule and the command
     curriculum keep it; a run from before ``run.json`` uses its ``-n`` (or the YAML's ``n_timesteps`` without one).
-    Returns None when the run has already reached it; raises ``FileNotFoundError`` when the folder is not a zoo
-    run or holds no complete save, and ``ValueError`` when its total cannot be known. (rl_zoo3 continues from the
-    zip and the pickled statistics: resume runs you trust, such as your own.)
+    Returns None when the run is over: it has reached that total, or it gave up short of it (:func:`run_gave_up`);
+    raises ``FileNotFoundError`` when the folder is not a zoo run or holds no complete save, and ``ValueError``
+    when its total cannot be known. (rl_zoo3 continues from the zip and the pickled statistics: resume runs you
+    trust, such as your own.)
     """
+    saved = _newest_complete_save(run_dir)
     env_id = run_env_id(run_dir)
-    if env_id is None or not (run_dir / env_id / "args.yml").is_file():
-        raise FileNotFoundError(f"--resume {run_dir}: no <env_id>/args.yml, not a zoo run folder")
     args = read_yaml(run_dir / env_id / "args.yml")
     config = read_yaml(run_dir / env_id / "config.yml")
-    normalized = bool(config.get("normalize"))
-    saved = newest_saved_model(run_dir, env_id, with_vecnormalize=normalized)
-    if saved is None:
-        raise FileNotFoundError(f"--resume {run_dir}: no complete checkpoint (model zip and its statistics)")
     total = read_run_record(run_dir / env_id).get("total_timesteps")
     if total is None:
         if args.get("trained_agent"):
@@ -374,7 +390,7 @@ def resume_arguments(run_dir: Path) -> list[str] | None:
                 "so its total steps are unknown; continue it with -i CHECKPOINT -n STEPS"
             )
         total = int(args["n_timesteps"]) if int(args["n_timesteps"]) > 0 else int(config["n_timesteps"])
-    if saved.steps >= total:
+    if saved.steps >= total or saved_gave_up(saved.model) is not None:
         return None
     argv = [str(item) for flag, key in _RESUMED_ARGS if args.get(key) not in (None, "") for item in (flag, args[key])]
     argv += ["--progress"] if args.get("progress") else []

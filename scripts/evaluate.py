@@ -436,6 +436,20 @@ def evaluate_scenario(
     print(f"wrote {out}/scenario_{name}.md and .json")
 
 
+def gave_up_note(methods: dict[str, list[str]], gave_up: dict[str, dict]) -> str:
+    """The tables' note on the evaluated runs that gave up (``gave_up``: e.g. a seed that missed stage 1's
+    milestone): each was evaluated as it stands and is in its method's means, so that no seed is left out."""
+    lines = [
+        f"- {method} = {path}: gave up at {gave_up[path]['steps']:,} steps ({gave_up[path]['reason']})"
+        for method, paths in methods.items()
+        for path in paths
+        if path in gave_up
+    ]
+    if not lines:
+        return ""
+    return "\n\nRuns that gave up, evaluated as they stand and counted in their method's means:\n" + "\n".join(lines)
+
+
 def parse_models(specs: list[str]) -> dict[str, list[str]]:
     """``--model METHOD=PATH[,PATH...]`` arguments as {method: paths}; a method given twice gets the paths of both."""
     methods: dict[str, list[str]] = {}
@@ -476,9 +490,13 @@ def main(argv: list[str] | None = None) -> None:
         raise SystemExit(f"--n-envs {args.n_envs} must be in [1, 4000]")
     methods = parse_models(args.model)
 
+    gave_up: dict[str, dict] = {}  # by path: the runs that ended for good short of their steps (their ``gave_up``)
+
     def load(path: str) -> TrainedModel:
         """A model as the options say: pickles only if allowed, a risk-conditioned one at ``--alpha``."""
         trained = load_trained(path, allow_pickle=args.allow_pickle)
+        if getattr(trained.model, "gave_up", None):
+            gave_up[path] = trained.model.gave_up
         if args.alpha is not None:
             if trained.alpha_range is None:
                 raise ValueError(f"--alpha {args.alpha}: the model has no risk input (it trained without alpha_range)")
@@ -552,6 +570,7 @@ def main(argv: list[str] | None = None) -> None:
         tables(per_method, args.n_envs, randomization) + beyond_table(per_method, checks_per_method, randomization, official)
         for randomization in randomizations
     )
+    report += gave_up_note(methods, gave_up)
     (args.out / "tables.md").write_text(report)
     plot_fig5(per_method, args.out / "fig5_tracking.png", randomizations[0])
     print(report)

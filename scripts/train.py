@@ -90,7 +90,9 @@ def main(argv: list[str]) -> None:
             raise SystemExit(f"--resume sets {fixed} itself, from the run's folder")
         resumed = run_folder.resume_arguments(options.resume)
         if resumed is None:
-            print(f"{options.resume} has already reached its total steps; nothing to resume")
+            gave_up = run_folder.run_gave_up(options.resume)
+            over = f"gave up at {gave_up['steps']} steps ({gave_up['reason']})" if gave_up else "has reached its total steps"
+            print(f"{options.resume} {over}; nothing to resume")
             return
         argv = resumed + argv  # later arguments override the recorded ones (e.g. --num-threads on a new machine)
         print(f"Resuming {options.resume}: rl_zoo3 train {' '.join(argv)}")

@@ -26,7 +26,7 @@ from sb3_dppo.common.checkpoints import (
     newest_complete_checkpoint,
     saved_timesteps,
 )
-from sb3_dppo.run_folder import resume_arguments
+from sb3_dppo.run_folder import resume_arguments, run_gave_up
 
 ROOT = Path(__file__).resolve().parent.parent
 # 4 envs x 24 steps a rollout, a checkpoint every rollout, small nets.
@@ -246,7 +246,9 @@ def test_sigkill_at_random_moments_loses_at_most_one_checkpoint_interval(tmp_pat
     assert os.path.isfile(run_dir / "Go2Biped-v0" / "args.yml")
 
 
-def _fake_run(folder: Path, n_timesteps: int, trained_agent: str = "", record: dict | None = None) -> Path:
+def _fake_run(
+    folder: Path, n_timesteps: int, trained_agent: str = "", record: dict | None = None, gave_up: dict | None = None
+) -> Path:
     params = folder / "Go2Biped-v0"
     params.mkdir(parents=True)
     (params / "args.yml").write_text(
@@ -258,7 +260,7 @@ def _fake_run(folder: Path, n_timesteps: int, trained_agent: str = "", record: d
     if record is not None:
         (params / "run.json").write_text(json.dumps(record))
     with zipfile.ZipFile(folder / "rl_model_100_steps.zip", "w") as archive:
-        archive.writestr("data", json.dumps({"num_timesteps": 100}))
+        archive.writestr("data", json.dumps({"num_timesteps": 100, **({"gave_up": gave_up} if gave_up else {})}))
     (folder / "rl_model_vecnormalize_100_steps.pkl").write_bytes(pickle.dumps({"stats": 1}))
     return folder
 
@@ -274,6 +276,28 @@ def test_resume_finds_the_total_steps_of_any_run(tmp_path: Path) -> None:
     with pytest.raises(ValueError, match="total steps are unknown"):
         resume_arguments(_fake_run(tmp_path / "warm_start", 300, trained_agent="old.zip"))
     assert resume_arguments(_fake_run(tmp_path / "done", -1, record={"total_timesteps": 100})) is None
+    assert run_gave_up(tmp_path / "done") is None and run_gave_up(tmp_path / "recorded") is None
+
+
+def test_a_run_that_gave_up_is_over_for_resume_and_the_grid(tmp_path: Path) -> None:
+    from sb3_dppo.grid import GridRun, Method, State, run_state
+
+    gave_up = {"reason": "stage-1 milestone missed", "steps": 100, "wall_s": 1.0, "best_held": 0}
+    folder = tmp_path / "dppo_adaptive" / "seed_2"
+    run = GridRun("dppo_adaptive", Method("dppo_adaptive", Path("dppo_adaptive.yml"), "dppo"), 2, "Go2Biped-v0", folder)
+    _fake_run(run.run_dir, -1, record={"total_timesteps": 500}, gave_up=gave_up)
+    assert resume_arguments(run.run_dir) is None  # 400 steps short of its total, and over
+    assert run_gave_up(run.run_dir) == gave_up and run_state(run) is State.GAVE_UP
+    shorter = GridRun("ppo", Method("ppo", Path("ppo.yml"), "ppo"), 1, "Go2Biped-v0", tmp_path / "ppo" / "seed_1")
+    _fake_run(shorter.run_dir, -1, record={"total_timesteps": 500})
+    assert run_state(shorter) is State.CUT_SHORT
+    result = subprocess.run(
+        [sys.executable, str(ROOT / "scripts" / "train.py"), "--resume", str(run.run_dir)],
+        capture_output=True,
+        text=True,
+        check=True,
+    )
+    assert "gave up at 100 steps (stage-1 milestone missed); nothing to resume" in result.stdout
 
 
 def test_continuing_widens_the_statistics_of_entries_that_never_varied() -> None:

@@ -241,3 +241,17 @@ def test_the_success_difference_interval_widens_with_the_spread_between_seeds() 
         success_difference([(33, 32)], [(1, 32)])
     with pytest.raises(ValueError, match=r"runs \[\] must be"):
         success_difference([], [(1, 32)])
+
+
+def test_the_tables_name_every_run_that_gave_up() -> None:
+    import importlib.util
+
+    spec = importlib.util.spec_from_file_location("evaluate_script", Path(__file__).parent.parent / "scripts" / "evaluate.py")
+    evaluate = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(evaluate)
+    note = evaluate.gave_up_note(
+        {"PPO": ["runs/a", "runs/b"], "DPPO_adaptive": ["runs/c"]}, {"runs/b": {"steps": 4_000_000, "reason": "stuck"}}
+    )
+    assert "- PPO = runs/b: gave up at 4,000,000 steps (stuck)" in note
+    assert "runs/a" not in note and "runs/c" not in note
+    assert evaluate.gave_up_note({"PPO": ["runs/a"]}, {}) == ""

@@ -561,7 +561,8 @@ def test_the_milestone_is_checked_in_the_stage_settings_and_can_end_training() -
     lottery_loser = PPO("MlpPolicy", env, n_steps=8, batch_size=16, n_epochs=1, policy_kwargs=dict(net_arch=[8]), seed=0)
     lottery_loser.learn(160, callback=HoldMilestone(check_every=16, n_episodes=2, seconds=3.0, give_up_steps=32, target=2))
     assert lottery_loser.num_timesteps == 32 + 2
-    assert {k: v for k, v in lottery_loser.milestone_given_up.items() if k != "wall_s"} == {"steps": 32, "best_held": 0}
+    gave_up = lottery_loser.gave_up
+    assert (gave_up["steps"], gave_up["best_held"]) == (32, 0) and "no check held 1 of 2 episodes for 3 s" in gave_up["reason"]
     lottery_loser.learn(160, callback=HoldMilestone(give_up_steps=500_000), reset_num_timesteps=False)
     assert lottery_loser.num_timesteps == 34 + 2
     # one that held once does not, though it holds fewer later (here: a check of 3 episodes, held by 3 until 0.1 s)
@@ -569,7 +570,7 @@ def test_the_milestone_is_checked_in_the_stage_settings_and_can_end_training() -
     held_once.milestone_best_held = 3
     checks = HoldMilestone(check_every=16, n_episodes=3, seconds=3.0, target=3, give_up_steps=16, give_up_below=3)
     held_once.learn(64, callback=checks)
-    assert held_once.num_timesteps == 64 and getattr(held_once, "milestone_given_up", None) is None
+    assert held_once.num_timesteps == 64 and getattr(held_once, "gave_up", None) is None
     assert held_once.milestone_best_held == 3
 
     # the check draws none of training's random numbers: the same seed trains the same weights without it

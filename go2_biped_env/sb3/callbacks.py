@@ -267,9 +267,10 @@ class HoldMilestone(BaseCallback):
     compute settings measures the wall time to it and spends no more steps.
 
     With ``give_up_steps``, a run whose checks have never held ``give_up_below`` episodes by that step gives up: it
-    saves ``milestone_given_up`` (steps, wall time, the best count) with the model and ends training, and a resumed
-    run that gave up ends at once. Stage 1 is a lottery per seed (RESULTS.md, sessions 15-16): a seed that has not
-    learnt to balance by then has not later, so its steps go to another seed, and the seed is reported as given up.
+    saves ``gave_up`` (the reason, steps, wall time and best count) with the model and ends training, and a resumed
+    run that gave up ends at once (``sb3_dppo``'s run folders read ``gave_up`` as a run that is over). Stage 1 is a
+    lottery per seed (RESULTS.md, sessions 15-16): no seed stuck at 4 M balanced later, so its steps go to another
+    seed, and the seed is reported as given up.
 
     :param check_every: Steps between checks
     :param n_episodes: Episodes of a check (each check costs ``n_episodes * seconds / 0.02`` env steps of inference)
@@ -312,9 +313,9 @@ class HoldMilestone(BaseCallback):
     def _on_training_start(self) -> None:
         self._started = time.monotonic()
         self._next_check = (self.num_timesteps // self.check_every + 1) * self.check_every
-        given_up = getattr(self.model, "milestone_given_up", None)
-        if given_up is not None:
-            print(f"milestone: this run gave up at {given_up['steps']} steps (best {given_up['best_held']} held); ends")
+        gave_up = getattr(self.model, "gave_up", None)
+        if gave_up is not None:
+            print(f"this run gave up at {gave_up['steps']} steps ({gave_up['reason']}): it ends here")
             self._stop = True
 
     def _on_step(self) -> bool:
@@ -341,12 +342,13 @@ class HoldMilestone(BaseCallback):
         best = max(held, getattr(self.model, "milestone_best_held", 0))
         self.model.milestone_best_held = best  # saved with the model, so that a resumed run remembers it
         if self.give_up_steps is not None and self.num_timesteps >= self.give_up_steps and best < self.give_up_below:
-            self.model.milestone_given_up = {"steps": int(self.num_timesteps), "wall_s": wall_s, "best_held": best}
-            self.logger.record("go2/milestone/given_up_steps", self.num_timesteps)
-            print(
-                f"milestone: gave up at {self.num_timesteps} steps, no check held {self.give_up_below} of "
-                f"{self.n_episodes} for {self.seconds:g} s (best {best})"
+            reason = (
+                f"stage-1 milestone: no check held {self.give_up_below} of {self.n_episodes} episodes for "
+                f"{self.seconds:g} s by {self.give_up_steps} steps (best {best})"
             )
+            self.model.gave_up = {"reason": reason, "steps": int(self.num_timesteps), "wall_s": wall_s, "best_held": best}
+            self.logger.record("go2/milestone/gave_up_steps", self.num_timesteps)
+            print(f"gave up at {self.num_timesteps} steps: {reason}")
             self._stop = True
 
     def check(self) -> int:

@@ -21,6 +21,7 @@ from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
 from types import FrameType
+from typing import Any
 
 from stable_baselines3.common.base_class import BaseAlgorithm
 from stable_baselines3.common.callbacks import CheckpointCallback
@@ -60,15 +61,31 @@ def vecnormalize_path(model_path: Path) -> Path:
     return model_path.with_name(f"rl_model_vecnormalize_{match.group(1)}_steps.pkl")
 
 
-def saved_timesteps(model_path: Path) -> int | None:
-    """The ``num_timesteps`` saved in an SB3 model zip, or None if the file is not a readable model."""
+def _saved_data(model_path: Path) -> dict[str, Any] | None:
+    """The ``data`` of an SB3 model zip (its attributes, as SB3's JSON), or None if the file is not a readable model."""
     try:
         with zipfile.ZipFile(model_path) as archive:
             if archive.testzip() is not None:
                 return None
-            return int(json.loads(archive.read("data"))["num_timesteps"])
+            return json.loads(archive.read("data"))
     except (OSError, zipfile.BadZipFile, KeyError, ValueError):
         return None
+
+
+def saved_timesteps(model_path: Path) -> int | None:
+    """The ``num_timesteps`` saved in an SB3 model zip, or None if the file is not a readable model."""
+    try:
+        return int((_saved_data(model_path) or {})["num_timesteps"])
+    except (KeyError, TypeError, ValueError):
+        return None
+
+
+def saved_gave_up(model_path: Path) -> dict[str, Any] | None:
+    """What a callback that ended the run for good saved with the model in ``model_path`` (the model's ``gave_up``:
+    at least its ``reason`` and ``steps``, e.g. ``go2_biped_env.sb3.HoldMilestone``'s), or None: the run is over,
+    short of its total steps, and resumes no further."""
+    gave_up = (_saved_data(model_path) or {}).get("gave_up")
+    return gave_up if isinstance(gave_up, dict) else None
 
 
 def normalization_json(statistics_path: Path) -> Path:
