@@ -7,8 +7,8 @@ Each ``--runs METHOD=DIR[,DIR...]`` lists TensorBoard run folders (one per seed;
 ``'logs/tb/Go2Biped-v0/DPPO_*'`` works too). Panels: total reward per episode
 (``rollout/ep_rew_mean``), the Linear Tracking reward (``go2/reward/linear_tracking``) and the
 policy entropy (``-train/entropy_loss``), against environment steps; ``--tags`` plots other scalars instead
-(for example ``go2/balance_assist``, the stage-1 curriculum). Seeds are aligned on the steps of the first one by
-linear interpolation.
+(for example ``go2/balance_assist``, the stage-1 curriculum), and ``--max-steps`` ends the curves there. Seeds
+are aligned on the steps of the first one by linear interpolation.
 """
 
 from __future__ import annotations
@@ -32,13 +32,16 @@ PANELS = {
 }
 
 
-def read_scalars(run_dir: str, tag: str) -> tuple[np.ndarray, np.ndarray] | None:
-    """(steps, values) of one scalar in a TensorBoard run folder, or None when absent."""
+def read_scalars(run_dir: str, tag: str, max_steps: int | None = None) -> tuple[np.ndarray, np.ndarray] | None:
+    """(steps, values) of one scalar in a TensorBoard run folder, up to ``max_steps`` steps if given, or None when
+    absent."""
     events = EventAccumulator(run_dir, size_guidance={"scalars": 0})
     events.Reload()
     if tag not in events.Tags()["scalars"]:
         return None
-    scalars = events.Scalars(tag)
+    scalars = [s for s in events.Scalars(tag) if max_steps is None or s.step <= max_steps]
+    if not scalars:
+        return None
     return np.array([s.step for s in scalars]), np.array([s.value for s in scalars])
 
 
@@ -64,6 +67,7 @@ def main(argv: list[str] | None = None) -> None:
     parser.add_argument("--runs", action="append", required=True, metavar="METHOD=DIR[,DIR...]")
     parser.add_argument("--out", type=Path, default=Path("learning_curves.png"))
     parser.add_argument("--tags", nargs="+", default=list(PANELS), help="TensorBoard scalars, one panel each")
+    parser.add_argument("--max-steps", type=float, help="plot up to this many steps (e.g. 5.3e6: stage 1 alone)")
     args = parser.parse_args(argv)
     panels = [(tag, *PANELS.get(tag, (tag, 1.0))) for tag in args.tags]
     fig, axes = plt.subplots(1, len(panels), figsize=(5 * len(panels), 4), squeeze=False)
@@ -74,7 +78,7 @@ def main(argv: list[str] | None = None) -> None:
             raise SystemExit(f"--runs {spec!r}: expected METHOD=DIR[,DIR...]")
         run_dirs = expand(paths)
         for ax, (tag, title, sign) in zip(axes, panels, strict=True):
-            curves = [c for c in (read_scalars(d, tag) for d in run_dirs) if c is not None]
+            curves = [c for c in (read_scalars(d, tag, args.max_steps) for d in run_dirs) if c is not None]
             if not curves:
                 continue
             steps, mean, stderr = mean_and_stderr([(s, sign * v) for s, v in curves])

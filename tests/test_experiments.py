@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import importlib.util
 import json
 import pickle
 import re
@@ -344,6 +345,23 @@ def test_plots_write_pngs(trained: Path, tmp_path: Path) -> None:
     assert assist.stat().st_size > 10_000
     # header + (2 pushes + 1) periods of 2 s at 50 Hz
     assert len((tmp_path / "fig7.csv").read_text().splitlines()) == 1 + 300
+
+
+def test_learning_curves_end_at_max_steps(tmp_path: Path) -> None:
+    from torch.utils.tensorboard import SummaryWriter
+
+    spec = importlib.util.spec_from_file_location("plot_learning_curves", ROOT / "scripts" / "plot_learning_curves.py")
+    plot = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(plot)
+    with SummaryWriter(str(tmp_path)) as writer:
+        for step in (1_000, 2_000, 3_000):
+            writer.add_scalar("go2/balance_assist", step / 10, step)
+    steps, values = plot.read_scalars(str(tmp_path), "go2/balance_assist")
+    assert steps.tolist() == [1_000, 2_000, 3_000] and values.tolist() == [100, 200, 300]
+    steps, values = plot.read_scalars(str(tmp_path), "go2/balance_assist", max_steps=2_500)
+    assert steps.tolist() == [1_000, 2_000] and values.tolist() == [100, 200]
+    assert plot.read_scalars(str(tmp_path), "go2/balance_assist", max_steps=500) is None
+    assert plot.read_scalars(str(tmp_path), "train/std") is None
 
 
 @pytest.mark.parametrize(
