@@ -305,9 +305,9 @@ def execute(run: GridRun, train_command: Sequence[str], env: dict[str, str] | No
             process.wait()
             raise
     seconds = time.monotonic() - start
-    if returncode == 0 and run_state(run) in (State.FINISHED, State.GAVE_UP):
-        status = Status.FINISHED if run_state(run) is State.FINISHED else Status.GAVE_UP
-        return RunResult(run, status, returncode, seconds)
+    after = run_state(run) if returncode == 0 else None
+    if after in (State.FINISHED, State.GAVE_UP):
+        return RunResult(run, Status.FINISHED if after is State.FINISHED else Status.GAVE_UP, returncode, seconds)
     status = Status.STOPPED if returncode == 0 else Status.FAILED
     return RunResult(run, status, returncode, seconds, tail(run.log))
 
