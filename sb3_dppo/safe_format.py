@@ -71,6 +71,7 @@ _SAFE_MODULES: dict[str, tuple[str, ...]] = {
     "rl_zoo3.utils": ("rl_zoo3.utils.SimpleLinearSchedule",),
     "sb3_dppo": ("stable_baselines3.common.base_class.BaseAlgorithm",),
     "sb3_dppo.dppo.policies": ("stable_baselines3.common.policies.BasePolicy",),
+    "sb3_dppo.common.activations": ("torch.nn.Module",),
     "sb3_dppo.common.buffers": ("stable_baselines3.common.buffers.BaseBuffer",),
     "sb3_dppo.common.risk_measures": ("sb3_dppo.common.risk_measures.DistortionRiskMeasure",),
 }

@@ -39,6 +39,7 @@ from sb3_dppo.common.checkpoints import (
     save_statistics,
     vecnormalize_path,
 )
+from sb3_dppo.common.imports import import_object
 from sb3_dppo.common.stages import widen_constant_statistics
 from sb3_dppo.run_folder import ALGORITHMS, read_run_record
 
@@ -52,6 +53,8 @@ RISK_PARAMETER_RANGES: dict[str, tuple[str, float, float] | None] = {
     "cpw": ("cpw_eta", 0.3, 1.0),
     "power": ("power_eta", -0.5, 0.5),
 }
+#: The ``policy_kwargs`` that take a class, which a YAML may give by its import path.
+POLICY_CLASS_KWARGS = ("activation_fn", "features_extractor_class", "optimizer_class")
 #: Ranges of :class:`~sb3_dppo.RiskAdaptiveCallback`'s schedule, sampled when a run's callbacks schedule alpha.
 RISK_SCHEDULE_RANGES: dict[str, tuple[float, float]] = {"alpha_0": (-0.25, 0.25), "alpha_T": (-0.5, 0.5)}
 #: The trial's user attribute that tells the sampler that alpha follows a sampled RiskAdaptiveCallback schedule.
@@ -128,6 +131,14 @@ def with_risk_schedule(callbacks: Any, schedule: dict[str, float]) -> list[Any]:
     return updated
 
 
+def resolve_policy_classes(policy_kwargs: dict[str, Any]) -> dict[str, Any]:
+    """``policy_kwargs`` with each class of :data:`POLICY_CLASS_KWARGS` that is given as an import path imported."""
+    return {
+        key: import_object(value, f"policy_kwargs {key}") if key in POLICY_CLASS_KWARGS and isinstance(value, str) else value
+        for key, value in policy_kwargs.items()
+    }
+
+
 def register_algorithms() -> None:
     """Adds :data:`ALGORITHMS` to rl_zoo3's ``ALGOS``, and DPPO's Optuna sampler and the converter of its trials to
     rl_zoo3's (idempotent)."""
@@ -198,6 +209,14 @@ class ResumableExperimentManager(ExperimentManager):
         if self.resume_dir is not None:
             self.save_path = str(self.resume_dir)
             self.params_path = f"{self.save_path}/{self.env_name}"
+
+    def _preprocess_hyperparams(self, hyperparams: dict[str, Any]) -> tuple[Any, ...]:
+        """rl_zoo3's, and the classes of ``policy_kwargs`` (:data:`POLICY_CLASS_KWARGS`) may be import paths, as the
+        YAMLs name code: ``activation_fn='sb3_dppo.common.activations.FastELU'``."""
+        hyperparams, *rest = super()._preprocess_hyperparams(hyperparams)
+        if isinstance(hyperparams.get("policy_kwargs"), dict):
+            hyperparams["policy_kwargs"] = resolve_policy_classes(hyperparams["policy_kwargs"])
+        return (hyperparams, *rest)
 
     def _save_config(self, saved_hyperparams: dict[str, Any]) -> None:
         if self.resume_dir is None:

@@ -59,10 +59,13 @@ import go2_biped_env  # noqa: F401
 from go2_biped_env.physics import BACKENDS
 from go2_biped_env.vec_env import Go2BipedVecEnv, make_go2_vec_env
 from sb3_dppo import DPPO
+from sb3_dppo.common.activations import FastELU
 
-PAPER_NETS = dict(net_arch=dict(pi=[512, 256, 128], vf=[512, 256, 128]), activation_fn=torch.nn.ELU)
+#: The YAMLs' activation and optimizer: torch's ELU in its faster form, SB3's Adam (eps 1e-5) as one fused kernel.
+NET_CLASSES = dict(activation_fn=FastELU, optimizer_kwargs=dict(eps=1e-5, fused=True))
+PAPER_NETS = dict(net_arch=dict(pi=[512, 256, 128], vf=[512, 256, 128]), **NET_CLASSES)
 #: The CPU training preset's candidate nets (issue 12): a third of the paper's multiply-adds per sample.
-CPU_NETS = dict(net_arch=dict(pi=[256, 128, 64], vf=[256, 128, 64]), activation_fn=torch.nn.ELU)
+CPU_NETS = dict(net_arch=dict(pi=[256, 128, 64], vf=[256, 128, 64]), **NET_CLASSES)
 #: The recipe options of issue 13 that cost time: the KL-adaptive rate (one actor pass over the rollout per update)
 #: with the critic's own rate, and symmetry augmentation (minibatches of twice the samples).
 RECIPE = dict(
@@ -355,7 +358,8 @@ def main() -> None:
             "",
             *table,
             "",
-            "learn() settings for (e) and (f): MlpPolicy, nets [512, 256, 128] (ELU) for actor and critic, n_steps 24, "
+            "learn() settings for (e) and (f): MlpPolicy, nets [512, 256, 128] (ELU, as the YAMLs' FastELU; fused Adam) "
+            "for actor and critic, n_steps 24, "
             f"batch size {n * 24 // 4}, 5 epochs; DPPO with 64 quantiles. (g) is SB3's PPO as a new user would start "
             "it: [64, 64] tanh nets, n_steps 2048, batch size 64, 10 epochs. "
             + (

@@ -90,12 +90,18 @@ def test_sr_lambda_targets(gae_lambda, expected):
     np.testing.assert_allclose(buffer.quantile_targets[:, 0], expected)
 
 
-def test_sr_lambda_mixes_samples():
-    np.random.seed(0)
-    buffer = fill_buffer(truncated_at_step_1=False, gae_lambda=0.5, target_mode="sr_lambda")
-    # Each sample of step 1 continues with step 2's target (5 or 6) or bootstraps on theta(s_2) (2 or 4)
-    for target, (continued, bootstrapped) in zip(buffer.quantile_targets[1, 0], [(5.0, 2.0), (6.0, 4.0)], strict=True):
-        assert target in (2 + 0.5 * continued, 2 + 0.5 * bootstrapped)
+def test_sr_lambda_mixes_samples_and_sorts_them():
+    # Each sample of step 1 continues with step 2's target (5 or 6) or bootstraps on theta(s_2) (2 or 4), so step 1's
+    # targets are 2 + 0.5 x one of each pair; the buffer keeps each state's targets sorted (4.5 and 4.0 come unsorted)
+    possible = [sorted([2 + 0.5 * first, 2 + 0.5 * second]) for first in (5.0, 2.0) for second in (6.0, 4.0)]
+    seen = set()
+    for seed in range(20):
+        np.random.seed(seed)
+        buffer = fill_buffer(truncated_at_step_1=False, gae_lambda=0.5, target_mode="sr_lambda")
+        targets = buffer.quantile_targets[1, 0].tolist()
+        assert targets in possible
+        seen.add(tuple(targets))
+    assert len(seen) == 4
 
 
 def test_samples_and_dict_buffer():

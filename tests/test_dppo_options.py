@@ -33,6 +33,18 @@ def test_quantile_losses_match_definition(kappa):
     th.testing.assert_close(th.autograd.grad(loss, current)[0], th.autograd.grad(expected, current)[0])
 
 
+def test_l1_loss_of_sorted_targets_skips_the_sort_and_is_unchanged():
+    generator = th.Generator().manual_seed(2)
+    current = (3 * th.randn(32, 16, generator=generator)).requires_grad_()
+    target = 3 * th.randn(32, 24, generator=generator)
+    loss = quantile_regression_loss(current, target)
+    presorted = quantile_regression_loss(current, target.sort(dim=-1).values, targets_sorted=True)
+    assert presorted.item() == pytest.approx(loss.item(), rel=1e-6)
+    th.testing.assert_close(th.autograd.grad(presorted, current)[0], th.autograd.grad(loss, current)[0])
+    # unsorted targets, declared sorted, give another loss: the flag does skip the sort
+    assert quantile_regression_loss(current, target, targets_sorted=True).item() != pytest.approx(loss.item(), rel=1e-3)
+
+
 def test_l1_loss_is_small_kappa_limit_of_huber():
     generator = th.Generator().manual_seed(1)
     current, target = th.randn(8, 16, generator=generator), th.randn(8, 16, generator=generator)

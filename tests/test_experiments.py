@@ -16,6 +16,7 @@ import pytest
 import yaml
 from rl_zoo3.utils import get_class_by_name
 from tensorboard.backend.event_processing.event_accumulator import EventAccumulator
+from torch import nn
 
 from go2_biped_env.config import RANDOMIZED_RANGES
 from go2_biped_env.evaluation import trained_env_kwargs
@@ -30,7 +31,9 @@ from go2_biped_env.sb3 import (
 )
 from go2_biped_env.sb3.zoo import LEGACY_CALLBACKS, upgrade_callbacks, with_recorded_env_kwargs
 from sb3_dppo import EnvStages, RiskConditionedVecEnv
+from sb3_dppo.common.activations import FastELU
 from sb3_dppo.run_folder import load_trained
+from sb3_dppo.zoo import resolve_policy_classes
 
 ROOT = Path(__file__).resolve().parent.parent
 SCRIPTS = ROOT / "scripts"
@@ -48,7 +51,9 @@ TINY = [
     "--hyperparams",
     "n_envs:4",
     "batch_size:48",
-    "policy_kwargs:dict(net_arch=[32])",
+    # the YAMLs' activation and optimizer, by import path, through training, saving and every loader
+    "policy_kwargs:dict(net_arch=[32], activation_fn='sb3_dppo.common.activations.FastELU', "
+    "optimizer_kwargs=dict(eps=1e-5, fused=True))",
 ]
 
 
@@ -106,6 +111,15 @@ def test_methods_share_every_hyperparameter_that_applies() -> None:
     assert not any("RiskAdaptiveCallback" in str(callback) for callback in risk_conditioned["callback"])
     assert configs["dppo_adaptive_wo_support"]["env_kwargs"]["reward_scales"] == {"support_polygon": 0.0}
     assert configs["dppo_adaptive_wo_balance"]["env_kwargs"]["reward_scales"] == {"upright_balance": 0.0}
+    # the nets' classes resolve as the zoo resolves them: torch's ELU in its faster form, SB3's Adam eps, fused
+    policy_kwargs = resolve_policy_classes(eval(reference["policy_kwargs"], {"nn": nn}))
+    assert policy_kwargs["activation_fn"] is FastELU
+    assert policy_kwargs["optimizer_kwargs"] == {"eps": 1e-5, "fused": True}
+
+
+def test_a_policy_class_path_that_names_nothing_is_named() -> None:
+    with pytest.raises(ValueError, match=r"policy_kwargs activation_fn 'torch\.nn\.NoSuchELU' names nothing importable"):
+        resolve_policy_classes({"activation_fn": "torch.nn.NoSuchELU", "net_arch": [8]})
 
 
 @pytest.fixture(scope="module")

@@ -87,7 +87,10 @@ def test_the_stages_switch_settings_callbacks_and_statistics_between_rollouts(
         ([{"env": {}}, {"env": {}}], "every stage but the last needs 'until'"),
         ([{"until": 10}, {"until": 5}, {}], "positive and increasing"),
         ([{"until": 10, "after": 3}, {}], r"unknown keys \['after'\]"),
-        ([{"callbacks": ["go2_biped_env.sb3.NoSuchCurriculum"]}], "names no importable class"),
+        (
+            [{"callbacks": ["go2_biped_env.sb3.NoSuchCurriculum"]}],
+            "a stage's callback 'go2_biped_env.sb3.NoSuchCurriculum' names nothing importable",
+        ),
     ],
 )
 def test_bad_stages_are_named(stages: list, message: str) -> None:

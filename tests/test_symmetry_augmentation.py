@@ -151,7 +151,7 @@ def test_ppo_refuses_target_kl_with_the_augmentation() -> None:
 @pytest.mark.parametrize(
     "mirror, message",
     [
-        ("no_such_module.mirror", "names no importable function"),
+        ("no_such_module.mirror", "symmetry_augmentation 'no_such_module.mirror' names nothing importable"),
         (lambda obs, actions: (2 * obs, -actions), "applied twice does not give back the observations"),
         (lambda obs, actions: (obs[:, :0], actions), "turns observations of shape"),
     ],

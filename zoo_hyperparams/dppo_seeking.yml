@@ -27,7 +27,9 @@ Go2Biped-v0:
   vf_coef: 1.0                    # [wtw]
   max_grad_norm: 1.0              # [wtw]
   clip_grad_separately: false     # [ours] one norm over both nets, session 10's; issue 36's two norms: see target_mode (RESULTS.md, session 15)
-  policy_kwargs: "dict(net_arch=dict(pi=[512, 256, 128], vf=[512, 256, 128]), activation_fn=nn.ELU, log_std_init=-1.8)"  # [paper] nets, [wtw] ELU; [ours] std 0.165 x action scale 1.5 rad = 0.25 rad, wtw's effective exploration
+  policy_kwargs: "dict(net_arch=dict(pi=[512, 256, 128], vf=[512, 256, 128]), activation_fn='sb3_dppo.common.activations.FastELU', log_std_init=-1.8, optimizer_kwargs=dict(eps=1e-5, fused=True))"
+                                  # [paper] nets, [wtw] ELU (torch's, in half its CPU time), [ours] Adam with SB3's eps in one fused kernel
+                                  # (issue 32; sessions 1-16 ran nn.ELU and the unfused Adam, the same maths); [ours] std 0.165 x action scale 1.5 rad = 0.25 rad, wtw's effective exploration
   policy: MultiInputPolicy        # sb3_dppo's asymmetric quantile actor-critic
   n_quantiles: 64                 # [paper]
   risk_measure: wang              # [paper] Wang's distortion

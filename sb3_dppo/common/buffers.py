@@ -241,6 +241,8 @@ class QuantileRolloutBuffer(DistributionRolloutBuffer):
                 next_samples = np.where(keep_target, next_targets, next_quantiles)
                 self.quantile_targets[step] = quantile_rewards + self.gamma * next_non_terminal * next_samples
                 next_targets = self.quantile_targets[step]
+        # The quantile loss is invariant to the order of a state's targets; sorted once here, its minibatches need not
+        self.quantile_targets.sort(axis=-1)
         self.returns = self.advantages + self.values
 
 

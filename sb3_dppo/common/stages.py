@@ -14,7 +14,6 @@ stage's index, to tell a resume within their stage from a new stage.
 
 from __future__ import annotations
 
-import importlib
 import itertools
 from collections.abc import Mapping, Sequence
 from typing import Any
@@ -23,6 +22,8 @@ import numpy as np
 from stable_baselines3.common.callbacks import BaseCallback, CallbackList
 from stable_baselines3.common.running_mean_std import RunningMeanStd
 from stable_baselines3.common.vec_env import VecNormalize
+
+from sb3_dppo.common.imports import import_object
 
 
 def widen_constant_statistics(vec_normalize: VecNormalize, min_var: float = 1e-6) -> dict[str, list[int]]:
@@ -65,12 +66,7 @@ def make_callback(spec: str | Mapping[str, Any]) -> BaseCallback:
         path, kwargs = next(iter(spec.items()))
     else:
         raise ValueError(f"a stage's callback {spec!r} must be an import path or {{path: kwargs}}")
-    module, _, name = path.rpartition(".")
-    try:
-        cls = getattr(importlib.import_module(module), name)
-    except (ImportError, AttributeError, ValueError) as error:
-        raise ValueError(f"a stage's callback {path!r} names no importable class: {error}") from error
-    return cls(**(kwargs or {}))
+    return import_object(path, "a stage's callback")(**(kwargs or {}))
 
 
 #: The import paths under which a run's recorded ``callback`` hyperparameter names :class:`EnvStages`.

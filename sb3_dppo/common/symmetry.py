@@ -24,7 +24,6 @@ is the Go2's.
 
 from __future__ import annotations
 
-import importlib
 from collections.abc import Callable, Generator, Iterable
 from typing import Any, NamedTuple
 
@@ -32,6 +31,8 @@ import numpy as np
 import torch as th
 from gymnasium import spaces
 from stable_baselines3.common.vec_env import unwrap_vec_normalize
+
+from sb3_dppo.common.imports import import_object
 
 Observations = np.ndarray | dict[str, np.ndarray]
 Mirror = Callable[[Observations, np.ndarray], tuple[Observations, np.ndarray]]
@@ -41,11 +42,7 @@ def resolve_mirror(mirror: Mirror | str) -> Mirror:
     """A mirror function, or the one an import path ``"package.module.function"`` names."""
     if callable(mirror):
         return mirror
-    module, _, name = str(mirror).replace(":", ".").rpartition(".")
-    try:
-        function = getattr(importlib.import_module(module), name)
-    except (ImportError, AttributeError, ValueError) as error:
-        raise ValueError(f"symmetry_augmentation={mirror!r} names no importable function: {error}") from error
+    function = import_object(mirror, "symmetry_augmentation")
     if not callable(function):
         raise ValueError(f"symmetry_augmentation={mirror!r} is not callable")
     return function

@@ -16,6 +16,7 @@ def quantile_regression_loss(
     current_quantiles: th.Tensor,
     target_quantiles: th.Tensor,
     huber_kappa: float | None = None,
+    targets_sorted: bool = False,
 ) -> th.Tensor:
     """
     Pairwise quantile-regression loss of the predicted quantiles at the midpoint levels
@@ -35,6 +36,8 @@ def quantile_regression_loss(
     :param current_quantiles: Predicted quantiles, shape ``(batch_size, N)``.
     :param target_quantiles: Target samples, shape ``(batch_size, N_target)``; treated as constants.
     :param huber_kappa: Huber threshold, or ``None`` for the L1 quantile loss.
+    :param targets_sorted: Whether each row of ``target_quantiles`` is sorted already (the rollout buffer sorts them
+        once per rollout), so that the L1 loss skips its sort.
     :return: The scalar loss.
     """
     target_quantiles = target_quantiles.detach()
@@ -42,7 +45,7 @@ def quantile_regression_loss(
         return huber_kappa * quantile_huber_loss(current_quantiles / huber_kappa, target_quantiles / huber_kappa)
     n_targets = target_quantiles.shape[-1]
     taus = quantile_midpoints(current_quantiles.shape[-1], current_quantiles.device)
-    sorted_targets = th.sort(target_quantiles, dim=-1).values
+    sorted_targets = target_quantiles if targets_sorted else th.sort(target_quantiles, dim=-1).values
     prefix_sums = F.pad(th.cumsum(sorted_targets, dim=-1), (1, 0))
     n_below = th.searchsorted(sorted_targets, current_quantiles.detach().contiguous())
     sum_below = th.gather(prefix_sums, -1, n_below)

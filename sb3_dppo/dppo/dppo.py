@@ -489,8 +489,10 @@ class DPPO(KLAdaptiveLearningRate, SymmetryAugmentation, GradientClipping, OnPol
                     quantiles_pred = rollout_data.old_quantiles + th.clamp(
                         quantiles - rollout_data.old_quantiles, -clip_range_vf, clip_range_vf
                     )
-                # Quantile regression against the TD(lambda) / SR(lambda) target samples
-                quantile_loss = quantile_regression_loss(quantiles_pred, rollout_data.quantile_targets, huber_kappa)
+                # Quantile regression against the TD(lambda) / SR(lambda) target samples (the buffer sorted them)
+                quantile_loss = quantile_regression_loss(
+                    quantiles_pred, rollout_data.quantile_targets, huber_kappa, targets_sorted=True
+                )
                 quantile_losses.append(quantile_loss.item())
 
                 # Entropy loss favor exploration
