@@ -14,6 +14,7 @@ from stable_baselines3.common.vec_env import DummyVecEnv, VecNormalize
 
 from go2_biped_env import Go2BipedEnv
 from sb3_dppo import DPPO, AsymmetricActorCriticPolicy
+from sb3_dppo.common.activations import FastELU
 from sb3_dppo.export import DeterministicActor
 from sb3_dppo.run_folder import load_trained, saved_algorithm
 from sb3_dppo.safe_format import save_model, save_normalization
@@ -29,14 +30,14 @@ export_policy = runpy.run_path(str(ROOT / "scripts" / "export_policy.py"))["main
 
 def _tiny_model(algo: str, privileged: bool, **kwargs: Any) -> PPO | DPPO:
     env = Go2BipedEnv(privileged_obs=privileged)
-    net = dict(net_arch=dict(pi=[16, 16], vf=[8]))
+    net = dict(net_arch=dict(pi=[16, 16], vf=[8]), **kwargs.pop("policy_kwargs", {}))
     if algo == "dppo":
         model = DPPO(
             "MultiInputPolicy" if privileged else "MlpPolicy", env, n_quantiles=4, policy_kwargs=net, **TINY, **kwargs
         )
     else:
         policy = AsymmetricActorCriticPolicy if privileged else "MlpPolicy"
-        model = PPO(policy, env, policy_kwargs={**net, **kwargs.pop("policy_kwargs", {})}, **TINY, **kwargs)
+        model = PPO(policy, env, policy_kwargs=net, **TINY, **kwargs)
     with th.no_grad():  # SB3 initializes action_net with gain 0.01; make the means reach past the bounds
         model.policy.action_net.weight.mul_(300.0)
     return model
@@ -64,6 +65,7 @@ def _vec_normalize(model: PPO | DPPO, rng: np.random.Generator, path: Path) -> V
         ("ppo", True, True, {}),
         ("dppo", False, False, {}),
         ("dppo", True, True, {}),
+        ("dppo", True, True, dict(policy_kwargs=dict(activation_fn=FastELU))),  # the YAMLs' activation
     ],
 )
 def test_exported_actions_equal_sb3_predict(

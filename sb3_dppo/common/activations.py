@@ -45,6 +45,8 @@ class FastELU(nn.Module):
     """``torch.nn.ELU()`` (alpha 1) in about half the CPU time for forward and backward (module docstring)."""
 
     def forward(self, x: th.Tensor) -> th.Tensor:
-        if th.is_grad_enabled() and x.requires_grad and not th.jit.is_tracing():
+        if th.jit.is_tracing():  # out-of-place ops, which the ONNX exporter knows
+            return th.maximum(th.exp(th.clamp(x, max=0.0)) - 1.0, x)
+        if th.is_grad_enabled() and x.requires_grad:
             return _ELUFromOutput.apply(x)
         return elu_from_exp(x)
