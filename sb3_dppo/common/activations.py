@@ -1,7 +1,8 @@
 """Activation functions that compute the same function as torch's, in less CPU time.
 
 :class:`FastELU` is ``torch.nn.ELU()`` (alpha 1) for ``policy_kwargs["activation_fn"]``. Two things make torch's
-slow on the CPU, where the ELUs of the paper's nets took 15 % of the recipe's ``train()`` (issue 32's profile):
+slow on the CPU, where the ELUs of the paper's nets took 15 % of the recipe's ``train()`` (issue 32's profile, both
+cores busy):
 
 - its forward computes ``expm1``, which on this CPU takes 3.6x the time of ``exp`` (AVX2, one thread);
 - its backward computes ``exp`` of the input again, where the derivative follows from the output:
@@ -9,8 +10,9 @@ slow on the CPU, where the ELUs of the paper's nets took 15 % of the recipe's ``
 
 So :class:`FastELU` computes ``max(x, exp(min(x, 0)) - 1)`` (``exp(x) - 1 >= x`` for every ``x``, with equality at
 0 only) and differentiates from its output. Its values and gradients differ from torch's by at most one rounding
-(6e-8, from ``exp(x) - 1`` against ``expm1(x)``); forward and backward on a 768 x 512 batch take 0.48x the time of
-torch's. Traced (``torch.jit.trace``, ONNX export), it is the plain elementwise ops.
+(6e-8, from ``exp(x) - 1`` against ``expm1(x)``); forward and backward on a 768 x 512 batch take 0.59x the time of
+torch's on a free core (0.48x with both cores busy). Traced (``torch.jit.trace``, ONNX export), it is the plain
+elementwise ops.
 """
 
 from __future__ import annotations
