@@ -591,10 +591,12 @@ def test_the_milestone_is_checked_in_the_stage_settings_and_can_end_training() -
 
     # a run that never holds gives up at the first check from give_up_steps on, and a resumed one ends at once
     lottery_loser = PPO("MlpPolicy", env, n_steps=8, batch_size=16, n_epochs=1, policy_kwargs=dict(net_arch=[8]), seed=0)
+    lottery_loser.training_wall_s = 36_000.0  # as a model resumed after 10 h of training loads it
     lottery_loser.learn(160, callback=HoldMilestone(check_every=16, n_episodes=2, seconds=3.0, give_up_steps=32, target=2))
     assert lottery_loser.num_timesteps == 32 + 2
     gave_up = lottery_loser.gave_up
     assert (gave_up["steps"], gave_up["best_held"]) == (32, 0) and "no check held 1 of 2 episodes for 3 s" in gave_up["reason"]
+    assert 36_000.0 < gave_up["wall_s"] < 36_600.0  # the run's wall time, not this process's
     lottery_loser.learn(160, callback=HoldMilestone(give_up_steps=500_000), reset_num_timesteps=False)
     assert lottery_loser.num_timesteps == 34 + 2
     # one that held once does not, though it holds fewer later (here: a check of 3 episodes, held by 3 until 0.1 s)

@@ -261,8 +261,9 @@ class HoldMilestone(BaseCallback):
     the training env's current settings (its stage's) without pushes or balance assist, through the model's frozen
     observation statistics.
 
-    Logs ``go2/milestone/held`` (the count), ``go2/milestone/wall_s`` (seconds since this process started training)
-    and, once ``target`` hold, ``go2/milestone/reached_steps`` and ``go2/milestone/reached_wall_s``; the first reach
+    Logs ``go2/milestone/held`` (the count), ``go2/milestone/wall_s`` (the run's training wall time: seconds since
+    this process started training, plus the ``training_wall_s`` that a resumed model saved; the model keeps it up to
+    date at every rollout end) and, once ``target`` hold, ``go2/milestone/reached_steps`` and ``go2/milestone/reached_wall_s``; the first reach
     is saved with the model (``milestone_reached``). With ``stop_when_reached``, training ends there: a study of
     compute settings measures the wall time to it and spends no more steps.
 
@@ -312,6 +313,7 @@ class HoldMilestone(BaseCallback):
 
     def _on_training_start(self) -> None:
         self._started = time.monotonic()
+        self._wall_before = float(getattr(self.model, "training_wall_s", 0.0))  # the earlier processes' share of the run
         self._next_check = (self.num_timesteps // self.check_every + 1) * self.check_every
         gave_up = getattr(self.model, "gave_up", None)
         if gave_up is not None:
@@ -322,11 +324,12 @@ class HoldMilestone(BaseCallback):
         return not self._stop
 
     def _on_rollout_end(self) -> None:
+        self.model.training_wall_s = self._wall_before + time.monotonic() - self._started  # saved with the model
         if self.num_timesteps < self._next_check:
             return
         self._next_check = (self.num_timesteps // self.check_every + 1) * self.check_every
         held = self.check()
-        wall_s = time.monotonic() - self._started
+        wall_s = self.model.training_wall_s = self._wall_before + time.monotonic() - self._started
         self.logger.record("go2/milestone/held", held)
         self.logger.record("go2/milestone/wall_s", wall_s)
         reached = getattr(self.model, "milestone_reached", None)
