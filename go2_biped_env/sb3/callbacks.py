@@ -263,9 +263,10 @@ class HoldMilestone(BaseCallback):
 
     Logs ``go2/milestone/held`` (the count), ``go2/milestone/wall_s`` (the run's training wall time: seconds since
     this process started training, plus the ``training_wall_s`` that a resumed model saved, 0 for a model saved without
-    one; the model keeps it up to date at every rollout end) and, once ``target`` hold, ``go2/milestone/reached_steps`` and ``go2/milestone/reached_wall_s``; the first reach
-    is saved with the model (``milestone_reached``). With ``stop_when_reached``, training ends there: a study of
-    compute settings measures the wall time to it and spends no more steps.
+    one; the model keeps it up to date at every rollout end) and, once ``target`` hold, ``go2/milestone/reached_steps``
+    and ``go2/milestone/reached_wall_s``; the first reach is saved with the model (``milestone_reached``). With
+    ``stop_when_reached``, training ends there: a study of compute settings measures the wall time to it and spends no
+    more steps.
 
     With ``give_up_steps``, a run whose checks have never held ``give_up_below`` episodes by that step gives up: it
     saves ``gave_up`` (the reason, steps, wall time and best count) with the model and ends training, and a resumed
