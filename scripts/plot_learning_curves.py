@@ -4,11 +4,14 @@
         --runs PPO=logs/tb/PPO_1 --out learning_curves.png
 
 Each ``--runs METHOD=DIR[,DIR...]`` lists TensorBoard run folders (one per seed; a glob such as
-``'logs/tb/Go2Biped-v0/DPPO_*'`` works too). Panels: total reward per episode
+``'logs/tb/Go2Biped-v0/DPPO_*'`` works too); a seed trained in several folders, such as a stage branched off with
+``-i`` into a new one, is ``DIR+DIR[+...]``, in training order (each folder's scalars replace the earlier ones' from
+its first step on). Panels: total reward per episode
 (``rollout/ep_rew_mean``), the Linear Tracking reward (``go2/reward/linear_tracking``) and the
 policy entropy (``-train/entropy_loss``), against environment steps; ``--tags`` plots other scalars instead
 (for example ``go2/balance_assist``, the stage-1 curriculum), and ``--max-steps`` ends the curves there. Seeds
-are aligned on the steps of the first one by linear interpolation.
+are aligned on the steps of the longest one by linear interpolation, each within its own steps: a seed that ends
+early (one that gave up) leaves the mean and the band there, and the legend counts the seeds that reach the end.
 """
 
 from __future__ import annotations
@@ -32,29 +35,54 @@ PANELS = {
 }
 
 
-def read_scalars(run_dir: str, tag: str, max_steps: int | None = None) -> tuple[np.ndarray, np.ndarray] | None:
-    """(steps, values) of one scalar in a TensorBoard run folder, up to ``max_steps`` steps if given, or None when
-    absent."""
-    events = EventAccumulator(run_dir, size_guidance={"scalars": 0})
-    events.Reload()
-    if tag not in events.Tags()["scalars"]:
+def read_scalars(run_dirs: str, tag: str, max_steps: int | None = None) -> tuple[np.ndarray, np.ndarray] | None:
+    """(steps, values) of one scalar of one seed, in a TensorBoard run folder or ``DIR+DIR[+...]`` (see above), up to
+    ``max_steps`` steps if given, or None when absent."""
+    steps: list[int] = []
+    values: list[float] = []
+    for run_dir in run_dirs.split("+"):
+        events = EventAccumulator(run_dir, size_guidance={"scalars": 0})
+        events.Reload()
+        if tag not in events.Tags()["scalars"]:
+            continue
+        scalars = sorted(events.Scalars(tag), key=lambda scalar: scalar.step)
+        if not scalars:
+            continue
+        kept = [i for i, step in enumerate(steps) if step < scalars[0].step]  # this folder takes over from its first step
+        steps, values = [steps[i] for i in kept], [values[i] for i in kept]
+        steps += [scalar.step for scalar in scalars]
+        values += [scalar.value for scalar in scalars]
+    within = [i for i, step in enumerate(steps) if max_steps is None or step <= max_steps]
+    if not within:
         return None
-    scalars = [s for s in events.Scalars(tag) if max_steps is None or s.step <= max_steps]
-    if not scalars:
-        return None
-    return np.array([s.step for s in scalars]), np.array([s.value for s in scalars])
+    return np.array([steps[i] for i in within]), np.array([values[i] for i in within])
 
 
-def mean_and_stderr(curves: list[tuple[np.ndarray, np.ndarray]]) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """Curves of several seeds on the steps of the first: steps, mean, standard error of the mean."""
-    steps = curves[0][0]
-    values = np.stack([np.interp(steps, s, v) for s, v in curves])
-    stderr = values.std(axis=0, ddof=1) / np.sqrt(len(curves)) if len(curves) > 1 else np.zeros(len(steps))
-    return steps, values.mean(axis=0), stderr
+def mean_and_stderr(
+    curves: list[tuple[np.ndarray, np.ndarray]],
+) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """Curves of several seeds on the steps of the longest: steps, mean, standard error of the mean (0 where one seed
+    is left) and the number of seeds, each seed counted within its own steps only."""
+    steps = max((s for s, _ in curves), key=lambda s: s[-1])
+    values = np.stack([np.where((steps >= s[0]) & (steps <= s[-1]), np.interp(steps, s, v), np.nan) for s, v in curves])
+    counts = np.sum(~np.isnan(values), axis=0)
+    mean = np.nanmean(values, axis=0)  # the longest seed is in every column
+    deviations = np.nan_to_num(values - mean)
+    stderr = np.sqrt(np.sum(deviations**2, axis=0) / np.maximum(counts - 1, 1)) / np.sqrt(counts)
+    return steps, mean, np.where(counts > 1, stderr, 0.0), counts
 
 
 def expand(paths: str) -> list[str]:
-    found = [match for pattern in paths.split(",") if pattern for match in sorted(glob.glob(pattern))]
+    """The seeds of ``DIR[,DIR...]``: each glob's matches, or a ``DIR+DIR[+...]`` seed whose folders all exist."""
+    found = []
+    for pattern in filter(None, paths.split(",")):
+        if "+" in pattern:
+            missing = [part for part in pattern.split("+") if not Path(part).is_dir()]
+            if missing:
+                raise SystemExit(f"--runs: no TensorBoard run folder {missing[0]!r} (in {pattern!r})")
+            found.append(pattern)
+        else:
+            found += sorted(glob.glob(pattern))
     if not found:
         raise SystemExit(f"no TensorBoard run folder matches {paths!r}")
     return found
@@ -81,8 +109,9 @@ def main(argv: list[str] | None = None) -> None:
             curves = [c for c in (read_scalars(d, tag, args.max_steps) for d in run_dirs) if c is not None]
             if not curves:
                 continue
-            steps, mean, stderr = mean_and_stderr([(s, sign * v) for s, v in curves])
-            ax.plot(steps, mean, label=f"{method} ({len(curves)} seed{'' if len(curves) == 1 else 's'})")
+            steps, mean, stderr, counts = mean_and_stderr([(s, sign * v) for s, v in curves])
+            ended = f", {len(curves) - counts[-1]} ending early" if counts[-1] < len(curves) else ""
+            ax.plot(steps, mean, label=f"{method} ({len(curves)} seed{'' if len(curves) == 1 else 's'}{ended})")
             ax.fill_between(steps, mean - stderr, mean + stderr, alpha=0.25)
             ax.set(title=title, xlabel="environment steps")
     for ax in axes:

@@ -378,6 +378,32 @@ def test_learning_curves_end_at_max_steps(tmp_path: Path) -> None:
     assert plot.read_scalars(str(tmp_path), "train/std") is None
 
 
+def test_learning_curves_join_a_seed_and_end_with_it(tmp_path: Path) -> None:
+    from torch.utils.tensorboard import SummaryWriter
+
+    spec = importlib.util.spec_from_file_location("plot_learning_curves", ROOT / "scripts" / "plot_learning_curves.py")
+    plot = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(plot)
+    folders = {"stage12": {1: 10.0, 2: 20.0, 3: 30.0}, "stage3": {3: 33.0, 4: 40.0}, "short": {1: 0.0, 2: 2.0}}
+    for name, points in folders.items():
+        with SummaryWriter(str(tmp_path / name)) as writer:
+            for step, value in points.items():
+                writer.add_scalar("r", value, step)
+    # a seed branched at step 3: the branch replaces the earlier folder's scalars from its first step on
+    joined = f"{tmp_path / 'stage12'}+{tmp_path / 'stage3'}"
+    steps, values = plot.read_scalars(joined, "r")
+    assert steps.tolist() == [1, 2, 3, 4] and values.tolist() == [10.0, 20.0, 33.0, 40.0]
+    assert plot.expand(f"{joined},{tmp_path / 'short'}") == [joined, str(tmp_path / "short")]
+    with pytest.raises(SystemExit, match="no TensorBoard run folder 'nowhere'"):
+        plot.expand(f"{tmp_path / 'stage12'}+nowhere")
+    # a seed that ends at step 2 is in the mean up to there, and the mean goes on over the others, not its last value
+    seeds = [plot.read_scalars(joined, "r"), plot.read_scalars(str(tmp_path / "short"), "r")]
+    steps, mean, stderr, counts = plot.mean_and_stderr(seeds)
+    assert steps.tolist() == [1, 2, 3, 4] and counts.tolist() == [2, 2, 1, 1]
+    np.testing.assert_allclose(mean, [5.0, 11.0, 33.0, 40.0])
+    np.testing.assert_allclose(stderr, [5.0, 9.0, 0.0, 0.0])  # std (ddof 1) / sqrt(2) of (10, 0) and (20, 2)
+
+
 @pytest.mark.parametrize(
     "script, args, message",
     [
