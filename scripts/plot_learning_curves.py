@@ -9,7 +9,9 @@ Each ``--runs METHOD=DIR[,DIR...]`` lists TensorBoard run folders (one per seed;
 its first step on). Panels: total reward per episode
 (``rollout/ep_rew_mean``), the Linear Tracking reward (``go2/reward/linear_tracking``) and the
 policy entropy (``-train/entropy_loss``), against environment steps; ``--tags`` plots other scalars instead
-(for example ``go2/balance_assist``, the stage-1 curriculum), and ``--max-steps`` ends the curves there. Seeds
+(for example ``go2/balance_assist``, the stage-1 curriculum), ``--max-steps`` ends the curves there, and ``--smooth
+STEPS`` plots each seed's mean over the last STEPS env steps (a scalar logged per ended episode, such as
+``go2/episode_length/four_legged_start``, swings from 0 to 1000 between rollouts). Seeds
 are aligned on the steps of the longest one by linear interpolation, each within its own steps: a seed that ends
 early (one that gave up) leaves the mean and the band there, and the legend counts the seeds that reach the end.
 """
@@ -58,6 +60,14 @@ def read_scalars(run_dirs: str, tag: str, max_steps: int | None = None) -> tuple
     return np.array([steps[i] for i in within]), np.array([values[i] for i in within])
 
 
+def trailing_mean(steps: np.ndarray, values: np.ndarray, window: float) -> np.ndarray:
+    """Each value replaced by the mean of the values logged in the ``window`` steps up to and including its own."""
+    sums = np.concatenate([[0.0], np.cumsum(values)])
+    first = np.searchsorted(steps, steps - window, side="right")
+    last = np.arange(1, len(steps) + 1)
+    return (sums[last] - sums[first]) / (last - first)
+
+
 def mean_and_stderr(
     curves: list[tuple[np.ndarray, np.ndarray]],
 ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
@@ -96,6 +106,7 @@ def main(argv: list[str] | None = None) -> None:
     parser.add_argument("--out", type=Path, default=Path("learning_curves.png"))
     parser.add_argument("--tags", nargs="+", default=list(PANELS), help="TensorBoard scalars, one panel each")
     parser.add_argument("--max-steps", type=float, help="plot up to this many steps (e.g. 5.3e6: stage 1 alone)")
+    parser.add_argument("--smooth", type=float, help="each seed's trailing mean over this many env steps (e.g. 2.5e5)")
     args = parser.parse_args(argv)
     panels = [(tag, *PANELS.get(tag, (tag, 1.0))) for tag in args.tags]
     fig, axes = plt.subplots(1, len(panels), figsize=(5 * len(panels), 4), squeeze=False)
@@ -109,6 +120,8 @@ def main(argv: list[str] | None = None) -> None:
             curves = [c for c in (read_scalars(d, tag, args.max_steps) for d in run_dirs) if c is not None]
             if not curves:
                 continue
+            if args.smooth:
+                curves = [(s, trailing_mean(s, v, args.smooth)) for s, v in curves]
             steps, mean, stderr, counts = mean_and_stderr([(s, sign * v) for s, v in curves])
             ended = f", {len(curves) - counts[-1]} ending early" if counts[-1] < len(curves) else ""
             ax.plot(steps, mean, label=f"{method} ({len(curves)} seed{'' if len(curves) == 1 else 's'}{ended})")

@@ -402,6 +402,9 @@ def test_learning_curves_join_a_seed_and_end_with_it(tmp_path: Path) -> None:
     assert steps.tolist() == [1, 2, 3, 4] and counts.tolist() == [2, 2, 1, 1]
     np.testing.assert_allclose(mean, [5.0, 11.0, 33.0, 40.0])
     np.testing.assert_allclose(stderr, [5.0, 9.0, 0.0, 0.0])  # std (ddof 1) / sqrt(2) of (10, 0) and (20, 2)
+    # smoothed over the last 2 steps: each point with the one before it, if that is within the window
+    np.testing.assert_allclose(plot.trailing_mean(steps, np.array([10.0, 20.0, 33.0, 40.0]), 2.0), [10.0, 15.0, 26.5, 36.5])
+    np.testing.assert_allclose(plot.trailing_mean(np.array([1, 5]), np.array([1.0, 3.0]), 2.0), [1.0, 3.0])
 
 
 @pytest.mark.parametrize(
