@@ -324,13 +324,18 @@ class HoldMilestone(BaseCallback):
     def _on_step(self) -> bool:
         return not self._stop
 
+    def _update_wall_s(self) -> float:
+        """The run's training wall time so far, kept on the model (saved with it)."""
+        self.model.training_wall_s = self._wall_before + time.monotonic() - self._started
+        return self.model.training_wall_s
+
     def _on_rollout_end(self) -> None:
-        self.model.training_wall_s = self._wall_before + time.monotonic() - self._started  # saved with the model
+        self._update_wall_s()
         if self.num_timesteps < self._next_check:
             return
         self._next_check = (self.num_timesteps // self.check_every + 1) * self.check_every
         held = self.check()
-        wall_s = self.model.training_wall_s = self._wall_before + time.monotonic() - self._started
+        wall_s = self._update_wall_s()  # the check's own time included
         self.logger.record("go2/milestone/held", held)
         self.logger.record("go2/milestone/wall_s", wall_s)
         reached = getattr(self.model, "milestone_reached", None)
