@@ -427,5 +427,9 @@ def test_make_demo(work: Workspace) -> None:
 def test_make_tables(work: Workspace) -> None:
     output = work.run("shipped_tables")
     tables = (work.folder / "results" / "shipped" / "tables.md").read_text()
-    assert "| PPO |" in tables and "| DPPO_adaptive |" in tables and "| PPO (paper) |" in tables and tables in output
-    assert "| DPPO_adaptive minus | ours [95 % interval] |" in tables and "| PPO | " in tables.split("minus")[-1]
+    for method in ("PPO", "DPPO_neutral", "DPPO_adaptive"):  # every method that ships today
+        assert f"| {method} |" in tables and f"| {method} (paper) |" in tables
+    assert tables in output
+    claim = tables.split("minus")[-1]
+    assert "| DPPO_adaptive minus | ours [95 % interval] |" in tables and "| PPO | " in claim
+    assert "| DPPO_neutral | " in claim

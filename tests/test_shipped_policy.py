@@ -1,5 +1,5 @@
-"""The policies that ship under models/ (DPPO_adaptive, what `make demo` shows, and PPO) still work in today's
-environment.
+"""The policies that ship under models/ (DPPO_adaptive, what `make demo` shows, PPO and DPPO_neutral) still work in
+today's environment.
 
 A change to the observation layout, the action mapping or the model would break a shipped
 policy silently; this test runs each from four legs, as the evaluation does.
@@ -20,13 +20,18 @@ MODELS = Path(__file__).resolve().parents[1] / "models"
 
 
 @pytest.mark.parametrize(
-    "method, max_crashed",
+    "method, max_crashed, min_upright_last_second",
     [
-        ("dppo_adaptive", 0.25),  # under the narrowed randomization it trained in
-        ("ppo", 0.5),  # under the task's whole randomization, its stage 3's: 20 s success 0.69 at 0 m/s (the judge)
+        ("dppo_adaptive", 0.25, 0.75),  # under the narrowed randomization it trained in (1 of 8 crashed, 1.00 upright)
+        ("ppo", 0.5, 0.75),  # the task's whole randomization, its stage 3's: the judge's 20 s success 0.69 at 0 m/s
+        # the same, where the judge's 20 s success is 0.19 at 0 m/s: most of the 8 crash within the 6 s (7 did), then
+        # stand up again (0.75 of the last second upright), so this case rests on the stand-up and the upright share
+        ("dppo_neutral", 1.0, 0.5),
     ],
 )
-def test_shipped_policy_stands_up_from_four_legs_and_stays_up(method: str, max_crashed: float) -> None:
+def test_shipped_policy_stands_up_from_four_legs_and_stays_up(
+    method: str, max_crashed: float, min_upright_last_second: float
+) -> None:
     trained = load_trained(MODELS / method)
     n_envs, n_steps = 8, 300  # 6 s; the stand-up takes about 1 s
     env_kwargs = evaluation_env_kwargs(trained.env_kwargs)
@@ -40,5 +45,7 @@ def test_shipped_policy_stands_up_from_four_legs_and_stays_up(method: str, max_c
         crashed |= dones
     env.close()
     assert not upright[0].any()  # it started on four legs
+    assert upright[:100].any(axis=0).all()  # each stood up within 2 s (PPO in 0.3 s, DPPO_neutral in 0.5-1.3 s)
+    assert upright.mean() >= 0.4  # upright over the 6 s (DPPO_neutral 0.50, the others 0.94-0.96)
     assert crashed.mean() <= max_crashed
-    assert upright[-50:].mean() >= 0.75  # upright over the last second
+    assert upright[-50:].mean() >= min_upright_last_second
