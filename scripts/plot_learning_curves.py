@@ -37,27 +37,29 @@ PANELS = {
 }
 
 
-def read_scalars(run_dirs: str, tag: str, max_steps: int | None = None) -> tuple[np.ndarray, np.ndarray] | None:
-    """(steps, values) of one scalar of one seed, in a TensorBoard run folder or ``DIR+DIR[+...]`` (see above), up to
-    ``max_steps`` steps if given, or None when absent."""
-    steps: list[int] = []
-    values: list[float] = []
+def read_scalars(run_dirs: str, tags: list[str], max_steps: int | None = None) -> dict[str, tuple[np.ndarray, np.ndarray]]:
+    """{tag: (steps, values)} of one seed, in a TensorBoard run folder or ``DIR+DIR[+...]`` (see above), up to
+    ``max_steps`` steps if given; a tag with no scalars there is left out. Each folder is read once for all tags."""
+    logged: dict[str, tuple[list[int], list[float]]] = {}
     for run_dir in run_dirs.split("+"):
         events = EventAccumulator(run_dir, size_guidance={"scalars": 0})
         events.Reload()
-        if tag not in events.Tags()["scalars"]:
-            continue
-        scalars = sorted(events.Scalars(tag), key=lambda scalar: scalar.step)
-        if not scalars:
-            continue
-        kept = [i for i, step in enumerate(steps) if step < scalars[0].step]  # this folder takes over from its first step
-        steps, values = [steps[i] for i in kept], [values[i] for i in kept]
-        steps += [scalar.step for scalar in scalars]
-        values += [scalar.value for scalar in scalars]
-    within = [i for i, step in enumerate(steps) if max_steps is None or step <= max_steps]
-    if not within:
-        return None
-    return np.array([steps[i] for i in within]), np.array([values[i] for i in within])
+        for tag in set(tags) & set(events.Tags()["scalars"]):
+            scalars = sorted(events.Scalars(tag), key=lambda scalar: scalar.step)
+            if not scalars:
+                continue
+            steps, values = logged.get(tag, ([], []))
+            kept = [i for i, step in enumerate(steps) if step < scalars[0].step]  # this folder takes over from its first step
+            logged[tag] = (
+                [steps[i] for i in kept] + [scalar.step for scalar in scalars],
+                [values[i] for i in kept] + [scalar.value for scalar in scalars],
+            )
+    curves = {}
+    for tag, (steps, values) in logged.items():
+        within = [i for i, step in enumerate(steps) if max_steps is None or step <= max_steps]
+        if within:
+            curves[tag] = (np.array([steps[i] for i in within]), np.array([values[i] for i in within]))
+    return curves
 
 
 def trailing_mean(steps: np.ndarray, values: np.ndarray, window: float) -> np.ndarray:
@@ -115,9 +117,9 @@ def main(argv: list[str] | None = None) -> None:
         method, _, paths = spec.partition("=")
         if not method or not paths:
             raise SystemExit(f"--runs {spec!r}: expected METHOD=DIR[,DIR...]")
-        run_dirs = expand(paths)
+        seeds = [read_scalars(run_dir, args.tags, args.max_steps) for run_dir in expand(paths)]
         for ax, (tag, title, sign) in zip(axes, panels, strict=True):
-            curves = [c for c in (read_scalars(d, tag, args.max_steps) for d in run_dirs) if c is not None]
+            curves = [seed[tag] for seed in seeds if tag in seed]
             if not curves:
                 continue
             if args.smooth:

@@ -370,12 +370,17 @@ def test_learning_curves_end_at_max_steps(tmp_path: Path) -> None:
     with SummaryWriter(str(tmp_path)) as writer:
         for step in (1_000, 2_000, 3_000):
             writer.add_scalar("go2/balance_assist", step / 10, step)
-    steps, values = plot.read_scalars(str(tmp_path), "go2/balance_assist")
+            writer.add_scalar("train/std", 0.1, step * 2)
+    tags = ["go2/balance_assist", "train/std", "train/alpha"]
+    curves = plot.read_scalars(str(tmp_path), tags)  # one read of the folder, every tag that is there
+    assert sorted(curves) == ["go2/balance_assist", "train/std"]
+    steps, values = curves["go2/balance_assist"]
     assert steps.tolist() == [1_000, 2_000, 3_000] and values.tolist() == [100, 200, 300]
-    steps, values = plot.read_scalars(str(tmp_path), "go2/balance_assist", max_steps=2_500)
-    assert steps.tolist() == [1_000, 2_000] and values.tolist() == [100, 200]
-    assert plot.read_scalars(str(tmp_path), "go2/balance_assist", max_steps=500) is None
-    assert plot.read_scalars(str(tmp_path), "train/std") is None
+    assert curves["train/std"][0].tolist() == [2_000, 4_000, 6_000]
+    curves = plot.read_scalars(str(tmp_path), tags, max_steps=2_500)
+    assert curves["go2/balance_assist"][0].tolist() == [1_000, 2_000] and curves["train/std"][0].tolist() == [2_000]
+    assert curves["go2/balance_assist"][1].tolist() == [100, 200]
+    assert plot.read_scalars(str(tmp_path), tags, max_steps=500) == {}
 
 
 def test_learning_curves_join_a_seed_and_end_with_it(tmp_path: Path) -> None:
@@ -391,13 +396,13 @@ def test_learning_curves_join_a_seed_and_end_with_it(tmp_path: Path) -> None:
                 writer.add_scalar("r", value, step)
     # a seed branched at step 3: the branch replaces the earlier folder's scalars from its first step on
     joined = f"{tmp_path / 'stage12'}+{tmp_path / 'stage3'}"
-    steps, values = plot.read_scalars(joined, "r")
+    steps, values = plot.read_scalars(joined, ["r"])["r"]
     assert steps.tolist() == [1, 2, 3, 4] and values.tolist() == [10.0, 20.0, 33.0, 40.0]
     assert plot.expand(f"{joined},{tmp_path / 'short'}") == [joined, str(tmp_path / "short")]
     with pytest.raises(SystemExit, match="no TensorBoard run folder 'nowhere'"):
         plot.expand(f"{tmp_path / 'stage12'}+nowhere")
     # a seed that ends at step 2 is in the mean up to there, and the mean goes on over the others, not its last value
-    seeds = [plot.read_scalars(joined, "r"), plot.read_scalars(str(tmp_path / "short"), "r")]
+    seeds = [plot.read_scalars(joined, ["r"])["r"], plot.read_scalars(str(tmp_path / "short"), ["r"])["r"]]
     steps, mean, stderr, counts = plot.mean_and_stderr(seeds)
     assert steps.tolist() == [1, 2, 3, 4] and counts.tolist() == [2, 2, 1, 1]
     np.testing.assert_allclose(mean, [5.0, 11.0, 33.0, 40.0])
