@@ -113,7 +113,7 @@ def main(argv: list[str] | None = None) -> None:
     panels = [(tag, *PANELS.get(tag, (tag, 1.0))) for tag in args.tags]
     fig, axes = plt.subplots(1, len(panels), figsize=(5 * len(panels), 4), squeeze=False)
     axes = axes[0]
-    for spec in args.runs:
+    for index, spec in enumerate(args.runs):
         method, _, paths = spec.partition("=")
         if not method or not paths:
             raise SystemExit(f"--runs {spec!r}: expected METHOD=DIR[,DIR...]")
@@ -126,8 +126,10 @@ def main(argv: list[str] | None = None) -> None:
                 curves = [(s, trailing_mean(s, v, args.smooth)) for s, v in curves]
             steps, mean, stderr, counts = mean_and_stderr([(s, sign * v) for s, v in curves])
             ended = f", {len(curves) - counts[-1]} ending early" if counts[-1] < len(curves) else ""
-            ax.plot(steps, mean, label=f"{method} ({len(curves)} seed{'' if len(curves) == 1 else 's'}{ended})")
-            ax.fill_between(steps, mean - stderr, mean + stderr, alpha=0.25)
+            color = f"C{index}"  # a method's colour in every panel, also where another method has no curve
+            label = f"{method} ({len(curves)} seed{'' if len(curves) == 1 else 's'}{ended})"
+            ax.plot(steps, mean, color=color, label=label)
+            ax.fill_between(steps, mean - stderr, mean + stderr, color=color, alpha=0.25)
             ax.set(title=title, xlabel="environment steps")
     for ax in axes:
         ax.grid(alpha=0.3)

@@ -412,6 +412,26 @@ def test_learning_curves_join_a_seed_and_end_with_it(tmp_path: Path) -> None:
     np.testing.assert_allclose(plot.trailing_mean(np.array([1, 5]), np.array([1.0, 3.0]), 2.0), [1.0, 3.0])
 
 
+def test_learning_curves_keep_a_method_colour_across_panels(tmp_path: Path) -> None:
+    import matplotlib.pyplot as plt
+    from torch.utils.tensorboard import SummaryWriter
+
+    spec = importlib.util.spec_from_file_location("plot_learning_curves", ROOT / "scripts" / "plot_learning_curves.py")
+    plot = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(plot)
+    for name, tags in {"stuck": ["r"], "stands": ["r", "four_legged"]}.items():  # the stuck seed never logs the second
+        with SummaryWriter(str(tmp_path / name)) as writer:
+            for step in (1, 2):
+                for tag in tags:
+                    writer.add_scalar(tag, float(step), step)
+    plot.main(["--runs", f"A={tmp_path / 'stuck'}", "--runs", f"B={tmp_path / 'stands'}", "--tags", "r", "four_legged",
+               "--out", str(tmp_path / "curves.png")])  # fmt: skip
+    both, only_b = plt.gcf().axes
+    assert [line.get_color() for line in both.get_lines()] == ["C0", "C1"]
+    assert [line.get_color() for line in only_b.get_lines()] == ["C1"]  # B's colour, not the first free one
+    plt.close("all")
+
+
 @pytest.mark.parametrize(
     "script, args, message",
     [
