@@ -126,7 +126,7 @@ def main(argv: list[str] | None = None) -> None:
                 curves = [(s, trailing_mean(s, v, args.smooth)) for s, v in curves]
             steps, mean, stderr, counts = mean_and_stderr([(s, sign * v) for s, v in curves])
             ended = f", {len(curves) - counts[-1]} ending early" if counts[-1] < len(curves) else ""
-            color = f"C{index}"  # a method's colour in every panel, also where another method has no curve
+            color = f"C{index % 10}"  # a method's colour in every panel, also where another method has no curve
             label = f"{method} ({len(curves)} seed{'' if len(curves) == 1 else 's'}{ended})"
             ax.plot(steps, mean, color=color, label=label)
             ax.fill_between(steps, mean - stderr, mean + stderr, color=color, alpha=0.25)
