@@ -6,8 +6,9 @@
 Each ``--runs METHOD=DIR[,DIR...]`` lists TensorBoard run folders (one per seed; a glob such as
 ``'logs/tb/Go2Biped-v0/DPPO_*'`` works too); a seed trained in several folders, such as a stage branched off with
 ``-i`` into a new one, is ``DIR+DIR[+...]``, in training order (each folder's scalars replace the earlier ones' from
-its first step on). Panels: total reward per episode
-(``rollout/ep_rew_mean``), the Linear Tracking reward (``go2/reward/linear_tracking``) and the
+its first step on). A seed's kept scalar log (``scripts/export_scalars.py``'s CSV) stands wherever a folder does,
+e.g. ``checkpoints/ppo_s3/scalars.csv+runs/ppo_s3/tb/Go2Biped-v0/PPO_1`` for a seed resumed in a new session.
+Panels: total reward per episode (``rollout/ep_rew_mean``), the Linear Tracking reward (``go2/reward/linear_tracking``) and the
 policy entropy (``-train/entropy_loss``), against environment steps; ``--tags`` plots other scalars instead
 (for example ``go2/balance_assist``, the stage-1 curriculum), ``--max-steps`` ends the curves there, and ``--smooth
 STEPS`` plots each seed's mean over the last STEPS env steps (a scalar logged per ended episode, such as
@@ -27,7 +28,8 @@ import matplotlib
 matplotlib.use("Agg")
 import matplotlib.pyplot as plt
 import numpy as np
-from tensorboard.backend.event_processing.event_accumulator import EventAccumulator
+
+from sb3_dppo.common.scalar_logs import read_scalars
 
 #: The default panels: tag -> (panel title, sign); the entropy is logged as a loss, its negative.
 PANELS = {
@@ -35,31 +37,6 @@ PANELS = {
     "go2/reward/linear_tracking": ("Linear tracking reward", 1.0),
     "train/entropy_loss": ("Policy entropy", -1.0),
 }
-
-
-def read_scalars(run_dirs: str, tags: list[str], max_steps: int | None = None) -> dict[str, tuple[np.ndarray, np.ndarray]]:
-    """{tag: (steps, values)} of one seed, in a TensorBoard run folder or ``DIR+DIR[+...]`` (see above), up to
-    ``max_steps`` steps if given; a tag with no scalars there is left out. Each folder is read once for all tags."""
-    logged: dict[str, tuple[list[int], list[float]]] = {}
-    for run_dir in run_dirs.split("+"):
-        events = EventAccumulator(run_dir, size_guidance={"scalars": 0})
-        events.Reload()
-        for tag in set(tags) & set(events.Tags()["scalars"]):
-            scalars = sorted(events.Scalars(tag), key=lambda scalar: scalar.step)
-            if not scalars:
-                continue
-            steps, values = logged.get(tag, ([], []))
-            kept = [i for i, step in enumerate(steps) if step < scalars[0].step]  # this folder takes over from its first step
-            logged[tag] = (
-                [steps[i] for i in kept] + [scalar.step for scalar in scalars],
-                [values[i] for i in kept] + [scalar.value for scalar in scalars],
-            )
-    curves = {}
-    for tag, (steps, values) in logged.items():
-        within = [i for i, step in enumerate(steps) if max_steps is None or step <= max_steps]
-        if within:
-            curves[tag] = (np.array([steps[i] for i in within]), np.array([values[i] for i in within]))
-    return curves
 
 
 def trailing_mean(steps: np.ndarray, values: np.ndarray, window: float) -> np.ndarray:
@@ -85,18 +62,18 @@ def mean_and_stderr(
 
 
 def expand(paths: str) -> list[str]:
-    """The seeds of ``DIR[,DIR...]``: each glob's matches, or a ``DIR+DIR[+...]`` seed whose folders all exist."""
+    """The seeds of ``DIR[,DIR...]``: each glob's matches, or a ``DIR+DIR[+...]`` seed whose sources all exist."""
     found = []
     for pattern in filter(None, paths.split(",")):
         if "+" in pattern:
-            missing = [part for part in pattern.split("+") if not Path(part).is_dir()]
+            missing = [part for part in pattern.split("+") if not (Path(part).is_dir() or Path(part).is_file())]
             if missing:
-                raise SystemExit(f"--runs: no TensorBoard run folder {missing[0]!r} (in {pattern!r})")
+                raise SystemExit(f"--runs: no TensorBoard run folder or scalar log {missing[0]!r} (in {pattern!r})")
             found.append(pattern)
         else:
             found += sorted(glob.glob(pattern))
     if not found:
-        raise SystemExit(f"no TensorBoard run folder matches {paths!r}")
+        raise SystemExit(f"no TensorBoard run folder or scalar log matches {paths!r}")
     return found
 
 

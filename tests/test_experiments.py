@@ -399,7 +399,7 @@ def test_learning_curves_join_a_seed_and_end_with_it(tmp_path: Path) -> None:
     steps, values = plot.read_scalars(joined, ["r"])["r"]
     assert steps.tolist() == [1, 2, 3, 4] and values.tolist() == [10.0, 20.0, 33.0, 40.0]
     assert plot.expand(f"{joined},{tmp_path / 'short'}") == [joined, str(tmp_path / "short")]
-    with pytest.raises(SystemExit, match="no TensorBoard run folder 'nowhere'"):
+    with pytest.raises(SystemExit, match="no TensorBoard run folder or scalar log 'nowhere'"):
         plot.expand(f"{tmp_path / 'stage12'}+nowhere")
     # a seed that ends at step 2 is in the mean up to there, and the mean goes on over the others, not its last value
     seeds = [plot.read_scalars(joined, ["r"])["r"], plot.read_scalars(str(tmp_path / "short"), ["r"])["r"]]
