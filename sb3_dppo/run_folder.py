@@ -21,6 +21,7 @@ from __future__ import annotations
 
 import json
 import pickle
+import shutil
 import zipfile
 from dataclasses import dataclass
 from pathlib import Path
@@ -44,6 +45,7 @@ from sb3_dppo.common.checkpoints import (
     vecnormalize_path,
 )
 from sb3_dppo.common.risk_conditioning import append_alpha
+from sb3_dppo.common.scalar_logs import read_scalars, write_scalars_csv
 from sb3_dppo.common.stages import recorded_stages, stage_index, staged_env_kwargs
 from sb3_dppo.dppo import DPPO
 from sb3_dppo.ppo import PPO
@@ -398,3 +400,45 @@ def resume_arguments(run_dir: Path) -> list[str] | None:
         if args.get(key):
             argv += [flag, *(f"{name}:{value!r}" for name, value in args[key].items())]
     return [*argv, "-n", str(total - saved.steps), "-i", str(saved.model)]
+
+
+# -- keeping a run between sessions ---------------------------------------------------------------------------------
+
+#: A run's kept scalar log, beside its run.json (:mod:`sb3_dppo.common.scalar_logs`).
+SCALARS_NAME = "scalars.csv"
+#: The records of ``<env_id>/`` that a kept run carries: what resumes it, what evaluates it, how it was started.
+_KEPT_RECORDS = ("args.yml", "config.yml", "run.json", "command.txt")
+
+
+def keep_run(run_dir: str | Path, dest: str | Path, bin_steps: int = 50_000) -> Checkpoint:
+    """Copy what resumes and evaluates a zoo run to ``dest``, a small run folder of the same layout: its newest
+    complete save as ``<env_id>.zip`` with its statistics (the pickle and the pickle-free JSON), its records, and its
+    scalars as a binned CSV (``<env_id>/scalars.csv``), which replaces the TensorBoard folder's 50 MB.
+
+    The scalar log is first brought up to date in ``run_dir`` itself: its earlier ``scalars.csv`` (a run resumed from
+    a kept copy) followed by the TensorBoard folder its ``run.json`` names, where that exists. So a run kept, copied
+    back, resumed and kept again carries its whole curve. ``bin_steps``: env steps per bin of the scalar log.
+    Returns the save that was kept.
+    """
+    run_dir, dest = Path(run_dir), Path(dest)
+    saved = _newest_complete_save(run_dir)
+    env_id = run_env_id(run_dir)
+    params = run_dir / env_id
+    record = read_run_record(params)
+    sources = [str(params / SCALARS_NAME)] if (params / SCALARS_NAME).is_file() else []
+    if record.get("tensorboard") and Path(record["tensorboard"]).is_dir():
+        sources.append(record["tensorboard"])
+    if sources:
+        curves = read_scalars("+".join(sources))
+        if curves:
+            atomic_write(lambda path: write_scalars_csv(path, curves, bin_steps), params / SCALARS_NAME)
+    (dest / env_id).mkdir(parents=True, exist_ok=True)
+    for name in (*_KEPT_RECORDS, SCALARS_NAME):
+        if (params / name).is_file():
+            shutil.copyfile(params / name, dest / env_id / name)
+    shutil.copyfile(saved.model, dest / f"{env_id}.zip")
+    if saved.vecnormalize is not None:
+        shutil.copyfile(saved.vecnormalize, dest / env_id / "vecnormalize.pkl")
+        if normalization_json(saved.vecnormalize).is_file():
+            shutil.copyfile(normalization_json(saved.vecnormalize), dest / env_id / "vecnormalize.json")
+    return saved

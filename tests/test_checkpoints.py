@@ -5,6 +5,7 @@ from __future__ import annotations
 import json
 import os
 import pickle
+import shutil
 import signal
 import subprocess
 import sys
@@ -26,7 +27,8 @@ from sb3_dppo.common.checkpoints import (
     newest_complete_checkpoint,
     saved_timesteps,
 )
-from sb3_dppo.run_folder import resume_arguments, run_gave_up
+from sb3_dppo.common.scalar_logs import read_scalars
+from sb3_dppo.run_folder import keep_run, resume_arguments, run_gave_up
 
 ROOT = Path(__file__).resolve().parent.parent
 # 4 envs x 24 steps a rollout, a checkpoint every rollout, small nets.
@@ -219,6 +221,11 @@ def test_sigterm_saves_and_resume_continues_the_run(tmp_path: Path) -> None:
     for step, alpha in resumed:
         assert alpha == pytest.approx(0.2 * np.exp(-(step / 960) / cvs[step]) - 0.2, abs=1e-5)
     assert _finish(_train("--resume", str(run_dir))).strip().endswith("nothing to resume")
+    # the run kept for a later session: its final save, and its curve over both processes in 50-step bins
+    kept = tmp_path / "kept"
+    assert keep_run(run_dir, kept, bin_steps=50).steps == finished.num_timesteps
+    alpha_steps = read_scalars(str(kept / "Go2Biped-v0" / "scalars.csv"), ["train/alpha"])["train/alpha"][0]
+    assert alpha_steps[0] <= stopped.num_timesteps and alpha_steps[-1] >= 864
 
 
 def test_sigkill_at_random_moments_loses_at_most_one_checkpoint_interval(tmp_path: Path) -> None:
@@ -277,6 +284,43 @@ def test_resume_finds_the_total_steps_of_any_run(tmp_path: Path) -> None:
         resume_arguments(_fake_run(tmp_path / "warm_start", 300, trained_agent="old.zip"))
     assert resume_arguments(_fake_run(tmp_path / "done", -1, record={"total_timesteps": 100})) is None
     assert run_gave_up(tmp_path / "done") is None and run_gave_up(tmp_path / "recorded") is None
+
+
+def _log_scalars(folder: Path, steps: range) -> None:
+    from torch.utils.tensorboard import SummaryWriter
+
+    with SummaryWriter(str(folder)) as writer:
+        for step in steps:
+            writer.add_scalar("r", float(step), step)
+
+
+def test_a_kept_run_resumes_from_its_copy_and_keeps_its_whole_curve(tmp_path: Path) -> None:
+    """Session 1 trains to step 100 and is kept; its disk goes, TensorBoard folder and all. Session 2 resumes from
+    the copy, trains to 200 in the same TensorBoard folder, and is kept again: the copy's curve spans both sessions."""
+    tb = tmp_path / "tb" / "DPPO_1"
+    run = _fake_run(tmp_path / "session1", -1, record={"total_timesteps": 500, "tensorboard": str(tb)})
+    _log_scalars(tb, range(1, 101))
+    kept = tmp_path / "kept"
+    assert keep_run(run, kept, bin_steps=50).steps == 100
+    assert sorted(p.name for p in (kept / "Go2Biped-v0").iterdir()) == [
+        "args.yml", "config.yml", "run.json", "scalars.csv", "vecnormalize.pkl"
+    ]  # fmt: skip
+    assert (kept / "Go2Biped-v0.zip").read_bytes() == (run / "rl_model_100_steps.zip").read_bytes()
+    argv = resume_arguments(kept)  # the copy resumes where the run was, to the recorded total
+    assert argv[argv.index("-n") + 1] == "400" and argv[argv.index("-i") + 1] == str(kept / "Go2Biped-v0.zip")
+
+    shutil.rmtree(run)
+    shutil.rmtree(tb)
+    resumed = tmp_path / "session2"
+    shutil.copytree(kept, resumed)
+    _log_scalars(tb, range(101, 201))  # the resumed run goes on in its recorded folder, from step 101
+    with zipfile.ZipFile(resumed / "rl_model_200_steps.zip", "w") as archive:
+        archive.writestr("data", json.dumps({"num_timesteps": 200}))
+    (resumed / "rl_model_vecnormalize_200_steps.pkl").write_bytes(pickle.dumps({"stats": 2}))
+    assert keep_run(resumed, kept, bin_steps=50).steps == 200
+    steps, values = read_scalars(str(kept / "Go2Biped-v0" / "scalars.csv"))["r"]
+    assert steps.tolist() == [50, 100, 150, 200]  # bins of 50 steps: two kept from session 1, two from session 2
+    assert values.tolist() == [25.5, 75.5, 125.5, 175.5]
 
 
 def test_a_run_that_gave_up_is_over_for_resume_and_the_grid(tmp_path: Path) -> None:
