@@ -43,6 +43,7 @@ from pathlib import Path
 import pytest
 
 from sb3_dppo.common.checkpoints import saved_timesteps
+from sb3_dppo.run_folder import resume_arguments
 
 slow = pytest.mark.slow
 
@@ -70,6 +71,9 @@ WORKFLOW: dict[str, tuple[str, dict[str, tuple[str, ...]]]] = {
     "tables": (r"^scripts/evaluate\.py --model", {"--n-envs": ("2",), "--n-steps": ("20",)}),
     "scenario": (r"^scripts/evaluate\.py --scenario", {"--n-episodes": ("2",), "--n-steps": ("20",)}),
     "learning_curves": (r"^scripts/plot_learning_curves\.py", {}),
+    "keep_scalars": (r"^scripts/export_scalars\.py", {}),
+    "keep_run": (r"^scripts/keep_run\.py", {}),
+    "check_run": (r"^scripts/check_run\.py", {"--n-envs": ("2",), "--n-steps": ("20",)}),
     "uncertainty": (r"^scripts/plot_uncertainty\.py", {"--forces": ("20",), "--settle-s": ("0",), "--n-envs": ("2",)}),
     "export": (r"^scripts/export_policy\.py", {}),
     "deploy_sim": (r"^scripts/deploy_sim\.py", {"--steps": ("50",)}),
@@ -94,7 +98,8 @@ WORKFLOW: dict[str, tuple[str, dict[str, tuple[str, ...]]]] = {
 #: The steps that need earlier ones (the run that the train step writes, the exported policy).
 NEEDS = {
     **{step: ("train",) for step in ("resume", "enjoy", "zoo_video", "video", "tables", "scenario", "learning_curves")},
-    **{step: ("train",) for step in ("uncertainty", "export", "stance", "risk_sensitivity")},
+    **{step: ("train",) for step in ("uncertainty", "export", "stance", "risk_sensitivity", "check_run")},
+    **{step: ("resume",) for step in ("keep_scalars", "keep_run")},
     "deploy_sim": ("export",),
 }
 #: README commands this test does not run: regular expression -> why.
@@ -340,6 +345,28 @@ def test_evaluate_scenario(work: Workspace) -> None:
 def test_plot_learning_curves(work: Workspace) -> None:
     work.run("learning_curves")
     work.passed.add("learning_curves")
+
+
+@slow
+def test_keep_a_run(work: Workspace) -> None:
+    """The kept copy resumes where the run ended (nothing left: the run is done) and carries its whole curve."""
+    last_step = int(re.search(r"bins of 50000 steps, to step (\d+)", work.run("keep_scalars")).group(1))
+    assert TRAIN_STEPS - 96 <= last_step <= TRAIN_STEPS  # the resumed run's last rollout
+    output = work.run("keep_run")
+    assert f"at {TRAIN_STEPS} steps" in output
+    curve = (work.folder / "kept/dppo_adaptive/Go2Biped-v0/scalars.csv").read_text().splitlines()
+    assert {"step", "rollout/ep_rew_mean", "train/alpha"} <= set(curve[0].split(","))
+    assert int(curve[-1].split(",")[0]) == last_step
+    assert curve == (work.folder / "scalars.csv").read_text().splitlines()  # one folder: the same log both ways
+    assert resume_arguments(work.folder / "kept/dppo_adaptive") is None  # the copy is the finished run
+    work.passed.add("keep_run")
+
+
+@slow
+def test_check_run(work: Workspace) -> None:
+    output = work.run("check_run")
+    assert output.count(f"| {work.run_dir} |") == 4 and "| on vx=0.5 |" in output
+    work.passed.add("check_run")
 
 
 @slow
