@@ -6,8 +6,8 @@
 Each ``--runs METHOD=DIR[,DIR...]`` lists TensorBoard run folders (one per seed; a glob such as
 ``'logs/tb/Go2Biped-v0/DPPO_*'`` works too); a seed trained in several folders, such as a stage branched off with
 ``-i`` into a new one, is ``DIR+DIR[+...]``, in training order (each folder's scalars replace the earlier ones' from
-its first step on). A seed's kept scalar log (``scripts/export_scalars.py``'s CSV) stands wherever a folder does,
-e.g. ``checkpoints/ppo_s3/scalars.csv+runs/ppo_s3/tb/Go2Biped-v0/PPO_1`` for a seed resumed in a new session.
+its first step on). A seed's kept scalar log (the ``scalars.csv`` of ``scripts/keep_run.py`` or
+``scripts/export_scalars.py``) stands wherever a folder does, ``CSV+DIR`` for a seed resumed in a new session.
 Panels: total reward per episode (``rollout/ep_rew_mean``), the Linear Tracking reward (``go2/reward/linear_tracking``) and the
 policy entropy (``-train/entropy_loss``), against environment steps; ``--tags`` plots other scalars instead
 (for example ``go2/balance_assist``, the stage-1 curriculum), ``--max-steps`` ends the curves there, and ``--smooth

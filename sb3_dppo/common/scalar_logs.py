@@ -69,16 +69,21 @@ def read_scalars(sources: str, tags: list[str] | None = None, max_steps: float |
     return curves
 
 
-def bin_scalars(curves: Curves, bin_steps: int) -> dict[int, dict[str, float]]:
-    """Each tag's mean over the bins ``((k - 1) * bin_steps, k * bin_steps]`` of env steps: ``{k: {tag: mean}}``, with
-    only the tags logged in bin k. Binning a binned log again changes nothing (see :func:`write_scalars_csv`)."""
+def bin_scalars(curves: Curves, bin_steps: int) -> dict[int, tuple[int, dict[str, float]]]:
+    """Each tag's mean over the bins ``((k - 1) * bin_steps, k * bin_steps]`` of env steps: ``{k: (last step, {tag:
+    mean})}``, with the last step logged in bin k by any tag and only the tags logged there. Binning a binned log again
+    changes nothing: a bin's step lies in its own bin."""
     if bin_steps < 1:
         raise ValueError(f"bin_steps must be a positive number of env steps, got {bin_steps}")
-    bins: dict[int, dict[str, float]] = {}
+    bins: dict[int, tuple[int, dict[str, float]]] = {}
     for tag, (steps, values) in curves.items():
-        index = np.ceil(np.asarray(steps) / bin_steps).astype(np.int64)
+        steps, values = np.asarray(steps), np.asarray(values)
+        index = np.ceil(steps / bin_steps).astype(np.int64)
         for k in np.unique(index):
-            bins.setdefault(int(k), {})[tag] = float(np.mean(np.asarray(values)[index == k]))
+            in_bin = index == k
+            last, means = bins.get(int(k), (0, {}))
+            means[tag] = float(np.mean(values[in_bin]))
+            bins[int(k)] = (max(last, int(steps[in_bin].max())), means)
     return bins
 
 
@@ -86,16 +91,12 @@ def write_scalars_csv(path: str | Path, curves: Curves, bin_steps: int = 50_000)
     """Write ``curves`` binned by :func:`bin_scalars` to a CSV with a ``step`` column and one column per tag, a row per
     bin; a row's step is the last step logged in its bin (so no curve reaches past its run). Returns the rows written.
     """
-    last_step_in_bin: dict[int, int] = {}
-    for steps, _ in curves.values():
-        for k, step in zip(np.ceil(np.asarray(steps) / bin_steps).astype(np.int64), steps, strict=True):
-            last_step_in_bin[int(k)] = max(last_step_in_bin.get(int(k), 0), int(step))
     bins = bin_scalars(curves, bin_steps)
     tags = sorted(curves)
     with Path(path).open("w", newline="") as file:
         writer = csv.writer(file)
         writer.writerow(["step", *tags])
         for k in sorted(bins):
-            row = bins[k]
-            writer.writerow([last_step_in_bin[k], *(f"{row[tag]:.6g}" if tag in row else "" for tag in tags)])
+            last, means = bins[k]
+            writer.writerow([last, *(f"{means[tag]:.6g}" if tag in means else "" for tag in tags)])
     return len(bins)
