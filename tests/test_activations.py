@@ -15,7 +15,6 @@ from sb3_dppo import DPPO
 from sb3_dppo.common.activations import FastELU
 from sb3_dppo.safe_format import load_model, save_model
 
-th.set_num_threads(1)
 # every regime: the saturated tail, the curve, either side of 0 and 0 itself, the linear side
 POINTS = th.cat([th.linspace(-30.0, 30.0, 6001), th.tensor([0.0, -0.0, 1e-8, -1e-8, -1e-30, 1e-30, -88.0, 88.0])])
 

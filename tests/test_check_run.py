@@ -3,7 +3,6 @@ judge's env makes of the policy, and two checks from one seed meet the same epis
 
 from __future__ import annotations
 
-import importlib.util
 import json
 from pathlib import Path
 
@@ -12,18 +11,11 @@ import pytest
 ROOT = Path(__file__).parent.parent
 
 
-def _script():
-    spec = importlib.util.spec_from_file_location("check_run", ROOT / "scripts" / "check_run.py")
-    module = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(module)
-    return module
-
-
-def test_the_check_scores_the_shipped_ppo_like_the_judge(tmp_path: Path, capsys: pytest.CaptureFixture) -> None:
+def test_the_check_scores_the_shipped_ppo_like_the_judge(tmp_path: Path, capsys: pytest.CaptureFixture, script_module) -> None:
     """The shipped PPO stands up in about 0.2 s and holds every episode with the randomization off (RESULTS.md:
     1.00 / 1.00 at 32 x 1000 steps); a check that judged another env, or scored four legs, would miss that."""
     out = tmp_path / "checks.json"
-    _script().main(["models/ppo", "--n-envs", "4", "--n-steps", "150", "--json", str(out)])
+    script_module("check_run").main(["models/ppo", "--n-envs", "4", "--n-steps", "150", "--json", str(out)])
     checks = json.loads(out.read_text())
     cells = checks["models/ppo"]
     assert list(cells) == ["off vx=0", "off vx=0.5", "on vx=0", "on vx=0.5"]
@@ -35,15 +27,15 @@ def test_the_check_scores_the_shipped_ppo_like_the_judge(tmp_path: Path, capsys:
     assert "| models/ppo | on vx=0.5 |" in capsys.readouterr().out
 
 
-def test_checks_from_one_seed_meet_the_same_episodes() -> None:
+def test_checks_from_one_seed_meet_the_same_episodes(script_module) -> None:
     """Unlike scripts/evaluate.py's per-run seeds, the check's episodes depend on --seed alone, so that two checkpoints
     of one run are compared on the same draws: the same model checked twice scores the same to the last digit."""
-    check = _script().check_model
+    check = script_module("check_run").check_model
     first, again = (check("models/ppo", n_envs=3, n_steps=60, seed=11) for _ in range(2))
     assert first == again
     assert first != check("models/ppo", n_envs=3, n_steps=60, seed=12)
 
 
-def test_the_check_refuses_an_empty_cell_count() -> None:
+def test_the_check_refuses_an_empty_cell_count(script_module) -> None:
     with pytest.raises(SystemExit):
-        _script().main(["models/ppo", "--n-envs", "0"])
+        script_module("check_run").main(["models/ppo", "--n-envs", "0"])

@@ -27,12 +27,6 @@ needs_menagerie = pytest.mark.skipif(
 )
 
 
-def deploy_sim(*args: str) -> subprocess.CompletedProcess:
-    return subprocess.run(
-        [sys.executable, str(ROOT / "scripts" / "deploy_sim.py"), *args], capture_output=True, text=True, timeout=120, cwd=ROOT
-    )
-
-
 @pytest.fixture(scope="module")
 def tiny_policy(tmp_path_factory: pytest.TempPathFactory) -> str:
     """An untrained tiny PPO actor exported to ONNX."""
@@ -41,16 +35,15 @@ def tiny_policy(tmp_path_factory: pytest.TempPathFactory) -> str:
     return str(onnx_path)
 
 
-def test_deploy_loop_runs_headless_and_reports(tiny_policy: str) -> None:
+def test_deploy_loop_runs_headless_and_reports(tiny_policy: str, run_main) -> None:
     report = Deployment(tiny_policy, command=(0.3, 0.0, 0.0)).run(300)
     assert report.steps == 300
     assert 0 < report.latency_median_ms <= report.latency_p99_ms < 50
     assert 0.1 < report.tracking_rmse < 1.0  # a near-standing robot commanded 0.3 m/s
     turning = Deployment(tiny_policy, command=(0.0, 0.0, 1.0)).run(100)  # commanded 1 rad/s, it does not turn
     assert turning.yaw_rate_rmse == pytest.approx(1.0, abs=0.3) and report.yaw_rate_rmse < 0.5
-    result = deploy_sim(tiny_policy, "--steps", "20", "--command", "0.3", "0", "0")
-    assert result.returncode == 0 and "20 control steps: policy latency median" in result.stdout, result.stderr
-    assert "yaw rate RMSE" in result.stdout
+    printed = run_main("deploy_sim", tiny_policy, "--steps", "20", "--command", "0.3", "0", "0")
+    assert "20 control steps: policy latency median" in printed and "yaw rate RMSE" in printed
 
 
 @pytest.mark.parametrize("settings", [{}, {"imu_gyro": True}, {"task_version": 1}, {"obs_history": 3}])

@@ -11,8 +11,6 @@ from stable_baselines3.common.vec_env import VecNormalize
 
 from sb3_dppo import DPPO, RiskAdaptiveCallback
 
-th.set_num_threads(1)
-
 ALPHA_0, ALPHA_T = 0.1, -0.2
 
 

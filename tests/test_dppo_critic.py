@@ -10,8 +10,6 @@ from stable_baselines3.common.env_util import make_vec_env
 from sb3_dppo import DPPO
 from sb3_dppo.common.utils import quantile_midpoints
 
-th.set_num_threads(1)
-
 
 class TwoPointRewardEnv(gym.Env):
     """One step, constant observation, reward 0 or 10 with probability 1/2 each."""

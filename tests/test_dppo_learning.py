@@ -1,15 +1,12 @@
 """DPPO learns standard control tasks with rl-zoo PPO hyperparameters (small networks)."""
 
 import pytest
-import torch as th
 from stable_baselines3 import PPO
 from stable_baselines3.common.env_util import make_vec_env
 from stable_baselines3.common.evaluation import evaluate_policy
 from stable_baselines3.common.utils import LinearSchedule
 
 from sb3_dppo import DPPO
-
-th.set_num_threads(1)
 
 
 def evaluate(model, env_id: str) -> float:

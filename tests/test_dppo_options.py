@@ -8,8 +8,6 @@ from stable_baselines3.common.env_util import make_vec_env
 from sb3_dppo import DPPO, CVaRRiskMeasure
 from sb3_dppo.common.utils import coefficient_of_variation, quantile_midpoints, quantile_regression_loss
 
-th.set_num_threads(1)
-
 
 def pairwise_loss(current: th.Tensor, target: th.Tensor, kappa: float | None) -> th.Tensor:
     """Direct definition: sum_i mean_j |tau_i - 1{u_ij < 0}| rho(u_ij), u_ij = target_j - current_i."""

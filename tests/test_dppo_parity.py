@@ -10,7 +10,6 @@ episodes; session 12, SR(lambda) targets): PPO 98.1 with 10 of 10 passing, DPPO 
 
 import numpy as np
 import pytest
-import torch as th
 from stable_baselines3 import PPO
 from stable_baselines3.common.envs import IdentityEnvBox, IdentityEnvMultiDiscrete
 from stable_baselines3.common.evaluation import evaluate_policy
@@ -18,7 +17,6 @@ from stable_baselines3.common.vec_env import DummyVecEnv
 
 from sb3_dppo import DPPO
 
-th.set_num_threads(1)
 DIM = 4
 SEEDS = range(5)
 THRESHOLD = 90

@@ -10,8 +10,6 @@ from stable_baselines3.common.env_util import make_vec_env
 from sb3_dppo import DPPO, RiskAdaptiveCallback, WangRiskMeasure
 from sb3_dppo.dppo.policies import MultiInputQuantileActorCriticPolicy, QuantileActorCriticPolicy
 
-th.set_num_threads(1)
-
 
 class ConstantObsEnv(gym.Env):
     """Constant observation, reward 1 or 3 with probability 1/2, episodes of 5 steps (truncated)."""

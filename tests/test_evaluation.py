@@ -243,12 +243,8 @@ def test_the_success_difference_interval_widens_with_the_spread_between_seeds() 
         success_difference([], [(1, 32)])
 
 
-def test_the_tables_name_every_run_that_gave_up() -> None:
-    import importlib.util
-
-    spec = importlib.util.spec_from_file_location("evaluate_script", Path(__file__).parent.parent / "scripts" / "evaluate.py")
-    evaluate = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(evaluate)
+def test_the_tables_name_every_run_that_gave_up(script_module) -> None:
+    evaluate = script_module("evaluate")
     note = evaluate.gave_up_note(
         {"PPO": ["runs/a", "runs/b"], "DPPO_adaptive": ["runs/c"]}, {"runs/b": {"steps": 4_000_000, "reason": "stuck"}}
     )

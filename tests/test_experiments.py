@@ -2,7 +2,6 @@
 
 from __future__ import annotations
 
-import importlib.util
 import json
 import pickle
 import re
@@ -247,30 +246,9 @@ def test_continuing_a_run_resumes_it(trained: Path, tmp_path: Path) -> None:
     assert again == pytest.approx(trained.obs_normalization.obs_rms["policy"].count + 96, abs=8)
 
 
-def test_enjoy_loads_the_model(trained: Path) -> None:
-    out = run(
-        "train.py",
-        "enjoy",
-        "--algo",
-        "dppo",
-        "--env",
-        "Go2Biped-v0",
-        "-f",
-        str(trained),
-        "--exp-id",
-        "1",
-        "-n",
-        "30",
-        "--no-render",
-        "--deterministic",
-        cwd=ROOT,
-    )
-    assert "Loading" in out
-
-
-def test_evaluate_writes_paper_tables(trained: Path, tmp_path: Path) -> None:
-    out = run(
-        "evaluate.py",
+def test_evaluate_writes_paper_tables(trained: Path, tmp_path: Path, run_main) -> None:
+    out = run_main(
+        "evaluate",
         "--model",
         f"DPPO_adaptive={trained / 'dppo' / 'Go2Biped-v0_1'}",
         "--model",
@@ -281,7 +259,6 @@ def test_evaluate_writes_paper_tables(trained: Path, tmp_path: Path) -> None:
         "20",
         "--out",
         str(tmp_path),
-        cwd=ROOT,
     )
     tables = (tmp_path / "tables.md").read_text()
     assert "| Method | Success Rate ↑ | x_RMSE ↓ | y_RMSE ↓ |" in tables and "| PPO |" in tables
@@ -303,21 +280,10 @@ def test_evaluate_writes_paper_tables(trained: Path, tmp_path: Path) -> None:
 
 
 @pytest.mark.parametrize("scenario", ["cart", "probe", "payload"])
-def test_evaluate_scenario(trained: Path, tmp_path: Path, scenario: str) -> None:
-    out = run(
-        "evaluate.py",
-        "--scenario",
-        scenario,
-        "--model",
-        f"DPPO_adaptive={trained / 'dppo' / 'Go2Biped-v0_1'}",
-        "--n-episodes",
-        "2",
-        "--n-steps",
-        "20",
-        "--out",
-        str(tmp_path),
-        cwd=ROOT,
-    )
+def test_evaluate_scenario(trained: Path, tmp_path: Path, scenario: str, run_main) -> None:
+    model = f"DPPO_adaptive={trained / 'dppo' / 'Go2Biped-v0_1'}"
+    arguments = ["--scenario", scenario, "--model", model, "--n-episodes", "2", "--n-steps", "20", "--out", str(tmp_path)]
+    out = run_main("evaluate", *arguments)
     table = (tmp_path / f"scenario_{scenario}.md").read_text()
     assert "| DPPO_adaptive |" in table and "success_rate" in table and table in out
     assert "(paper)" not in table  # the paper gives no figures for the scenarios
@@ -325,20 +291,19 @@ def test_evaluate_scenario(trained: Path, tmp_path: Path, scenario: str) -> None
         assert "mean_cart_displacement" in table
 
 
-def test_plots_write_pngs(trained: Path, tmp_path: Path) -> None:
+def test_plots_write_pngs(trained: Path, tmp_path: Path, run_main) -> None:
     curves, fig7 = tmp_path / "curves.png", tmp_path / "fig7.png"
-    run(
-        "plot_learning_curves.py",
+    run_main(
+        "plot_learning_curves",
         "--runs",
         f"DPPO={trained / 'tb' / 'Go2Biped-v0' / 'DPPO_*'}",
         "--runs",
         f"PPO={trained / 'tb' / 'Go2Biped-v0' / 'PPO_1'}",
         "--out",
         str(curves),
-        cwd=ROOT,
     )
-    run(
-        "plot_uncertainty.py",
+    run_main(
+        "plot_uncertainty",
         "--model",
         str(trained / "dppo" / "Go2Biped-v0_1"),
         "--forces",
@@ -350,23 +315,20 @@ def test_plots_write_pngs(trained: Path, tmp_path: Path) -> None:
         "2",
         "--out",
         str(fig7),
-        cwd=ROOT,
     )
     assert curves.stat().st_size > 10_000 and fig7.stat().st_size > 10_000
     assist = tmp_path / "assist.png"  # other scalars: the stage-1 curriculum's assist, one panel
-    run("plot_learning_curves.py", "--runs", f"DPPO={trained / 'tb' / 'Go2Biped-v0' / 'DPPO_*'}", "--out", str(assist),
-        "--tags", "go2/balance_assist", cwd=ROOT)  # fmt: skip
+    run_main("plot_learning_curves", "--runs", f"DPPO={trained / 'tb' / 'Go2Biped-v0' / 'DPPO_*'}", "--out",
+             str(assist), "--tags", "go2/balance_assist")  # fmt: skip
     assert assist.stat().st_size > 10_000
     # header + (2 pushes + 1) periods of 2 s at 50 Hz
     assert len((tmp_path / "fig7.csv").read_text().splitlines()) == 1 + 300
 
 
-def test_learning_curves_end_at_max_steps(tmp_path: Path) -> None:
+def test_learning_curves_end_at_max_steps(tmp_path: Path, script_module) -> None:
     from torch.utils.tensorboard import SummaryWriter
 
-    spec = importlib.util.spec_from_file_location("plot_learning_curves", ROOT / "scripts" / "plot_learning_curves.py")
-    plot = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(plot)
+    plot = script_module("plot_learning_curves")
     with SummaryWriter(str(tmp_path)) as writer:
         for step in (1_000, 2_000, 3_000):
             writer.add_scalar("go2/balance_assist", step / 10, step)
@@ -383,12 +345,10 @@ def test_learning_curves_end_at_max_steps(tmp_path: Path) -> None:
     assert plot.read_scalars(str(tmp_path), tags, max_steps=500) == {}
 
 
-def test_learning_curves_join_a_seed_and_end_with_it(tmp_path: Path) -> None:
+def test_learning_curves_join_a_seed_and_end_with_it(tmp_path: Path, script_module) -> None:
     from torch.utils.tensorboard import SummaryWriter
 
-    spec = importlib.util.spec_from_file_location("plot_learning_curves", ROOT / "scripts" / "plot_learning_curves.py")
-    plot = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(plot)
+    plot = script_module("plot_learning_curves")
     folders = {"stage12": {1: 10.0, 2: 20.0, 3: 30.0}, "stage3": {3: 33.0, 4: 40.0}, "short": {1: 0.0, 2: 2.0}}
     for name, points in folders.items():
         with SummaryWriter(str(tmp_path / name)) as writer:
@@ -412,13 +372,11 @@ def test_learning_curves_join_a_seed_and_end_with_it(tmp_path: Path) -> None:
     np.testing.assert_allclose(plot.trailing_mean(np.array([1, 5]), np.array([1.0, 3.0]), 2.0), [1.0, 3.0])
 
 
-def test_learning_curves_keep_a_method_colour_across_panels(tmp_path: Path) -> None:
+def test_learning_curves_keep_a_method_colour_across_panels(tmp_path: Path, script_module) -> None:
     import matplotlib.pyplot as plt
     from torch.utils.tensorboard import SummaryWriter
 
-    spec = importlib.util.spec_from_file_location("plot_learning_curves", ROOT / "scripts" / "plot_learning_curves.py")
-    plot = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(plot)
+    plot = script_module("plot_learning_curves")
     for name, tags in {"stuck": ["r"], "stands": ["r", "four_legged"]}.items():  # the stuck seed never logs the second
         with SummaryWriter(str(tmp_path / name)) as writer:
             for step in (1, 2):
@@ -435,29 +393,24 @@ def test_learning_curves_keep_a_method_colour_across_panels(tmp_path: Path) -> N
 @pytest.mark.parametrize(
     "script, args, message",
     [
-        ("evaluate.py", ("--model", "DPPO_adaptive="), "--model 'DPPO_adaptive=': expected METHOD=PATH"),
-        ("plot_learning_curves.py", ("--runs", "logs/tb/x"), "--runs 'logs/tb/x': expected METHOD=DIR"),
+        ("evaluate", ("--model", "DPPO_adaptive="), "--model 'DPPO_adaptive=': expected METHOD=PATH"),
+        ("plot_learning_curves", ("--runs", "logs/tb/x"), "--runs 'logs/tb/x': expected METHOD=DIR"),
     ],
 )
-def test_a_method_without_runs_is_named(script: str, args: tuple[str, ...], message: str, tmp_path: Path) -> None:
-    result = subprocess.run(
-        [sys.executable, str(SCRIPTS / script), *args, "--out", str(tmp_path / "out")],
-        cwd=ROOT,
-        capture_output=True,
-        text=True,
-        timeout=600,
-    )
-    assert result.returncode != 0 and message in result.stderr
+def test_a_method_without_runs_is_named(
+    script: str, args: tuple[str, ...], message: str, tmp_path: Path, script_module
+) -> None:
+    with pytest.raises(SystemExit) as exited:
+        script_module(script).main([*args, "--out", str(tmp_path / "out")])
+    assert message in str(exited.value.code)  # SystemExit(message): Python prints it and exits with 1
     assert not (tmp_path / "out").exists()  # nothing written before the error
 
 
-def test_stance_report(trained: Path) -> None:
-    out = run(
-        "stance_report.py", "--model", str(trained / "dppo" / "Go2Biped-v0_1"), "--n-envs", "2", "--seconds", "2.5", cwd=ROOT
-    )
+def test_stance_report(trained: Path, run_main) -> None:
+    out = run_main("stance_report", "--model", str(trained / "dppo" / "Go2Biped-v0_1"), "--n-envs", "2", "--seconds", "2.5")
     assert "episodes of 2.5 s at vx = 0.5 m/s" in out and "per upright step" in out and "x RMSE" in out
-    upright = run(
-        "stance_report.py",
+    upright = run_main(
+        "stance_report",
         "--model",
         str(trained / "dppo" / "Go2Biped-v0_1"),
         "--n-envs",
@@ -465,7 +418,6 @@ def test_stance_report(trained: Path) -> None:
         "--seconds",
         "2.5",
         "--upright-start",
-        cwd=ROOT,
     )
     # the baseline a balancing policy must beat: the stance held open-loop tips over in about a second
     # (a zero action, the four-legged pose's targets, collapses in about 0.2 s)
@@ -780,14 +732,14 @@ def test_a_run_recorded_with_the_old_callback_names_resumes(trained: Path, tmp_p
     assert "go2/command_velocity_scale" in _scalar_tags(tmp_path / "tb" / "DPPO_1")  # the curriculum ran
 
 
-def test_plot_uncertainty_runs_at_the_run_control_rate(trained: Path, tmp_path: Path) -> None:
+def test_plot_uncertainty_runs_at_the_run_control_rate(trained: Path, tmp_path: Path, run_main) -> None:
     run_dir = tmp_path / "slow_run"
     shutil.copytree(trained / "dppo" / "Go2Biped-v0_1", run_dir)
     config = yaml.unsafe_load((run_dir / "Go2Biped-v0" / "config.yml").read_text())
     config["env_kwargs"] = {**config["env_kwargs"], "n_substeps": 8}  # 25 Hz
     (run_dir / "Go2Biped-v0" / "config.yml").write_text(yaml.dump(config))
-    run(
-        "plot_uncertainty.py",
+    run_main(
+        "plot_uncertainty",
         "--model",
         str(run_dir),
         "--forces",
@@ -799,7 +751,6 @@ def test_plot_uncertainty_runs_at_the_run_control_rate(trained: Path, tmp_path: 
         "1",
         "--out",
         str(tmp_path / "fig7.png"),
-        cwd=ROOT,
     )
     lines = (tmp_path / "fig7.csv").read_text().splitlines()
     assert len(lines) == 1 + 150  # (2 pushes + 1) periods of 2 s at 25 Hz

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import importlib.util
 import json
+import shutil
 import subprocess
 import sys
 from pathlib import Path
@@ -16,17 +17,12 @@ from sb3_dppo.grid import Grid, Method, merge_overrides
 ROOT = Path(__file__).resolve().parent.parent
 CONFS = ROOT / "zoo_hyperparams"
 HAS_RAY = importlib.util.find_spec("ray") is not None
+#: What ``ray.init`` logs when it starts a local instance.
+RAY_STARTED = "Started a local Ray instance"
 # 12 rollouts of 4 envs x 24 steps with small nets: a few seconds of training per run.
 TINY = ["-n", "1152", "--eval-freq", "-1", "-params", "n_envs:4", "batch_size:48", "policy_kwargs:dict(net_arch=[32])"]
 # The evaluation at its smallest: 1 env per condition, 10 steps.
 TINY_EVALUATION = ["--eval-n-envs", "1", "--eval-n-steps", "10"]
-
-
-def _load_script() -> object:
-    spec = importlib.util.spec_from_file_location("grid_script", ROOT / "scripts" / "grid.py")
-    module = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(module)
-    return module
 
 
 def test_each_run_has_its_folder_and_the_overrides_merge_key_by_key(tmp_path: Path) -> None:
@@ -74,7 +70,7 @@ def test_each_run_has_its_folder_and_the_overrides_merge_key_by_key(tmp_path: Pa
     assert args[12:14] == ["-n", "1000"]
 
 
-def test_bad_grids_are_refused_with_the_bad_value(tmp_path: Path) -> None:
+def test_bad_grids_are_refused_with_the_bad_value(tmp_path: Path, script_module) -> None:
     method = Method("ppo", CONFS / "ppo.yml", "ppo")
     with pytest.raises(ValueError, match=r"\['--seed'\]"):
         merge_overrides(method, "Go2Biped-v0", ["--seed", "3"])
@@ -86,7 +82,7 @@ def test_bad_grids_are_refused_with_the_bad_value(tmp_path: Path) -> None:
         Grid([method], [1, 1], "Go2Biped-v0", tmp_path)
     with pytest.raises(ValueError, match="'a/b'"):
         Grid([method], [1], "Go2Biped-v0", tmp_path, variants={"a/b": []})
-    script = _load_script()
+    script = script_module("grid")
     with pytest.raises(SystemExit, match=r"no dppo_fast\.yml in"):
         script.parse_methods(["dppo_fast"], CONFS)
     with pytest.raises(SystemExit, match="expected NAME=ARGS"):
@@ -108,8 +104,10 @@ def test_bad_grids_are_refused_with_the_bad_value(tmp_path: Path) -> None:
     ]
 
 
-def test_a_risk_conditioned_run_is_plotted_but_left_out_of_the_tables(tmp_path: Path, monkeypatch, capsys) -> None:
-    script = _load_script()
+def test_a_risk_conditioned_run_is_plotted_but_left_out_of_the_tables(
+    tmp_path: Path, monkeypatch, capsys, script_module
+) -> None:
+    script = script_module("grid")
     methods = script.parse_methods(["dppo_risk_conditioned", "ppo"], CONFS)
     runs = Grid(methods, [1], "Go2Biped-v0", tmp_path).runs()
     commands = []
@@ -131,40 +129,25 @@ def grid(root: Path, *args: str, backend: str) -> subprocess.CompletedProcess:
     return subprocess.run(command, cwd=root, capture_output=True, text=True, timeout=600)
 
 
-@pytest.mark.parametrize(
-    "backend",
-    [
-        "sequential",
-        pytest.param(
-            "ray",
-            marks=pytest.mark.skipif(
-                not HAS_RAY, reason="Ray is not installed (pip install -e '.[cluster]'); the sequential grid is tested"
-            ),
-        ),
-    ],
-)
-def test_a_grid_finishes_resumes_and_reports_a_failed_run(tmp_path: Path, backend: str) -> None:
+def test_a_grid_finishes_resumes_and_reports_a_failed_run(tmp_path: Path) -> None:
+    """One after another: a failed run, a cut-short one resumed in place, a failed one started again, then nothing to
+    do. :func:`sb3_dppo.grid.execute` decides all of it, on Ray too (see the Ray test)."""
     dppo, ppo = (tmp_path / "dppo_neutral" / "seed_1", tmp_path / "ppo" / "seed_1")
-    evaluation = TINY_EVALUATION if backend == "sequential" else ["--no-evaluate"]  # the same either way: once
     # PPO takes no alpha: its run fails, DPPO's finishes, and only DPPO's is evaluated
-    first = grid(tmp_path, *evaluation, "--", *TINY, "alpha:0.1", backend=backend)
+    first = grid(tmp_path, *TINY_EVALUATION, "--", *TINY, "alpha:0.1", backend="sequential")
     assert first.returncode == 1, first.stdout[-3000:] + first.stderr[-3000:]
-    assert ("on Ray" if backend == "ray" else "one after another") in first.stdout
-    assert "1 of 2 runs finished" in first.stdout
+    assert "one after another" in first.stdout and "1 of 2 runs finished" in first.stdout
     assert f"ppo seed 1 failed, exit code 1; log: {ppo / 'train.log'}" in first.stdout
     assert "unexpected keyword argument 'alpha'" in first.stdout  # the tail of its log
-    if backend == "sequential":
-        tables = (tmp_path / "results" / "tables.md").read_text()
-        assert "| DPPO_neutral |" in tables and "| PPO |" not in tables
-        assert (tmp_path / "results" / "learning_curves.png").stat().st_size > 10_000
-    else:
-        assert not (tmp_path / "results").exists()
+    tables = (tmp_path / "results" / "tables.md").read_text()
+    assert "| DPPO_neutral |" in tables and "| PPO |" not in tables
+    assert (tmp_path / "results" / "learning_curves.png").stat().st_size > 10_000
 
     # DPPO's run was cut short (its total grew by a rollout); PPO's, without the bad override, starts again
     record_path = dppo / "dppo" / "Go2Biped-v0_1" / "Go2Biped-v0" / "run.json"
     record = json.loads(record_path.read_text())
     record_path.write_text(json.dumps({**record, "total_timesteps": record["total_timesteps"] + 96}))
-    second = grid(tmp_path, *evaluation, "--", *TINY, backend=backend)
+    second = grid(tmp_path, *TINY_EVALUATION, "--", *TINY, backend="sequential")
     assert second.returncode == 0, second.stdout[-3000:] + second.stderr[-3000:]
     assert "2 of 2 runs finished" in second.stdout
     last_start = (dppo / "train.log").read_text().split("\n# ")[-1]
@@ -176,13 +159,38 @@ def test_a_grid_finishes_resumes_and_reports_a_failed_run(tmp_path: Path, backen
     assert [p.name for p in (dppo / "tb" / "Go2Biped-v0").iterdir()] == ["DPPO_1"]  # the same TensorBoard run
     assert "(stale)" in (ppo / "train.log").read_text()
     assert [p.name for p in (ppo / "tb" / "Go2Biped-v0").iterdir()] == ["PPO_1"]  # the failed start's is gone
-    if backend == "sequential":
-        tables = (tmp_path / "results" / "tables.md").read_text()
-        assert "| DPPO_neutral |" in tables and "| PPO |" in tables
+    tables = (tmp_path / "results" / "tables.md").read_text()
+    assert "| DPPO_neutral |" in tables and "| PPO |" in tables
 
     # nothing left to do: both are skipped, their logs untouched
     logs = [(folder / "train.log").read_text() for folder in (dppo, ppo)]
-    third = grid(tmp_path, "--no-evaluate", "--", *TINY, backend=backend)
+    third = grid(tmp_path, "--no-evaluate", "--", *TINY, backend="sequential")
     assert third.returncode == 0, third.stdout[-3000:] + third.stderr[-3000:]
     assert third.stdout.count(": skipped") == 2 and "2 of 2 runs finished" in third.stdout
+    assert [(folder / "train.log").read_text() for folder in (dppo, ppo)] == logs
+
+
+@pytest.mark.skipif(not HAS_RAY, reason="Ray is not installed (pip install -e '.[cluster]'); the sequential grid is tested")
+def test_a_grid_on_ray_runs_each_run_as_a_task_and_skips_finished_ones_without_ray(tmp_path: Path) -> None:
+    """The runs go out as Ray tasks and come back with their results, a failed one with its log; once every run has
+    finished, the grid skips them all without starting Ray. Resuming and starting again are :func:`execute`'s, the same
+    in a Ray task as one after another, so the sequential test covers them."""
+    dppo, ppo = (tmp_path / "dppo_neutral" / "seed_1", tmp_path / "ppo" / "seed_1")
+    first = grid(tmp_path, "--no-evaluate", "--", *TINY, "alpha:0.1", backend="ray")
+    assert first.returncode == 1, first.stdout[-3000:] + first.stderr[-3000:]
+    assert "on Ray" in first.stdout and RAY_STARTED in first.stdout + first.stderr
+    assert "1 of 2 runs finished" in first.stdout
+    assert f"ppo seed 1 failed, exit code 1; log: {ppo / 'train.log'}" in first.stdout
+    assert "unexpected keyword argument 'alpha'" in first.stdout  # the tail of its log, from the task
+    assert DPPO.load(dppo / "dppo" / "Go2Biped-v0_1" / "Go2Biped-v0.zip").num_timesteps == 1152
+    assert not (tmp_path / "results").exists()
+
+    # PPO's run as if it had finished: a copy of DPPO's finished folder under PPO's name
+    shutil.rmtree(ppo / "ppo", ignore_errors=True)
+    shutil.copytree(dppo / "dppo", ppo / "ppo")
+    logs = [(folder / "train.log").read_text() for folder in (dppo, ppo)]
+    second = grid(tmp_path, "--no-evaluate", "--", *TINY, backend="ray")
+    assert second.returncode == 0, second.stdout[-3000:] + second.stderr[-3000:]
+    assert second.stdout.count(": skipped") == 2 and "2 of 2 runs finished" in second.stdout
+    assert RAY_STARTED not in second.stdout + second.stderr
     assert [(folder / "train.log").read_text() for folder in (dppo, ppo)] == logs

@@ -4,8 +4,6 @@ given, on a two-step lottery with a known answer."""
 from __future__ import annotations
 
 import csv
-import subprocess
-import sys
 from pathlib import Path
 
 import gymnasium as gym
@@ -153,7 +151,7 @@ def test_dppo_names_the_missing_wrapper() -> None:
         DPPO("MlpPolicy", wrapped, alpha_range=(-0.5, 1.0), n_steps=8, batch_size=16)
 
 
-def test_a_risk_conditioned_go2_model_is_evaluated_exported_and_deployed_at_a_chosen_alpha(tmp_path: Path) -> None:
+def test_a_risk_conditioned_go2_model_is_evaluated_exported_and_deployed_at_a_chosen_alpha(tmp_path: Path, run_main) -> None:
     import onnxruntime as ort
     from stable_baselines3.common.vec_env import VecNormalize
 
@@ -229,18 +227,11 @@ def test_a_risk_conditioned_go2_model_is_evaluated_exported_and_deployed_at_a_ch
     assert critic_alphas[0] == 0.0 and critic_alphas[1:] == policy_alphas[:-1]
     assert policy_alphas == [alpha for alpha, _ in rule_outputs] and all(-0.2 <= a <= 0.0 for a in policy_alphas)
     assert report.alpha == (np.median(policy_alphas), min(policy_alphas), max(policy_alphas))
-    result = subprocess.run(
-        [sys.executable, str(ROOT / "scripts" / "deploy_sim.py"), str(paths[0]), "--alpha=cv", "--steps=5"],
-        capture_output=True,
-        text=True,
-    )
-    assert result.returncode == 0 and "alpha from the critic's CV: median -0." in result.stdout, result.stderr[-2000:]
+    assert "alpha from the critic's CV: median -0." in run_main("deploy_sim", str(paths[0]), "--alpha=cv", "--steps=5")
 
-    command = [sys.executable, str(ROOT / "scripts" / "evaluate.py"), f"--model=RC={run}", "--n-envs=2", "--n-steps=5"]
-    command += ["--randomization=off"]
-    result = subprocess.run([*command, "--alpha=0.4", f"--out={tmp_path / 'e'}"], capture_output=True, text=True)
-    assert result.returncode == 0, result.stderr[-2000:]
+    options = [f"--model=RC={run}", "--n-envs=2", "--n-steps=5", "--randomization=off"]
+    run_main("evaluate", *options, "--alpha=0.4", f"--out={tmp_path / 'e'}")
     rows = list(csv.DictReader((tmp_path / "e" / "results.csv").open()))
     assert {row["alpha"] for row in rows} == {"0.4"}
-    result = subprocess.run([*command, f"--out={tmp_path / 'f'}"], capture_output=True, text=True)
-    assert result.returncode != 0 and "--alpha" in result.stderr
+    with pytest.raises(SystemExit, match="--alpha"):
+        run_main("evaluate", *options, f"--out={tmp_path / 'f'}")

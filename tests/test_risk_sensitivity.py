@@ -2,7 +2,6 @@
 
 from __future__ import annotations
 
-import importlib.util
 from pathlib import Path
 
 import numpy as np
@@ -61,7 +60,7 @@ def test_a_spread_that_varies_from_state_to_state_reaches_the_advantages() -> No
     assert result.sign_flips > 0.02 and result.spread_correlation > 0.5  # averse: a wide state's advantage rises
 
 
-def test_the_script_reads_a_trained_model(tmp_path: Path) -> None:
+def test_the_script_reads_a_trained_model(tmp_path: Path, script_module) -> None:
     settings = {"task_version": 3, "privileged_obs": True}
     env = VecNormalize(make_go2_vec_env(2, seed=0, **settings), norm_reward=False)
     model = DPPO(
@@ -72,9 +71,7 @@ def test_the_script_reads_a_trained_model(tmp_path: Path) -> None:
     (run / "Go2Biped-v0" / "config.yml").write_text("env_kwargs:\n  task_version: 3\n  privileged_obs: true\n")
     save_model_files(model, run / "Go2Biped-v0.zip")
     save_statistics(env, run / "Go2Biped-v0" / "vecnormalize.pkl")
-    spec = importlib.util.spec_from_file_location("risk_sensitivity", ROOT / "scripts" / "risk_sensitivity.py")
-    script = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(script)
+    script = script_module("risk_sensitivity")
     results = script.main([str(run), "--n-envs", "4", "--steps", "20", "--alpha", "-0.2", "0.5"])
     assert [result.alpha for result in results] == [-0.2, 0.5]
     assert results[0].value_shift_mean > 0 > results[1].value_shift_mean and 0 < results[0].correlation < 1

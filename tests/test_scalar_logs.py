@@ -3,8 +3,6 @@ wherever a TensorBoard folder is, and joined with a later session's folder."""
 
 from __future__ import annotations
 
-import subprocess
-import sys
 from pathlib import Path
 
 import numpy as np
@@ -40,7 +38,7 @@ def test_bins_hold_each_tags_mean_and_the_last_step_logged(tmp_path: Path) -> No
     assert again.read_text() == out.read_text()
 
 
-def test_a_resumed_seed_joins_its_kept_log_with_the_new_folder(tmp_path: Path) -> None:
+def test_a_resumed_seed_joins_its_kept_log_with_the_new_folder(tmp_path: Path, run_main) -> None:
     _log(tmp_path / "session1", {"r": {step: float(step) for step in range(1, 31)}})
     kept = tmp_path / "scalars.csv"
     write_scalars_csv(kept, read_scalars(str(tmp_path / "session1")), bin_steps=10)
@@ -48,24 +46,18 @@ def test_a_resumed_seed_joins_its_kept_log_with_the_new_folder(tmp_path: Path) -
     _log(tmp_path / "session2", {"r": {25: 100.0, 35: 200.0}})
     steps, values = read_scalars(f"{kept}+{tmp_path / 'session2'}")["r"]
     assert steps.tolist() == [10, 20, 25, 35] and values.tolist() == [5.5, 15.5, 100.0, 200.0]
-    result = subprocess.run(
-        [sys.executable, str(ROOT / "scripts" / "export_scalars.py"), f"{kept}+{tmp_path / 'session2'}",
-         "--out", str(kept), "--bin-steps", "10"],
-        capture_output=True, text=True, check=True,
-    )  # fmt: skip
-    assert "1 scalars, 4 bins of 10 steps, to step 35" in result.stdout
+    printed = run_main("export_scalars", f"{kept}+{tmp_path / 'session2'}", "--out", str(kept), "--bin-steps", "10")
+    assert "1 scalars, 4 bins of 10 steps, to step 35" in printed
     assert kept.read_text().splitlines() == ["step,r", "10,5.5", "20,15.5", "25,100", "35,200"]
 
 
-def test_bad_sources_and_bins_are_named(tmp_path: Path) -> None:
+def test_bad_sources_and_bins_are_named(tmp_path: Path, script_module, capsys) -> None:
     with pytest.raises(FileNotFoundError, match="no TensorBoard run folder 'nowhere'"):
         read_scalars("nowhere")
     with pytest.raises(FileNotFoundError, match="no scalar log"):
         read_scalars(str(tmp_path / "gone.csv"))
     with pytest.raises(ValueError, match="got 0"):
         bin_scalars({"r": (np.array([1]), np.array([1.0]))}, 0)
-    result = subprocess.run(
-        [sys.executable, str(ROOT / "scripts" / "export_scalars.py"), str(tmp_path), "--out", str(tmp_path / "x.csv")],
-        capture_output=True, text=True,
-    )  # fmt: skip
-    assert result.returncode == 2 and "holds no scalars" in result.stderr
+    with pytest.raises(SystemExit) as refused:
+        script_module("export_scalars").main([str(tmp_path), "--out", str(tmp_path / "x.csv")])
+    assert refused.value.code == 2 and "holds no scalars" in capsys.readouterr().err

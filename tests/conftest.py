@@ -1,0 +1,51 @@
+"""The suite's torch threads, and fixtures that call the command-line tools of ``scripts/`` in the test's own process.
+
+Every test runs torch on one thread: the suite's networks are small, and on two cores a second thread spins against
+the other tests' work (a toy DPPO training took 60 s on two threads beside two busy cores, 11 s on one).
+
+A script run as a subprocess pays an interpreter's start and the imports of torch, SB3 and rl_zoo3, about 5 s here,
+before it does anything; through its ``main(argv)`` it costs only its work. The README workflow test
+(``test_readme_workflow.py``) still runs every command as a user types it.
+"""
+
+from __future__ import annotations
+
+import importlib.util
+from collections.abc import Callable
+from pathlib import Path
+from types import ModuleType
+
+import pytest
+import torch as th
+
+SCRIPTS = Path(__file__).resolve().parent.parent / "scripts"
+
+
+def pytest_configure(config: pytest.Config) -> None:
+    th.set_num_threads(1)
+
+
+def _load_script(name: str) -> ModuleType:
+    spec = importlib.util.spec_from_file_location(f"scripts_{name}", SCRIPTS / f"{name}.py")
+    module = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(module)
+    return module
+
+
+@pytest.fixture
+def script_module() -> Callable[[str], ModuleType]:
+    """``script_module("evaluate")``: ``scripts/evaluate.py`` as a module, to call its functions."""
+    return _load_script
+
+
+@pytest.fixture
+def run_main(capsys: pytest.CaptureFixture) -> Callable[..., str]:
+    """``run_main("evaluate", *argv)``: ``scripts/evaluate.py ARGV`` through its ``main``; what it printed."""
+
+    def run(script: str, *argv: str) -> str:
+        capsys.readouterr()
+        _load_script(script).main(list(argv))
+        captured = capsys.readouterr()
+        return captured.out + captured.err
+
+    return run
