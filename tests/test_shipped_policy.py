@@ -24,9 +24,9 @@ MODELS = Path(__file__).resolve().parents[1] / "models"
     [
         ("dppo_adaptive", 0.25, 0.75),  # under the narrowed randomization it trained in (1 of 8 crashed, 1.00 upright)
         ("ppo", 0.5, 0.75),  # the task's whole randomization, its stage 3's: the judge's 20 s success 0.69 at 0 m/s
-        # the same, where the judge's 20 s success is 0.19 at 0 m/s: most of the 8 crash within the 6 s (7 did), then
-        # stand up again (0.75 of the last second upright), so this case rests on the stand-up and the upright share
-        ("dppo_neutral", 1.0, 0.5),
+        # the same, where the judge's 20 s success is 0.47 at 0 m/s (seed 2, since session 21): 4 of the 8 crash within
+        # the 6 s and stand up again (the whole last second upright, 0.91 of the 6 s)
+        ("dppo_neutral", 0.75, 0.75),
     ],
 )
 def test_shipped_policy_stands_up_from_four_legs_and_stays_up(
@@ -45,7 +45,7 @@ def test_shipped_policy_stands_up_from_four_legs_and_stays_up(
         crashed |= dones
     env.close()
     assert not upright[0].any()  # it started on four legs
-    assert upright[:100].any(axis=0).all()  # each stood up within 2 s (PPO in 0.3 s, DPPO_neutral in 0.5-1.3 s)
-    assert upright.mean() >= 0.4  # upright over the 6 s (DPPO_neutral 0.50, the others 0.94-0.96)
+    assert upright[:100].any(axis=0).all()  # each stood up within 2 s (PPO in 0.15-0.3 s, DPPO_neutral in 0.2-0.7 s)
+    assert upright.mean() >= 0.4  # upright over the 6 s (DPPO_neutral 0.91, the others 0.94-0.96)
     assert crashed.mean() <= max_crashed
     assert upright[-50:].mean() >= min_upright_last_second

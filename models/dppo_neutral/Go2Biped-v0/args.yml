@@ -20,7 +20,7 @@
   - - hyperparams
     - null
   - - log_folder
-    - runs/dppo_neutral_s1
+    - runs/dppo_neutral_s2
   - - log_interval
     - -1
   - - max_total_trials
@@ -56,13 +56,13 @@
   - - save_replay_buffer
     - false
   - - seed
-    - 1
+    - 2
   - - storage
     - null
   - - study_name
     - null
   - - tensorboard_log
-    - runs/dppo_neutral_s1/tb
+    - runs/dppo_neutral_s2/tb
   - - track
     - false
   - - trained_agent

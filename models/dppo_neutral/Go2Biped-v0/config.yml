@@ -89,8 +89,8 @@
   - - policy
     - MultiInputPolicy
   - - policy_kwargs
-    - dict(net_arch=dict(pi=[512, 256, 128], vf=[512, 256, 128]), activation_fn=nn.ELU,
-      log_std_init=-1.8)
+    - dict(net_arch=dict(pi=[512, 256, 128], vf=[512, 256, 128]), activation_fn='sb3_dppo.common.activations.FastELU',
+      log_std_init=-1.8, optimizer_kwargs=dict(eps=1e-5, fused=True))
   - - quantile_loss
     - quantile
   - - risk_measure
