@@ -1,4 +1,4 @@
-"""End to end, at tiny budgets: zoo training of DPPO and PPO, enjoy, evaluation tables and plots."""
+"""End to end, at tiny budgets: zoo training of DPPO and PPO, resuming it, the evaluation tables, plots and reports."""
 
 from __future__ import annotations
 
