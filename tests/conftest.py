@@ -3,9 +3,9 @@
 Every test runs torch on one thread: the suite's networks are small, and on two cores a second thread spins against
 the other tests' work (a toy DPPO training took 60 s on two threads beside two busy cores, 11 s on one).
 
-A script run as a subprocess pays an interpreter's start and the imports of torch, SB3 and rl_zoo3, about 5 s here,
-before it does anything; through its ``main(argv)`` it costs only its work. The README workflow test
-(``test_readme_workflow.py``) still runs every command as a user types it.
+A script run as a subprocess pays an interpreter's start and the imports of torch, SB3 and SciPy before it does
+anything (3.9 s of CPU for ``scripts/evaluate.py --help``); through its ``main(argv)`` it costs only its work. The
+README workflow test (``test_readme_workflow.py``) still runs every command as a user types it.
 """
 
 from __future__ import annotations
