@@ -101,6 +101,17 @@ def test_one_policy_takes_the_lottery_when_seeking_risk_and_the_sure_reward_when
     assert blind.observation_space.shape == (3,) and not _chooses_by_alpha(blind)
 
 
+def test_the_algorithms_seed_fixes_the_alpha_draws() -> None:
+    def first_alphas(seed: int) -> np.ndarray:
+        env = RiskConditionedVecEnv(DummyVecEnv([Lottery] * 4), alpha_range=(-0.3, 0.5))
+        DPPO("MlpPolicy", env, alpha_range=(-0.3, 0.5), n_steps=4, batch_size=16, seed=seed)
+        env.reset()
+        return env.alphas.copy()
+
+    assert np.array_equal(first_alphas(0), first_alphas(0))
+    assert not np.array_equal(first_alphas(0), first_alphas(1))
+
+
 def test_the_wrapper_appends_alpha_and_redraws_it_at_episode_starts() -> None:
     env = RiskConditionedVecEnv(DummyVecEnv([Lottery] * 4), alpha_range=(-0.3, 0.5), seed=1)
     assert env.observation_space.shape == (4,) and env.observation_space.high[-1] == np.float32(0.5)

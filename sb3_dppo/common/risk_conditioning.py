@@ -14,7 +14,7 @@ keeps the layout the policy trained on.
 
 from __future__ import annotations
 
-from collections.abc import Callable
+from collections.abc import Callable, Sequence
 from typing import Any
 
 import numpy as np
@@ -90,7 +90,7 @@ class RiskConditionedVecEnv(VecEnvWrapper):
         only). A change within an episode makes the step before it bootstrap from the new alpha's value.
     :param observe: Append alpha to the observations (False gives the same draws to an algorithm that cannot see
         them: the control of a test, not a use)
-    :param seed: Seed of the draws
+    :param seed: Seed of the draws; ``seed()`` (which SB3 calls with the algorithm's seed) seeds them again
     """
 
     def __init__(
@@ -112,6 +112,11 @@ class RiskConditionedVecEnv(VecEnvWrapper):
         self._fixed: np.ndarray | None = None
         self.alphas = self._draw(self.num_envs)
         self._episode_steps = np.zeros(self.num_envs, dtype=np.int64)
+
+    def seed(self, seed: int | None = None) -> Sequence[int | None]:
+        """Seeds the alpha draws and the wrapped envs, so that an algorithm's ``seed`` fixes the whole run."""
+        self._rng = np.random.default_rng(seed)
+        return self.venv.seed(seed)
 
     def _draw(self, n: int) -> np.ndarray:
         return self._rng.uniform(*self.alpha_range, size=n).astype(np.float32)
