@@ -605,6 +605,23 @@ def test_the_milestone_is_checked_in_the_stage_settings_and_can_end_training() -
     assert 36_000.0 < gave_up["wall_s"] < 36_600.0  # the run's wall time, not this process's
     lottery_loser.learn(160, callback=HoldMilestone(give_up_steps=500_000), reset_num_timesteps=False)
     assert lottery_loser.num_timesteps == 34 + 2
+    # one whose envs get no balance assist is late, not stuck: it goes on to the later deadline; with the assist on,
+    # the first deadline holds
+    late, stuck = (
+        PPO("MlpPolicy", env, n_steps=8, batch_size=16, n_epochs=1, policy_kwargs=dict(net_arch=[8]), seed=0) for _ in range(2)
+    )
+
+    def deadlines() -> HoldMilestone:
+        return HoldMilestone(
+            check_every=16, n_episodes=2, seconds=3.0, target=2, give_up_steps=32, give_up_steps_unassisted=64
+        )
+
+    late.learn(160, callback=deadlines())
+    assert late.num_timesteps == 64 + 2 and late.gave_up["steps"] == 64 and "assist off" in late.gave_up["reason"]
+    env.env_method("set_balance_assist", 300.0)
+    stuck.learn(160, callback=deadlines())
+    assert stuck.num_timesteps == 32 + 2 and "by 32 steps (best 0; balance assist on)" in stuck.gave_up["reason"]
+    env.env_method("set_balance_assist", 0.0)
     # one that held once does not, though it holds fewer later (here: a check of 3 episodes, held by 3 until 0.1 s)
     held_once = PPO("MlpPolicy", env, n_steps=8, batch_size=16, n_epochs=1, policy_kwargs=dict(net_arch=[8]), seed=0)
     held_once.milestone_best_held = 3
@@ -629,6 +646,8 @@ def test_the_milestone_is_checked_in_the_stage_settings_and_can_end_training() -
         HoldMilestone(check_every=16, give_up_steps=10)
     with pytest.raises(ValueError, match="give_up_below=0"):
         HoldMilestone(give_up_below=0)
+    with pytest.raises(ValueError, match="give_up_steps_unassisted=16 must be None or >= give_up_steps=32"):
+        HoldMilestone(check_every=16, give_up_steps=32, give_up_steps_unassisted=16)
 
 
 def test_zoo_registration_and_optuna_sampler() -> None:

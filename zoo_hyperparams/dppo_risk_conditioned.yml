@@ -53,8 +53,9 @@ Go2Biped-v0:
               randomization: {enabled: false}
             callbacks:
               - go2_biped_env.sb3.BalanceAssistCurriculum: {start_stiffness: 1000.0, target_episode_s: 2.0}
-              - go2_biped_env.sb3.HoldMilestone: {give_up_steps: 4000000}  # every 0.5 M, 32 upright starts for 20 s;
-                                # none held by 4 M: the seed gives up (stage 1's lottery, RESULTS.md, session 16)
+              - go2_biped_env.sb3.HoldMilestone:  # every 0.5 M, 32 upright starts for 20 s; none held by 4 M:
+                  give_up_steps: 4000000          # the seed gives up (stage 1's lottery, RESULTS.md, session 16),
+                  give_up_steps_unassisted: 5000000  # or by 5 M once it needs no assist (late, not stuck: session 22)
           - until: 20000000       # stage 2, the full task: the gravity offset off, the added base mass narrowed
             env:
               randomization: {gravity_offset: [0.0, 0.0], added_base_mass: [-0.5, 0.5]}

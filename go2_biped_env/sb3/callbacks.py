@@ -272,7 +272,9 @@ class HoldMilestone(BaseCallback):
     saves ``gave_up`` (the reason, steps, wall time and best count) with the model and ends training, and a resumed
     run that gave up ends at once (``sb3_dppo``'s run folders read ``gave_up`` as a run that is over). Stage 1 is a
     lottery per seed (RESULTS.md, sessions 15-16): no seed stuck at 4 M balanced later, so its steps go to another
-    seed, and the seed is reported as given up.
+    seed, and the seed is reported as given up. A run that already lives its upright episodes without the balance
+    assist (the training envs' stiffness is 0 at the check) is not stuck but late, and gets until
+    ``give_up_steps_unassisted`` (RESULTS.md, session 22: a seed whose assist reached 0 at 3.75 M gave up at 4 M).
 
     :param check_every: Steps between checks
     :param n_episodes: Episodes of a check (each check costs ``n_episodes * seconds / 0.02`` env steps of inference)
@@ -283,6 +285,8 @@ class HoldMilestone(BaseCallback):
     :param give_up_steps: The step count by which some check must have held ``give_up_below`` episodes, or the run
         gives up; None: it never does
     :param give_up_below: The count that a run must have reached once by ``give_up_steps``
+    :param give_up_steps_unassisted: The same deadline for a run whose training envs get no balance assist at the
+        check (a later one, for a run that is late rather than stuck); None: ``give_up_steps``
     """
 
     def __init__(
@@ -295,6 +299,7 @@ class HoldMilestone(BaseCallback):
         seed: int = 11,
         give_up_steps: int | None = None,
         give_up_below: int = 1,
+        give_up_steps_unassisted: int | None = None,
         verbose: int = 0,
     ) -> None:
         super().__init__(verbose)
@@ -307,9 +312,14 @@ class HoldMilestone(BaseCallback):
             raise ValueError(f"give_up_steps={give_up_steps!r} must be None or >= check_every={check_every!r}")
         if not 1 <= give_up_below <= n_episodes:
             raise ValueError(f"give_up_below={give_up_below!r} must be in [1, n_episodes={n_episodes!r}]")
+        if give_up_steps_unassisted is not None and (give_up_steps is None or give_up_steps_unassisted < give_up_steps):
+            raise ValueError(
+                f"give_up_steps_unassisted={give_up_steps_unassisted!r} must be None or >= give_up_steps={give_up_steps!r}"
+            )
         self.check_every, self.n_episodes, self.seconds, self.target = check_every, n_episodes, seconds, target
         self.stop_when_reached, self.seed = stop_when_reached, seed
         self.give_up_steps, self.give_up_below = give_up_steps, give_up_below
+        self.give_up_steps_unassisted = give_up_steps if give_up_steps_unassisted is None else give_up_steps_unassisted
         self._stop = False
 
     def _on_training_start(self) -> None:
@@ -350,10 +360,12 @@ class HoldMilestone(BaseCallback):
             self._stop = self.stop_when_reached
         best = max(held, getattr(self.model, "milestone_best_held", 0))
         self.model.milestone_best_held = best  # saved with the model, so that a resumed run remembers it
-        if self.give_up_steps is not None and self.num_timesteps >= self.give_up_steps and best < self.give_up_below:
+        assisted = bool(np.any(self.training_env.unwrapped.task.balance_assist > 0))
+        deadline = self.give_up_steps if assisted else self.give_up_steps_unassisted
+        if deadline is not None and self.num_timesteps >= deadline and best < self.give_up_below:
             reason = (
                 f"stage-1 milestone: no check held {self.give_up_below} of {self.n_episodes} episodes for "
-                f"{self.seconds:g} s by {self.give_up_steps} steps (best {best})"
+                f"{self.seconds:g} s by {deadline} steps (best {best}; balance assist {'on' if assisted else 'off'})"
             )
             self.model.gave_up = {"reason": reason, "steps": int(self.num_timesteps), "wall_s": wall_s, "best_held": best}
             self.logger.record("go2/milestone/gave_up_steps", self.num_timesteps)
