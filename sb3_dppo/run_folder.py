@@ -406,8 +406,9 @@ def resume_arguments(run_dir: Path) -> list[str] | None:
 
 #: A run's kept scalar log, beside its run.json (:mod:`sb3_dppo.common.scalar_logs`).
 SCALARS_NAME = "scalars.csv"
-#: The records of ``<env_id>/`` that a kept run carries: what resumes it, what evaluates it, how it was started.
-_KEPT_RECORDS = ("args.yml", "config.yml", "run.json", "command.txt")
+#: The records of ``<env_id>/`` that a kept run carries: what resumes it, what evaluates it, how it was started, and
+#: the hyperparameters of each resume that read a changed YAML (``sb3_dppo.zoo``).
+_KEPT_RECORDS = ("args.yml", "config.yml", "run.json", "command.txt", "config_from_*_steps.yml")
 
 
 def keep_run(run_dir: str | Path, dest: str | Path, bin_steps: int = 50_000) -> Checkpoint:
@@ -433,9 +434,9 @@ def keep_run(run_dir: str | Path, dest: str | Path, bin_steps: int = 50_000) -> 
         if curves:
             atomic_write(lambda path: write_scalars_csv(path, curves, bin_steps), params / SCALARS_NAME)
     (dest / env_id).mkdir(parents=True, exist_ok=True)
-    for name in (*_KEPT_RECORDS, SCALARS_NAME):
-        if (params / name).is_file():
-            shutil.copyfile(params / name, dest / env_id / name)
+    for pattern in (*_KEPT_RECORDS, SCALARS_NAME):
+        for path in params.glob(pattern):
+            shutil.copyfile(path, dest / env_id / path.name)
     shutil.copyfile(saved.model, dest / f"{env_id}.zip")
     if saved.vecnormalize is not None:
         shutil.copyfile(saved.vecnormalize, dest / env_id / "vecnormalize.pkl")

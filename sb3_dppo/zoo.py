@@ -22,6 +22,7 @@ import optuna
 import rl_zoo3.hyperparams_opt
 import rl_zoo3.train
 import rl_zoo3.utils
+import yaml
 from rl_zoo3.exp_manager import ExperimentManager
 from stable_baselines3.common.base_class import BaseAlgorithm
 from stable_baselines3.common.callbacks import BaseCallback, CheckpointCallback
@@ -37,11 +38,12 @@ from sb3_dppo.common.checkpoints import (
     save_checkpoint,
     save_model_files,
     save_statistics,
+    saved_timesteps,
     vecnormalize_path,
 )
 from sb3_dppo.common.imports import import_object
 from sb3_dppo.common.stages import widen_constant_statistics
-from sb3_dppo.run_folder import ALGORITHMS, read_run_record
+from sb3_dppo.run_folder import ALGORITHMS, read_run_record, read_yaml
 
 #: The risk measures the DPPO sampler draws from, each with the trial parameter of its ``alpha`` and its range
 #: (``neutral`` has none): Wang's alpha (> 0 averse), CVaR's and CPW's eta (CPW is monotone from 0.28 on), and the
@@ -196,7 +198,9 @@ class ResumableExperimentManager(ExperimentManager):
     checkpoints stay on disk (the EvalCallback's ``best_model.zip`` is separate). With ``resume_dir`` set
     (``scripts/train.py --resume``), the run writes into that folder instead of a new one: its checkpoints,
     a new monitor file, and the same TensorBoard run; its ``config.yml`` and ``args.yml`` stay the first
-    run's, and ``command.txt`` gets the resuming command appended.
+    run's, and ``command.txt`` gets the resuming command appended. A resume reads the YAML as it is now: where its
+    hyperparameters differ from ``config.yml``, they are saved as ``config_from_<steps>_steps.yml`` (the steps it
+    resumed from), and ``command.txt`` and the output name the keys that changed.
     """
 
     #: Checkpoints kept on disk (None: all); set by :func:`install`.
@@ -221,8 +225,17 @@ class ResumableExperimentManager(ExperimentManager):
     def _save_config(self, saved_hyperparams: dict[str, Any]) -> None:
         if self.resume_dir is None:
             return super()._save_config(saved_hyperparams)
-        with open(Path(self.params_path) / "command.txt", "a") as f:  # the command, and the zoo arguments it gave
-            f.write(f"\n{' '.join(getattr(sys, 'orig_argv', sys.argv))}\n# rl_zoo3 train {' '.join(sys.argv[1:])}")
+        params = Path(self.params_path)
+        lines = [" ".join(getattr(sys, "orig_argv", sys.argv)), f"# rl_zoo3 train {' '.join(sys.argv[1:])}"]
+        recorded = read_yaml(params / "config.yml")
+        changed = sorted(key for key in {**recorded, **saved_hyperparams} if recorded.get(key) != saved_hyperparams.get(key))
+        if changed:
+            resumed = params / f"config_from_{saved_timesteps(Path(self.trained_agent))}_steps.yml"
+            resumed.write_text(yaml.dump(saved_hyperparams))
+            lines.append(f"# the hyperparameters differ from config.yml in {', '.join(changed)}: {resumed.name} has them")
+            print(f"Resuming with hyperparameters that differ from the run's config.yml in {', '.join(changed)}")
+        with open(params / "command.txt", "a") as f:  # the command, the zoo arguments it gave, what changed
+            f.write("".join(f"\n{line}" for line in lines))
 
     def save_trained_model(self, model: BaseAlgorithm) -> None:
         """rl_zoo3's final save, each file written atomically and with its pickle-free twin, and a step-tagged

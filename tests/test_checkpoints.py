@@ -198,6 +198,7 @@ def test_sigterm_saves_and_resume_continues_the_run(tmp_path: Path) -> None:
 
     output = _finish(_train("--resume", str(run_dir), "--keep-checkpoints", "3"))
     assert f"-n {960 - stopped.num_timesteps}" in (run_dir / "Go2Biped-v0" / "command.txt").read_text()
+    assert not list((run_dir / "Go2Biped-v0").glob("config_from_*"))  # the same YAML: nothing changed to record
     assert f"rl_model_{stopped.num_timesteps}_steps.zip" in output  # it continued from the newest complete pair
     finished = DPPO.load(run_dir / "Go2Biped-v0.zip")
     assert (

@@ -31,7 +31,7 @@ from go2_biped_env.sb3 import (
 from go2_biped_env.sb3.zoo import LEGACY_CALLBACKS, upgrade_callbacks, with_recorded_env_kwargs
 from sb3_dppo import EnvStages, RiskConditionedVecEnv
 from sb3_dppo.common.activations import FastELU
-from sb3_dppo.run_folder import load_trained
+from sb3_dppo.run_folder import keep_run, load_trained, newest_saved_model, read_yaml
 from sb3_dppo.zoo import resolve_policy_classes
 
 ROOT = Path(__file__).resolve().parent.parent
@@ -745,8 +745,20 @@ def test_a_run_recorded_with_the_old_callback_names_resumes(trained: Path, tmp_p
     (params / "run.json").write_text(
         json.dumps({"total_timesteps": record["total_timesteps"] + 96, "tensorboard": str(tmp_path / "tb" / "DPPO_1")})
     )
+    resumed_from = newest_saved_model(run_dir, "Go2Biped-v0", with_vecnormalize=True).steps
     out = run("train.py", "--resume", str(run_dir), "--eval-freq", "-1", cwd=ROOT)
     assert "go2_zoo.CommandCurriculum" in out  # rl_zoo3 read the old names from the YAML
+    # the run goes on under another recipe than config.yml's, and its folder says so
+    (resumed_config,) = params.glob("config_from_*_steps.yml")
+    assert resumed_config.name == f"config_from_{resumed_from}_steps.yml"
+    staged = [
+        ["sb3_dppo.EnvStages" in str(c) for c in read_yaml(path)["callback"]]
+        for path in (resumed_config, params / "config.yml")
+    ]
+    assert not any(staged[0]) and any(staged[1])  # this resume's callbacks (no stages), and the first run's
+    assert f"differ from config.yml in callback: {resumed_config.name}" in (params / "command.txt").read_text()
+    keep_run(run_dir, tmp_path / "kept")  # a kept copy carries that record too
+    assert (tmp_path / "kept" / "Go2Biped-v0" / resumed_config.name).read_text() == resumed_config.read_text()
     assert load_trained(run_dir).model.num_timesteps == record["total_timesteps"] + 96
     assert "go2/command_velocity_scale" in _scalar_tags(tmp_path / "tb" / "DPPO_1")  # the curriculum ran
 
