@@ -6,6 +6,8 @@ layout) or one model inside such a folder or on its own::
     <run>/<env_id>.zip                 the model, SB3's format (pickles inside)
     <run>/<env_id>.safetensors, .json  the same model in the pickle-free format (sb3_dppo.safe_format)
     <run>/<env_id>/config.yml          the hyperparameters and env kwargs the run trained with (rl_zoo3's)
+    <run>/<env_id>/config_from_<steps>_steps.yml
+                                       those of a resume from <steps> whose YAML had changed, in effect after it
     <run>/<env_id>/args.yml            the command-line arguments (the algorithm's name among them)
     <run>/<env_id>/vecnormalize.pkl    the observation statistics (a pickle), and vecnormalize.json (safe)
     <run>/<env_id>/run.json            the run's total steps and TensorBoard folder, which --resume continues
@@ -21,6 +23,7 @@ from __future__ import annotations
 
 import json
 import pickle
+import re
 import shutil
 import zipfile
 from dataclasses import dataclass
@@ -88,6 +91,26 @@ def read_yaml(path: Path) -> dict[str, Any]:
             return dict(yaml.load(file, Loader=_DataLoader) or {})
         except yaml.constructor.ConstructorError as error:
             raise ValueError(f"{path}: holds a YAML tag that is not plain data: {error.problem}") from error
+
+
+def recorded_config(params: Path, steps: int | None = None) -> dict[str, Any]:
+    """The hyperparameters a run trained with after ``steps`` env steps (its latest when ``steps`` is None): those of
+    the newest ``config_from_<s>_steps.yml`` with s < ``steps``, which a resume from s with a changed YAML wrote, else
+    ``config.yml``'s; empty when ``params`` has no ``config.yml``."""
+    return read_yaml(path) if (path := recorded_config_path(params, steps)) is not None else {}
+
+
+def recorded_config_path(params: Path, steps: int | None = None) -> Path | None:
+    """The file of :func:`recorded_config`, None when ``params`` has no ``config.yml``."""
+    resumes = sorted(
+        (int(match[1]), path)
+        for path in params.glob("config_from_*_steps.yml")
+        if (match := re.fullmatch(r"config_from_(\d+)_steps\.yml", path.name))
+    )
+    in_effect = [path for start, path in resumes if steps is None or start < steps]
+    if in_effect:
+        return in_effect[-1]
+    return params / "config.yml" if (params / "config.yml").is_file() else None
 
 
 def saved_algorithm(model_path: str | Path) -> str:
@@ -224,7 +247,8 @@ def load_trained(
     otherwise from the zip, which unpickles and so needs ``allow_pickle``. The same holds for the statistics
     (``vecnormalize.json`` before ``vecnormalize.pkl``).
 
-    In a run folder, the env settings are its ``config.yml``'s ``env_kwargs`` and the statistics its final ones; a
+    In a run folder, the env settings are the ``env_kwargs`` that it recorded for the model's step count
+    (:func:`recorded_config`: ``config.yml``'s, or a later resume's) and the statistics its final ones; a
     checkpoint ``rl_model_<steps>_steps`` uses its own ``rl_model_vecnormalize_<steps>_steps`` statistics. A model
     on its own has no settings and no statistics unless ``vecnormalize`` names them (which overrides a run's too).
     The algorithm is ``algo`` (a name of :data:`ALGORITHMS`), else the run's recorded one (``args.yml``), else the
@@ -245,7 +269,6 @@ def load_trained(
     if not safe and not zip_path.is_file():
         raise FileNotFoundError(f"no model at {stem} (neither {zip_path.name} nor {model_files(stem)[0].name})")
     params = run_dir / env_id if env_id is not None else None
-    config = read_yaml(params / "config.yml") if params is not None and (params / "config.yml").is_file() else {}
     args = read_yaml(params / "args.yml") if params is not None and (params / "args.yml").is_file() else {}
     name = algo or args.get("algo") or saved_algorithm(zip_path if not safe else stem)
     if name not in ALGORITHMS:
@@ -258,6 +281,7 @@ def load_trained(
         raise _refuse(zip_path, f"{model_files(stem)[0].name} and {model_files(stem)[1].name}", run_dir)
     stats = Path(vecnormalize) if vecnormalize is not None else _statistics_of(stem, params)
     normalization = load_statistics(stats, allow_pickle) if stats is not None else None
+    config = recorded_config(params, model.num_timesteps) if params is not None else {}
     return TrainedModel(model, trained_stage_env_kwargs(config, model), normalization)
 
 

@@ -43,7 +43,7 @@ from sb3_dppo.common.checkpoints import (
 )
 from sb3_dppo.common.imports import import_object
 from sb3_dppo.common.stages import widen_constant_statistics
-from sb3_dppo.run_folder import ALGORITHMS, read_run_record, read_yaml
+from sb3_dppo.run_folder import ALGORITHMS, read_run_record, read_yaml, recorded_config_path
 
 #: The risk measures the DPPO sampler draws from, each with the trial parameter of its ``alpha`` and its range
 #: (``neutral`` has none): Wang's alpha (> 0 averse), CVaR's and CPW's eta (CPW is monotone from 0.28 on), and the
@@ -199,8 +199,9 @@ class ResumableExperimentManager(ExperimentManager):
     (``scripts/train.py --resume``), the run writes into that folder instead of a new one: its checkpoints,
     a new monitor file, and the same TensorBoard run; its ``config.yml`` and ``args.yml`` stay the first
     run's, and ``command.txt`` gets the resuming command appended. A resume reads the YAML as it is now: where its
-    hyperparameters differ from ``config.yml``, they are saved as ``config_from_<steps>_steps.yml`` (the steps it
-    resumed from), and ``command.txt`` and the output name the keys that changed.
+    hyperparameters differ from the run's latest record (``config.yml``, or the newest ``config_from_*_steps.yml``),
+    they are saved as ``config_from_<steps>_steps.yml`` (the steps it resumed from), and ``command.txt`` and the
+    output name the keys that changed.
     """
 
     #: Checkpoints kept on disk (None: all); set by :func:`install`.
@@ -227,13 +228,14 @@ class ResumableExperimentManager(ExperimentManager):
             return super()._save_config(saved_hyperparams)
         params = Path(self.params_path)
         lines = [" ".join(getattr(sys, "orig_argv", sys.argv)), f"# rl_zoo3 train {' '.join(sys.argv[1:])}"]
-        recorded = read_yaml(params / "config.yml")
+        latest = recorded_config_path(params)
+        recorded = read_yaml(latest)
         changed = sorted(key for key in {**recorded, **saved_hyperparams} if recorded.get(key) != saved_hyperparams.get(key))
         if changed:
             resumed = params / f"config_from_{saved_timesteps(Path(self.trained_agent))}_steps.yml"
             resumed.write_text(yaml.dump(saved_hyperparams))
-            lines.append(f"# the hyperparameters differ from config.yml in {', '.join(changed)}: {resumed.name} has them")
-            print(f"Resuming with hyperparameters that differ from the run's config.yml in {', '.join(changed)}")
+            lines.append(f"# the hyperparameters differ from {latest.name} in {', '.join(changed)}: {resumed.name} has them")
+            print(f"Resuming with hyperparameters that differ from the run's {latest.name} in {', '.join(changed)}")
         with open(params / "command.txt", "a") as f:  # the command, the zoo arguments it gave, what changed
             f.write("".join(f"\n{line}" for line in lines))
 

@@ -757,9 +757,20 @@ def test_a_run_recorded_with_the_old_callback_names_resumes(trained: Path, tmp_p
     ]
     assert not any(staged[0]) and any(staged[1])  # this resume's callbacks (no stages), and the first run's
     assert f"differ from config.yml in callback: {resumed_config.name}" in (params / "command.txt").read_text()
+    trained_after = load_trained(run_dir)
+    assert trained_after.model.num_timesteps == record["total_timesteps"] + 96
+    # it evaluates under the recipe it trained with last: no stages, so the YAML's upright_start_fraction (stage 1
+    # of config.yml's would have set 1.0)
+    assert trained_after.env_kwargs["upright_start_fraction"] == 0.5
+    # resumed again with that same YAML: it differs from config.yml still, but not from the latest record
+    (params / "run.json").write_text(
+        json.dumps({**json.loads((params / "run.json").read_text()), "total_timesteps": record["total_timesteps"] + 192})
+    )
+    run("train.py", "--resume", str(run_dir), "--eval-freq", "-1", cwd=ROOT)
+    assert list(params.glob("config_from_*_steps.yml")) == [resumed_config]
+    assert "differ" not in (params / "command.txt").read_text().split("scripts/train.py --resume")[-1]
     keep_run(run_dir, tmp_path / "kept")  # a kept copy carries that record too
     assert (tmp_path / "kept" / "Go2Biped-v0" / resumed_config.name).read_text() == resumed_config.read_text()
-    assert load_trained(run_dir).model.num_timesteps == record["total_timesteps"] + 96
     assert "go2/command_velocity_scale" in _scalar_tags(tmp_path / "tb" / "DPPO_1")  # the curriculum ran
 
 

@@ -21,7 +21,7 @@ from stable_baselines3.common.vec_env import VecNormalize
 
 from sb3_dppo import DPPO, PPO
 from sb3_dppo.common.checkpoints import save_checkpoint
-from sb3_dppo.run_folder import PickleRefusedError, convert_run, load_trained, read_yaml
+from sb3_dppo.run_folder import PickleRefusedError, convert_run, load_trained, read_yaml, recorded_config
 from sb3_dppo.safe_format import SafeFormatError, load_model, load_normalization, model_files, save_model, save_normalization
 from tests.test_symmetry_augmentation import GoToZero
 
@@ -223,3 +223,14 @@ def test_run_yaml_is_read_as_data_only(tmp_path: Path) -> None:
     with pytest.raises(ValueError, match="not plain data"):
         read_yaml(tmp_path / "config.yml")
     assert not (tmp_path / "pwned").exists()
+
+
+def test_the_recorded_config_is_the_one_in_effect_at_the_step_count(tmp_path: Path) -> None:
+    """A resume that changed the YAML recorded ``config_from_<s>_steps.yml``: it holds from step s + 1 on."""
+    assert recorded_config(tmp_path) == {}  # no config.yml: no record
+    for name, lr in (("config.yml", 1), ("config_from_100_steps.yml", 2), ("config_from_20_steps.yml", 3)):
+        (tmp_path / name).write_text(f"learning_rate: {lr}\n")
+    (tmp_path / "config_from_x_steps.yml").write_text("learning_rate: 9\n")  # no step count: not a resume's record
+    rates = {steps: recorded_config(tmp_path, steps)["learning_rate"] for steps in (0, 20, 21, 100, 101, 10**9)}
+    assert rates == {0: 1, 20: 1, 21: 3, 100: 3, 101: 2, 10**9: 2}  # by number: 100 after 20, not by name
+    assert recorded_config(tmp_path)["learning_rate"] == 2  # the latest
