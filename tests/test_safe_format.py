@@ -217,7 +217,7 @@ def test_statistics_round_trip_exactly_and_missing_ones_are_named(tmp_path: Path
 
 
 def test_run_yaml_is_read_as_data_only(tmp_path: Path) -> None:
-    shipped = read_yaml(SHIPPED / "Go2Biped-v0" / "config.yml")
+    shipped = read_yaml(ROOT / "models" / "dppo_adaptive_v2" / "Go2Biped-v0" / "config.yml")  # its tuples
     assert shipped["env_kwargs"]["randomization"]["added_base_mass"] == (-0.5, 0.5) and shipped["n_envs"] == 64
     (tmp_path / "config.yml").write_text("x: !!python/object/apply:os.system ['touch pwned']\n")
     with pytest.raises(ValueError, match="not plain data"):

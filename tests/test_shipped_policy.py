@@ -1,5 +1,5 @@
-"""The policies that ship under models/ (DPPO_adaptive, what `make demo` shows, PPO and DPPO_neutral) still work in
-today's environment.
+"""The policies that ship under models/ (DPPO_adaptive, what `make demo` shows, PPO, DPPO_neutral, and the
+DPPO_adaptive that shipped before) still work in today's environment.
 
 A change to the observation layout, the action mapping or the model would break a shipped
 policy silently; this test runs each from four legs, as the evaluation does.
@@ -22,7 +22,13 @@ MODELS = Path(__file__).resolve().parents[1] / "models"
 @pytest.mark.parametrize(
     "method, max_crashed, min_upright_last_second",
     [
-        ("dppo_adaptive", 0.25, 0.75),  # under the narrowed randomization it trained in (1 of 8 crashed, 1.00 upright)
+        # seed 6 of issue 31 (since session 24), under the task's whole randomization, its stage 3's: 4 of the 8 crash
+        # within the 6 s and stand up again (0.84 of the 6 s upright, 0.86 of the last second); the judge's 20 s
+        # success 0.59 at 0 m/s
+        ("dppo_adaptive", 0.75, 0.75),
+        # session 10's, shipped to session 23, under the narrowed randomization it trained in (1 of 8 crashed, 1.00 of
+        # the last second upright)
+        ("dppo_adaptive_v2", 0.25, 0.75),
         ("ppo", 0.5, 0.75),  # the task's whole randomization, its stage 3's: the judge's 20 s success 0.69 at 0 m/s
         # the same, where the judge's 20 s success is 0.47 at 0 m/s (seed 2, since session 21): 4 of the 8 crash within
         # the 6 s and stand up again (the whole last second upright, 0.91 of the 6 s)
@@ -46,6 +52,6 @@ def test_shipped_policy_stands_up_from_four_legs_and_stays_up(
     env.close()
     assert not upright[0].any()  # it started on four legs
     assert upright[:100].any(axis=0).all()  # each stood up within 2 s (PPO in 0.15-0.3 s, DPPO_neutral in 0.2-0.7 s)
-    assert upright.mean() >= 0.4  # upright over the 6 s (DPPO_neutral 0.91, the others 0.94-0.96)
+    assert upright.mean() >= 0.4  # upright over the 6 s (DPPO_adaptive 0.84, DPPO_neutral 0.91, the others 0.94-0.96)
     assert crashed.mean() <= max_crashed
     assert upright[-50:].mean() >= min_upright_last_second

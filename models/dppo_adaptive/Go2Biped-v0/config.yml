@@ -7,14 +7,55 @@
     - - sb3_dppo.RiskAdaptiveCallback:
           alpha_0: 0.0
           alpha_T: -0.2
+          cv_reduction: mean
       - go2_biped_env.sb3.Go2TrainingCallback
-      - go2_biped_env.sb3.CommandCurriculum:
-          ramp_fraction: 0.5
-          start_scale: 0.0
-          total_timesteps: 30000000
-      - go2_biped_env.sb3.BalanceAssistCurriculum:
-          start_stiffness: 300.0
-          target_episode_s: 2.0
+      - sb3_dppo.EnvStages:
+          stages:
+          - callbacks:
+            - go2_biped_env.sb3.BalanceAssistCurriculum:
+                start_stiffness: 1000.0
+                target_episode_s: 2.0
+            - go2_biped_env.sb3.HoldMilestone:
+                give_up_steps: 4000000
+            env:
+              command:
+              - 0.0
+              - 0.0
+              - 0.0
+              randomization:
+                enabled: false
+              upright_start_fraction: 1.0
+            until: 5300000
+          - callbacks:
+            - go2_biped_env.sb3.CommandCurriculum:
+                ramp_fraction: 0.5
+                start_scale: 0.0
+                total_timesteps: 30000000
+            - go2_biped_env.sb3.BalanceAssistCurriculum:
+                start_stiffness: 300.0
+                target_episode_s: 2.0
+            env:
+              randomization:
+                added_base_mass:
+                - -0.5
+                - 0.5
+                gravity_offset:
+                - 0.0
+                - 0.0
+            until: 20000000
+          - callbacks:
+            - go2_biped_env.sb3.RandomizationCurriculum:
+                ramp_fraction: 1.0
+                ramp_start: 20000000
+                start_scale: 0.25
+                total_timesteps: 22000000
+            - go2_biped_env.sb3.BalanceAssistCurriculum:
+                start_stiffness: 300.0
+                target_episode_s: 2.0
+            env:
+              randomization: {}
+  - - clip_grad_separately
+    - false
   - - clip_range
     - 0.2
   - - critic_learning_rate
@@ -26,13 +67,6 @@
   - - env_kwargs
     - init_joint_noise: 0.02
       privileged_obs: true
-      randomization:
-        added_base_mass: !!python/tuple
-        - -0.5
-        - 0.5
-        gravity_offset: !!python/tuple
-        - 0.0
-        - 0.0
       task_version: 3
       upright_start_fraction: 0.5
       upright_start_pose: loaded_stance
@@ -53,14 +87,14 @@
   - - n_steps
     - 24
   - - n_timesteps
-    - 20000000.0
+    - 23000000.0
   - - normalize
     - '{''norm_obs'': True, ''norm_reward'': False}'
   - - policy
     - MultiInputPolicy
   - - policy_kwargs
-    - dict(net_arch=dict(pi=[512, 256, 128], vf=[512, 256, 128]), activation_fn=nn.ELU,
-      log_std_init=-1.8)
+    - dict(net_arch=dict(pi=[512, 256, 128], vf=[512, 256, 128]), activation_fn='sb3_dppo.common.activations.FastELU',
+      log_std_init=-1.8, optimizer_kwargs=dict(eps=1e-5, fused=True))
   - - quantile_loss
     - quantile
   - - risk_measure
@@ -69,5 +103,7 @@
     - go2_biped_env.symmetry.mirror_batch
   - - target_kl
     - null
+  - - target_mode
+    - td_lambda
   - - vf_coef
     - 1.0
