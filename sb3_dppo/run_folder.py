@@ -93,6 +93,15 @@ def read_yaml(path: Path) -> dict[str, Any]:
             raise ValueError(f"{path}: holds a YAML tag that is not plain data: {error.problem}") from error
 
 
+#: The record of a resume from ``<steps>`` whose YAML had changed (written by :mod:`sb3_dppo.zoo`'s resume).
+RESUMED_CONFIG = re.compile(r"config_from_(\d+)_steps\.yml")
+
+
+def resumed_config_path(params: Path, steps: int) -> Path:
+    """Where a resume from ``steps`` records hyperparameters that differ from the run's latest record."""
+    return params / f"config_from_{steps}_steps.yml"
+
+
 def recorded_config(params: Path, steps: int | None = None) -> dict[str, Any]:
     """The hyperparameters a run trained with after ``steps`` env steps (its latest when ``steps`` is None): those of
     the newest ``config_from_<s>_steps.yml`` with s < ``steps``, which a resume from s with a changed YAML wrote, else
@@ -105,7 +114,7 @@ def recorded_config_path(params: Path, steps: int | None = None) -> Path | None:
     resumes = sorted(
         (int(match[1]), path)
         for path in params.glob("config_from_*_steps.yml")
-        if (match := re.fullmatch(r"config_from_(\d+)_steps\.yml", path.name))
+        if (match := RESUMED_CONFIG.fullmatch(path.name))
     )
     in_effect = [path for start, path in resumes if steps is None or start < steps]
     if in_effect:

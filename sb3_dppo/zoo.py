@@ -43,7 +43,7 @@ from sb3_dppo.common.checkpoints import (
 )
 from sb3_dppo.common.imports import import_object
 from sb3_dppo.common.stages import widen_constant_statistics
-from sb3_dppo.run_folder import ALGORITHMS, read_run_record, read_yaml, recorded_config_path
+from sb3_dppo.run_folder import ALGORITHMS, read_run_record, read_yaml, recorded_config_path, resumed_config_path
 
 #: The risk measures the DPPO sampler draws from, each with the trial parameter of its ``alpha`` and its range
 #: (``neutral`` has none): Wang's alpha (> 0 averse), CVaR's and CPW's eta (CPW is monotone from 0.28 on), and the
@@ -232,7 +232,7 @@ class ResumableExperimentManager(ExperimentManager):
         recorded = read_yaml(latest)
         changed = sorted(key for key in {**recorded, **saved_hyperparams} if recorded.get(key) != saved_hyperparams.get(key))
         if changed:
-            resumed = params / f"config_from_{saved_timesteps(Path(self.trained_agent))}_steps.yml"
+            resumed = resumed_config_path(params, saved_timesteps(Path(self.trained_agent)))
             resumed.write_text(yaml.dump(saved_hyperparams))
             lines.append(f"# the hyperparameters differ from {latest.name} in {', '.join(changed)}: {resumed.name} has them")
             print(f"Resuming with hyperparameters that differ from the run's {latest.name} in {', '.join(changed)}")
