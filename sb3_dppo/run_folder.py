@@ -21,6 +21,7 @@ with a loader that builds plain data only (rl_zoo3 writes ordered dicts and tupl
 
 from __future__ import annotations
 
+import hashlib
 import json
 import pickle
 import re
@@ -240,6 +241,28 @@ class TrainedModel:
     def act(self, obs: Any) -> np.ndarray:
         """Deterministic actions for raw observations."""
         return self.model.predict(self.normalize(obs), deterministic=True)[0]
+
+    def fingerprint(self) -> str:
+        """A SHA-256 digest of what decides this model's actions: the policy (its modules and weights), the frozen
+        observation statistics, the env settings and the alpha. Loads of the same files give the same digest;
+        a change to any of these gives another (settings that ``repr`` prints with an address never match)."""
+        digest = hashlib.sha256(repr(self.model.policy).encode())
+        for name, tensor in sorted(self.model.policy.state_dict().items()):
+            array = tensor.detach().cpu().numpy()
+            digest.update(f"{name}{array.dtype}{array.shape}".encode())
+            digest.update(np.ascontiguousarray(array).tobytes())
+        normalization = self.obs_normalization
+        if normalization is not None:
+            statistics = normalization.obs_rms
+            for key, rms in sorted(statistics.items()) if isinstance(statistics, dict) else [("", statistics)]:
+                digest.update(key.encode())
+                digest.update(np.asarray(rms.mean, dtype=np.float64).tobytes())
+                digest.update(np.asarray(rms.var, dtype=np.float64).tobytes())
+            options = (normalization.norm_obs, normalization.norm_obs_keys, normalization.clip_obs, normalization.epsilon)
+            digest.update(repr(options).encode())
+        settings = {"env_kwargs": self.env_kwargs, "alpha": self.alpha}
+        digest.update(json.dumps(settings, sort_keys=True, default=repr).encode())
+        return digest.hexdigest()
 
 
 def load_trained(

@@ -26,7 +26,11 @@ Beyond the paper's tables, in the same settings (:mod:`go2_biped_env.evaluation`
 +-0.5 rad/s, half an episode each way), walking straight at 0.3 m/s with no yaw command (the heading's change and the
 yaw-rate RMSE), survival at 0.5 m/s with the task's training pushes and, where ``MENAGERIE_ROOT`` names the
 official Go2 model, on that model. Writes ``results.csv``, ``results.json`` (the pushes and official-model walks as
-their conditions), ``headings.json``, ``tables.md`` and ``fig5_tracking.png`` to ``--out``. A risk-conditioned
+their conditions), ``headings.json``, ``tables.md`` and ``fig5_tracking.png`` to ``--out``, and each model's
+results, as it finishes, to ``--out/per_model/<digest>.json``. With ``--reuse``, a model whose record is there (the
+same weights, statistics and env settings, evaluated with the same options, seed and protocol) is read back
+instead of evaluated again: a comparison of many seeds can be evaluated a few models at a time, or go on after an
+interruption, and its tables are those of one call. A risk-conditioned
 model (DPPO with ``alpha_range``) is evaluated at ``--alpha A`` (recorded in every row), and refused without it.
 
     python scripts/evaluate.py --scenario cart --model DPPO_adaptive=logs/dppo/Go2Biped-v0_1
@@ -42,12 +46,14 @@ from __future__ import annotations
 
 import argparse
 import csv
+import hashlib
 import json
 import math
 import sys
 import zlib
 from collections import defaultdict
 from collections.abc import Callable
+from dataclasses import asdict
 from pathlib import Path
 
 import matplotlib
@@ -83,6 +89,7 @@ from go2_biped_env.evaluation import (
 from go2_biped_env.robot import official_model_available
 from go2_biped_env.scenarios import run_scenario_episodes, scenario_env_kwargs
 from go2_biped_env.vec_env import make_go2_vec_env
+from sb3_dppo.common.checkpoints import atomic_write
 from sb3_dppo.run_folder import ALLOW_PICKLE_HELP, PickleRefusedError, TrainedModel, load_trained
 
 NO_FORCE, FOREARM = "none", "forearm_10N"
@@ -118,7 +125,7 @@ def run_seed(base_seed: int, path: str) -> int:
 
 
 def evaluate_run(
-    path: str,
+    trained: TrainedModel,
     n_envs: int,
     n_steps: int,
     seed: int,
@@ -126,12 +133,10 @@ def evaluate_run(
     randomizations: list[str],
     allow_other_task: bool = False,
     env_kwargs: dict | None = None,
-    load: Callable[[str], TrainedModel] = load_trained,
     official: bool = False,
 ) -> tuple[Run, Checks]:
     """All protocol conditions for one model, [(randomization, condition, result)], and the heading checks; with
     ``official``, the walk at PUSH_TEST_VX on the official Go2 model too."""
-    trained = load(path)
     recorded = trained.env_kwargs or env_kwargs
     results: Run = []
     checks: Checks = []
@@ -155,6 +160,41 @@ def evaluate_run(
             result = run_heading(trained.act, make_go2_vec_env, command, n_envs, steps, seed, bar.update, **judged)
             checks.append((randomization, check, result))
     return results, checks
+
+
+#: The folder of ``--out`` that keeps each evaluated model's results, for ``--reuse``.
+RECORDS = "per_model"
+
+
+def record_path(out: Path, trained: TrainedModel, settings: dict) -> Path:
+    """Where one model's results under ``settings`` (the evaluation's options, its seed and protocol) are kept: a
+    file named by the digest of the model (:meth:`TrainedModel.fingerprint`) and of the settings."""
+    digest = hashlib.sha256(trained.fingerprint().encode())
+    digest.update(json.dumps(settings, sort_keys=True, default=repr).encode())
+    return out / RECORDS / f"{digest.hexdigest()}.json"
+
+
+def write_record(path: Path, model: str, settings: dict, run: Run, checks: Checks) -> None:
+    """One model's results, as :func:`read_record` reads them back; written whole or not at all."""
+    record = {
+        "model": model,
+        "settings": settings,
+        "tracking": [{"randomization": r, "condition": c, **result.as_dict()} for r, c, result in run],
+        "headings": [{"randomization": r, "check": c, **result.as_dict()} for r, c, result in checks],
+    }
+    path.parent.mkdir(parents=True, exist_ok=True)
+    atomic_write(lambda temporary: Path(temporary).write_text(json.dumps(record, indent=1)), path)
+
+
+def read_record(path: Path) -> tuple[Run, Checks]:
+    """The results that :func:`write_record` kept."""
+    record = json.loads(path.read_text())
+    run = [(row.pop("randomization"), row.pop("condition"), TrackingResult(**row)) for row in record["tracking"]]
+    checks = [
+        (row.pop("randomization"), row.pop("check"), HeadingResult(**{**row, "command": tuple(row["command"])}))
+        for row in record["headings"]
+    ]
+    return run, checks
 
 
 #: The paper's Tables II-IV, printed beside ours.
@@ -483,6 +523,12 @@ def main(argv: list[str] | None = None) -> None:
     parser.add_argument("--n-episodes", type=int, default=10, help="episodes per model, with --scenario")
     parser.add_argument("--allow-pickle", action="store_true", help=ALLOW_PICKLE_HELP)
     parser.add_argument(
+        "--reuse",
+        action="store_true",
+        help=f"take a model's results from --out/{RECORDS}/ where an earlier call evaluated the same model (weights, "
+        "statistics, settings) with the same options, seed and protocol, instead of evaluating it again",
+    )
+    parser.add_argument(
         "--alpha", type=float, default=None, help="the risk input of risk-conditioned models (DPPO with alpha_range)"
     )
     args = parser.parse_args(argv)
@@ -511,7 +557,18 @@ def main(argv: list[str] | None = None) -> None:
         return
     randomizations = list(RANDOMIZATIONS) if args.randomization == "both" else [args.randomization]
     official = official_model_available()
-    total = sum(len(paths) for paths in methods.values()) * steps_per_model(args.n_steps, len(randomizations), official)
+    per_model_steps = steps_per_model(args.n_steps, len(randomizations), official)
+    total = sum(len(paths) for paths in methods.values()) * per_model_steps
+    # What a model's results depend on besides the model and its seed; a kept record is reused only if they match.
+    evaluation_settings = {
+        "protocol": asdict(PAPER_PROTOCOL),
+        "n_envs": args.n_envs,
+        "n_steps": args.n_steps,
+        "randomizations": randomizations,
+        "official_go2": official,
+        "allow_other_task": args.allow_other_task,
+        "env_kwargs": args.env_kwargs,
+    }
     per_method: dict[str, list[Run]] = {}
     checks_per_method: dict[str, list[Checks]] = {}
     # On a terminal, a live bar; in a log (stderr not a terminal), no bar and one line per evaluated model.
@@ -520,24 +577,32 @@ def main(argv: list[str] | None = None) -> None:
             per_method[method], checks_per_method[method] = [], []
             for path in paths:
                 try:
-                    run, checks = evaluate_run(
-                        path,
-                        args.n_envs,
-                        args.n_steps,
-                        run_seed(args.seed, path),
-                        bar,
-                        randomizations,
-                        args.allow_other_task,
-                        args.env_kwargs,
-                        load,
-                        official,
-                    )
+                    trained = load(path)
+                    settings = {**evaluation_settings, "seed": run_seed(args.seed, path)}
+                    record = record_path(args.out, trained, settings)
+                    if args.reuse and record.is_file():
+                        run, checks = read_record(record)
+                        bar.update(per_model_steps)
+                        print(f"{method} = {path}: reused {record}", file=sys.stderr, flush=True)
+                    else:
+                        run, checks = evaluate_run(
+                            trained,
+                            args.n_envs,
+                            args.n_steps,
+                            settings["seed"],
+                            bar,
+                            randomizations,
+                            args.allow_other_task,
+                            args.env_kwargs,
+                            official,
+                        )
+                        write_record(record, path, settings, run, checks)
+                        if bar.disable:
+                            print(f"evaluated {method} = {path}", file=sys.stderr, flush=True)
                 except (ValueError, PickleRefusedError) as error:
                     raise SystemExit(f"--model {method}={path}: {error}") from error
                 per_method[method].append(run)
                 checks_per_method[method].append(checks)
-                if bar.disable:
-                    print(f"evaluated {method} = {path}", file=sys.stderr, flush=True)
     args.out.mkdir(parents=True, exist_ok=True)
     rows = [
         {

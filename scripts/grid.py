@@ -24,7 +24,8 @@ after another. At the end, ``scripts/evaluate.py`` makes Tables II-IV (mean +- s
 finished runs but the risk-conditioned ones, and ``scripts/plot_learning_curves.py`` the learning curves of all
 (mean +- standard error over seeds),
 in ``--log-folder/results/``; ``--eval-n-envs`` and ``--eval-n-steps`` size the evaluation, ``--no-evaluate``
-leaves both out.
+leaves both out. The evaluation reuses what an earlier one kept there (``evaluate.py --reuse``), so a grid run
+again evaluates only the models that are new or changed.
 """
 
 from __future__ import annotations
@@ -102,6 +103,7 @@ def evaluate_and_plot(runs: list[GridRun], out: Path, n_envs: int, n_steps: int)
         if tensorboard is not None:
             curves[label(run.group)].append(str(tensorboard))
     evaluate = [str(SCRIPTS / "evaluate.py"), "--n-envs", str(n_envs), "--n-steps", str(n_steps), "--out", str(out)]
+    evaluate.append("--reuse")  # a grid run again evaluates only its new or changed models
     evaluate += [item for name, paths in models.items() for item in ("--model", f"{name}={','.join(paths)}")]
     plot = [str(SCRIPTS / "plot_learning_curves.py"), "--out", str(out / "learning_curves.png")]
     plot += [item for name, paths in curves.items() for item in ("--runs", f"{name}={','.join(paths)}")]

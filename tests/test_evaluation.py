@@ -251,3 +251,51 @@ def test_the_tables_name_every_run_that_gave_up(script_module) -> None:
     assert "- PPO = runs/b: gave up at 4,000,000 steps (stuck)" in note
     assert "runs/a" not in note and "runs/c" not in note
     assert evaluate.gave_up_note({"PPO": ["runs/a"]}, {}) == ""
+
+
+def test_a_comparison_reuses_only_the_records_of_the_same_model_and_options(script_module, monkeypatch, tmp_path) -> None:
+    """``--reuse`` reads back a model's kept results only where the model and every option match; its tables are
+    then the first call's, though a new evaluation would give other numbers here (each fake one differs)."""
+    from stable_baselines3 import PPO
+
+    from go2_biped_env.evaluation import HeadingResult
+    from sb3_dppo.run_folder import TrainedModel
+
+    evaluate = script_module("evaluate")
+    calls: list[float] = []
+
+    def fake_protocol(act, make_env, vx, n_envs, n_steps, seed, progress, **kwargs) -> TrackingResult:
+        calls.append(vx)
+        return TrackingResult(vx, len(calls) / 1000, 0.1, 0.1, n_envs, n_steps, success_low=0.0, success_high=1.0)
+
+    def fake_heading(act, make_env, command, n_envs, n_steps, seed, progress, **kwargs) -> HeadingResult:
+        return HeadingResult(command, n_envs, n_steps, 1.0, len(calls) / 100, 0.2, 3.0)
+
+    policies = {name: PPO("MlpPolicy", "Pendulum-v1", policy_kwargs=dict(net_arch=[4]), seed=seed) for name, seed in
+                (("runs/a", 0), ("runs/b", 1), ("runs/a_retrained", 2))}  # fmt: skip
+    models = {"runs/a": "runs/a", "runs/b": "runs/b"}
+    monkeypatch.setattr(evaluate, "run_protocol", fake_protocol)
+    monkeypatch.setattr(evaluate, "run_heading", fake_heading)
+    monkeypatch.setattr(evaluate, "plot_fig5", lambda *args: None)  # 1 s a call, and not what is tested
+    task = {"task_version": 3}
+    monkeypatch.setattr(evaluate, "load_trained", lambda path, **_: TrainedModel(policies[models[path]], task, None))
+    out = tmp_path / "results"
+
+    def compare(*options: str) -> tuple[int, str]:
+        before = len(calls)
+        evaluate.main(["--model", "PPO=runs/a", "--model", "DPPO_adaptive=runs/b", "--out", str(out), *options])
+        return len(calls) - before, (out / "tables.md").read_text()
+
+    per_model = compare("--n-envs", "2", "--n-steps", "4", "--randomization", "off")[0] // 2
+    assert per_model >= 11  # 11 velocities, the forearm force, the pushes (and the official Go2 where it is)
+    first = (out / "tables.md").read_text()
+    assert len(list((out / evaluate.RECORDS).glob("*.json"))) == 2
+    assert compare("--n-envs", "2", "--n-steps", "4", "--randomization", "off", "--reuse") == (0, first)
+    # not asked to reuse, or another option, or another model under the same path: evaluated again
+    assert compare("--n-envs", "2", "--n-steps", "4", "--randomization", "off")[0] == 2 * per_model
+    assert compare("--n-envs", "2", "--n-steps", "5", "--randomization", "off", "--reuse")[0] == 2 * per_model
+    models["runs/a"] = "runs/a_retrained"
+    evaluated, tables = compare("--n-envs", "2", "--n-steps", "4", "--randomization", "off", "--reuse")
+    assert evaluated == per_model and tables != first
+    # one record per model and options, each kept: a and b with 4 and 5 steps, a retrained with 4
+    assert len(list((out / evaluate.RECORDS).glob("*.json"))) == 5

@@ -118,6 +118,7 @@ def test_a_risk_conditioned_run_is_plotted_but_left_out_of_the_tables(
     evaluate, plot = commands
     models = [evaluate[i + 1] for i, word in enumerate(evaluate) if word == "--model"]
     assert evaluate[1].endswith("evaluate.py") and models == [f"PPO={runs[1].run_dir}"]  # the tables: PPO's run alone
+    assert "--reuse" in evaluate  # a grid run again evaluates only the models its last evaluation has not
     assert plot[1].endswith("plot_learning_curves.py")
     assert "dppo_risk_conditioned seed 1 is risk-conditioned: evaluate it at an alpha" in capsys.readouterr().out
 

@@ -142,6 +142,11 @@ def test_a_converted_run_loads_as_its_pickles_did(tmp_path: Path) -> None:
     assert safe.env_kwargs == {"speed": 2}
     obs = np.linspace(-3, 3, 32, dtype=np.float32)[:, None]
     assert np.array_equal(safe.act(obs), pickled.act(obs))
+    # what acts is the same, so is its fingerprint (evaluate.py --reuse keys on it); a change to what acts is seen
+    assert safe.fingerprint() == pickled.fingerprint() == load_trained(run).fingerprint()
+    pickled.obs_normalization.obs_rms.var[0] *= 1.001
+    safe.alpha = 0.1
+    assert len({safe.fingerprint(), pickled.fingerprint(), load_trained(run).fingerprint()}) == 3
 
 
 def _saved(tmp_path: Path) -> Path:
