@@ -1,8 +1,9 @@
-"""The policies that ship under models/ (DPPO_adaptive, what `make demo` shows, PPO, DPPO_neutral, and the
-DPPO_adaptive that shipped before) still work in today's environment.
+"""The policies that ship under models/ (DPPO_adaptive, what `make demo` shows, PPO, DPPO_neutral, DPPO_averse and
+the DPPO_adaptive that shipped before) still work in today's environment.
 
 A change to the observation layout, the action mapping or the model would break a shipped
-policy silently; this test runs each from four legs, as the evaluation does.
+policy silently; these tests run each from four legs, as the evaluation does, or, for DPPO_averse, which never learnt
+to stand up from four legs, from the upright starts it learnt to hold.
 """
 
 from __future__ import annotations
@@ -17,6 +18,24 @@ from go2_biped_env.vec_env import make_go2_vec_env
 from sb3_dppo.run_folder import load_trained
 
 MODELS = Path(__file__).resolve().parents[1] / "models"
+
+
+def still_rollout(method: str, **start: float) -> tuple[np.ndarray, np.ndarray]:
+    """A shipped policy at zero command for 6 s in 8 envs of its evaluation env (four-legged starts unless ``start``
+    says otherwise): whether each env is upright at each step, and whether each crashed."""
+    trained = load_trained(MODELS / method)
+    n_envs, n_steps = 8, 300  # 6 s; the stand-up takes about 1 s
+    env_kwargs = {**evaluation_env_kwargs(trained.env_kwargs), **start}
+    env = make_go2_vec_env(n_envs, seed=0, max_episode_steps=n_steps + 1, command=(0.0, 0.0, 0.0), **env_kwargs)
+    obs = env.reset()
+    upright = np.zeros((n_steps, n_envs), dtype=bool)
+    crashed = np.zeros(n_envs, dtype=bool)
+    for t in range(n_steps):
+        obs, _, dones, infos = env.step(trained.act(obs))
+        upright[t] = [info["is_upright"] for info in infos]
+        crashed |= dones
+    env.close()
+    return upright, crashed
 
 
 @pytest.mark.parametrize(
@@ -38,20 +57,19 @@ MODELS = Path(__file__).resolve().parents[1] / "models"
 def test_shipped_policy_stands_up_from_four_legs_and_stays_up(
     method: str, max_crashed: float, min_upright_last_second: float
 ) -> None:
-    trained = load_trained(MODELS / method)
-    n_envs, n_steps = 8, 300  # 6 s; the stand-up takes about 1 s
-    env_kwargs = evaluation_env_kwargs(trained.env_kwargs)
-    env = make_go2_vec_env(n_envs, seed=0, max_episode_steps=n_steps + 1, command=(0.0, 0.0, 0.0), **env_kwargs)
-    obs = env.reset()
-    upright = np.zeros((n_steps, n_envs), dtype=bool)
-    crashed = np.zeros(n_envs, dtype=bool)
-    for t in range(n_steps):
-        obs, _, dones, infos = env.step(trained.act(obs))
-        upright[t] = [info["is_upright"] for info in infos]
-        crashed |= dones
-    env.close()
+    upright, crashed = still_rollout(method)
     assert not upright[0].any()  # it started on four legs
     assert upright[:100].any(axis=0).all()  # each stood up within 2 s (PPO in 0.15-0.3 s, DPPO_neutral in 0.2-0.7 s)
     assert upright.mean() >= 0.4  # upright over the 6 s (DPPO_adaptive 0.84, DPPO_neutral 0.91, the others 0.94-0.96)
     assert crashed.mean() <= max_crashed
     assert upright[-50:].mean() >= min_upright_last_second
+
+
+def test_shipped_dppo_averse_holds_its_upright_starts() -> None:
+    """Seed 4 of issue 31, the one DPPO_averse to finish: it drops its trunk from four legs (the tables' 0 success),
+    but from upright starts under the whole randomization 7 of the 8 stay up for the 6 s (0.99 upright; the one that
+    crashes starts again on four legs and stays down)."""
+    upright, crashed = still_rollout("dppo_averse", upright_start_fraction=1.0)
+    assert upright[0].all()  # it started upright
+    assert crashed.mean() <= 0.25
+    assert upright.mean() >= 0.9
