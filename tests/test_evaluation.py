@@ -259,6 +259,7 @@ def test_a_comparison_reuses_only_the_records_of_the_same_model_and_options(scri
     from stable_baselines3 import PPO
 
     from go2_biped_env.evaluation import HeadingResult
+    from go2_biped_env.robot import official_model_available
     from sb3_dppo.run_folder import TrainedModel
 
     evaluate = script_module("evaluate")
@@ -287,7 +288,7 @@ def test_a_comparison_reuses_only_the_records_of_the_same_model_and_options(scri
         return len(calls) - before, (out / "tables.md").read_text()
 
     per_model = compare("--n-envs", "2", "--n-steps", "4", "--randomization", "off")[0] // 2
-    assert per_model >= 11  # 11 velocities, the forearm force, the pushes (and the official Go2 where it is)
+    assert per_model == 11 + int(official_model_available())  # 9 velocities, the forearm force, the pushes, the official Go2
     first = (out / "tables.md").read_text()
     assert len(list((out / evaluate.RECORDS).glob("*.json"))) == 2
     assert compare("--n-envs", "2", "--n-steps", "4", "--randomization", "off", "--reuse") == (0, first)
