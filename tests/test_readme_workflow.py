@@ -454,9 +454,9 @@ def test_make_demo(work: Workspace) -> None:
 def test_make_tables(work: Workspace) -> None:
     output = work.run("shipped_tables")
     tables = (work.folder / "results" / "shipped" / "tables.md").read_text()
-    for method in ("PPO", "DPPO_neutral", "DPPO_adaptive"):  # every method that ships today
+    for method in ("PPO", "DPPO_neutral", "DPPO_averse", "DPPO_adaptive"):  # every method that ships today
         assert f"| {method} |" in tables and f"| {method} (paper) |" in tables
     assert tables in output
     claim = tables.split("minus")[-1]
     assert "| DPPO_adaptive minus | ours [95 % interval] |" in tables and "| PPO | " in claim
-    assert "| DPPO_neutral | " in claim
+    assert "| DPPO_neutral | " in claim and "| DPPO_averse | " in claim
