@@ -48,8 +48,12 @@ tables: $(STAMP)
 demo-train: $(STAMP)
 	$(PY) scripts/demo.py $(DEMO_TRAIN_ARGS)
 
+# Two pytest-xdist workers, one test file each at a time (--dist loadfile: a file's module fixtures are built once,
+# and the README workflow's steps run in order); conftest.py starts the longest files first. TEST_WORKERS=0 runs
+# the suite in one process.
+TEST_WORKERS ?= 2
 test: $(STAMP)
-	$(PY) -m pytest -q tests
+	$(PY) -m pytest -q -n $(TEST_WORKERS) --dist loadfile tests
 
 # ruff, configured in pyproject.toml (SB3's line length); CI runs it before the tests.
 lint: $(STAMP)

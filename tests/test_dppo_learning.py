@@ -16,9 +16,15 @@ def evaluate(model, env_id: str) -> float:
 
 @pytest.mark.slow
 def test_cartpole():
+    """rl-zoo PPO hyperparameters for CartPole-v1 (with smaller networks), from a policy that falls at once.
+
+    At seed 0 the untrained deterministic policy already balanced for 360 steps, so reaching 475 showed little; at
+    seed 1 it scores 9. Measured at seeds 1, 2 and 3 (session 26): 9, 9 and 123 before; 500, 500 and 408 after 100k
+    steps (seed 3 falls short of 475); at 50k steps 132 and 370 (seeds 1 and 2), so the budget stays rl-zoo's.
+    """
     model = DPPO(
         "MlpPolicy",
-        make_vec_env("CartPole-v1", n_envs=8, seed=0),
+        make_vec_env("CartPole-v1", n_envs=8, seed=1),
         n_steps=32,
         batch_size=256,
         gae_lambda=0.8,
@@ -27,8 +33,9 @@ def test_cartpole():
         learning_rate=LinearSchedule(1e-3, 0.0, 1.0),
         clip_range=LinearSchedule(0.2, 0.0, 1.0),
         policy_kwargs=dict(net_arch=[64, 64]),
-        seed=0,
+        seed=1,
     )
+    assert evaluate(model, "CartPole-v1") < 50
     model.learn(100_000)
     assert evaluate(model, "CartPole-v1") >= 475
 
