@@ -1,7 +1,9 @@
 """The suite's torch threads, and fixtures that call the command-line tools of ``scripts/`` in the test's own process.
 
 Every test runs torch on one thread: the suite's networks are small, and on two cores a second thread spins against
-the other tests' work (a toy DPPO training took 60 s on two threads beside two busy cores, 11 s on one).
+the other tests' work (a toy DPPO training took 60 s on two threads beside two busy cores, 11 s on one). The scripts
+that tests start as subprocesses inherit ``OMP_NUM_THREADS=1`` (torch's and OpenBLAS's threads) for the same reason,
+unless the caller set it.
 
 A script run as a subprocess pays an interpreter's start and the imports of torch, SB3 and SciPy before it does
 anything (3.9 s of CPU for ``scripts/evaluate.py --help``); through its ``main(argv)`` it costs only its work. The
@@ -15,6 +17,7 @@ outlast the rest of the suite on the other worker.
 from __future__ import annotations
 
 import importlib.util
+import os
 from collections.abc import Callable
 from pathlib import Path
 from types import ModuleType
@@ -39,6 +42,7 @@ LONGEST_FILES = (
 
 def pytest_configure(config: pytest.Config) -> None:
     th.set_num_threads(1)
+    os.environ.setdefault("OMP_NUM_THREADS", "1")
 
 
 def pytest_collection_modifyitems(items: list[pytest.Item]) -> None:
