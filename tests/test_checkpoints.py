@@ -166,6 +166,7 @@ def _finish(process: subprocess.Popen) -> str:
     return output
 
 
+@pytest.mark.slow
 def test_sigterm_saves_and_resume_continues_the_run(tmp_path: Path) -> None:
     logs = tmp_path / "logs"
     # --env-kwargs without task_version: the run records the version it trains on all the same
@@ -229,6 +230,7 @@ def test_sigterm_saves_and_resume_continues_the_run(tmp_path: Path) -> None:
     assert alpha_steps[0] <= stopped.num_timesteps and alpha_steps[-1] >= 864
 
 
+@pytest.mark.slow
 def test_sigkill_at_random_moments_loses_at_most_one_checkpoint_interval(tmp_path: Path) -> None:
     logs = tmp_path / "logs"
     run_dir = logs / "dppo" / "Go2Biped-v0_1"

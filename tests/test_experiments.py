@@ -150,6 +150,7 @@ def _scalar_tags(run_dir: Path) -> set[str]:
     return set(events.Tags()["scalars"])
 
 
+@pytest.mark.slow
 def test_zoo_training_writes_models_and_tensorboard(trained: Path) -> None:
     for algo in ("dppo", "ppo"):
         assert (trained / algo / "Go2Biped-v0_1" / "Go2Biped-v0.zip").is_file()
@@ -175,6 +176,7 @@ def test_zoo_training_writes_models_and_tensorboard(trained: Path) -> None:
     assert "go2/reward/support_polygon" in ppo_tags and "train/alpha" not in ppo_tags
 
 
+@pytest.mark.slow
 def test_continuing_a_run_resumes_it(trained: Path, tmp_path: Path) -> None:
     from sb3_dppo import DPPO
 
@@ -428,6 +430,7 @@ def test_stance_report(trained: Path, run_main) -> None:
     assert held and 0.6 <= float(held.group(1)) <= 1.5, upright
 
 
+@pytest.mark.slow
 def test_record_video_writes_mp4(trained: Path, tmp_path: Path) -> None:
     video = tmp_path / "go2.mp4"
     out = run(
@@ -726,6 +729,7 @@ def test_old_callback_names_map_to_the_moved_callbacks() -> None:
     assert "go2_biped_env.sb3.Go2TrainingCallback" in upgrade_callbacks(shipped["callback"])
 
 
+@pytest.mark.slow
 def test_a_run_recorded_with_the_old_callback_names_resumes(trained: Path, tmp_path: Path) -> None:
     """A run of a YAML that named ``go2_zoo.*`` (before the callbacks moved) continues with ``--resume``."""
     old_yaml = tmp_path / "dppo_adaptive_old.yml"

@@ -130,6 +130,7 @@ def grid(root: Path, *args: str, backend: str) -> subprocess.CompletedProcess:
     return subprocess.run(command, cwd=root, capture_output=True, text=True, timeout=600)
 
 
+@pytest.mark.slow
 def test_a_grid_finishes_resumes_and_reports_a_failed_run(tmp_path: Path) -> None:
     """One after another: a failed run, a cut-short one resumed in place, a failed one started again, then nothing to
     do. :func:`sb3_dppo.grid.execute` decides all of it, on Ray too (see the Ray test)."""
@@ -172,6 +173,7 @@ def test_a_grid_finishes_resumes_and_reports_a_failed_run(tmp_path: Path) -> Non
 
 
 @pytest.mark.skipif(not HAS_RAY, reason="Ray is not installed (pip install -e '.[cluster]'); the sequential grid is tested")
+@pytest.mark.slow
 def test_a_grid_on_ray_runs_each_run_as_a_task_and_skips_finished_ones_without_ray(tmp_path: Path) -> None:
     """The runs go out as Ray tasks and come back with their results, a failed one with its log; once every run has
     finished, the grid skips them all without starting Ray. Resuming and starting again are :func:`execute`'s, the same

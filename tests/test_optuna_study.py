@@ -9,6 +9,7 @@ import sys
 from pathlib import Path
 
 import optuna
+import pytest
 import yaml
 
 from sb3_dppo.common.risk_measures import RISK_MEASURES, get_risk_measure
@@ -90,6 +91,7 @@ def _finish(process: subprocess.Popen) -> str:
     return out
 
 
+@pytest.mark.slow
 def test_two_workers_share_one_journal_file_study(tmp_path: Path) -> None:
     storage = tmp_path / "optuna" / "study.log"
     # each worker: 2 trials of 192 steps, evaluated once on 1 episode of at most 50 steps

@@ -87,6 +87,7 @@ def _one_rollout(model: DPPO):
     return model.rollout_buffer
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("algo", [DPPO, PPO])
 def test_the_mirror_teaches_the_states_it_never_visits(algo: type) -> None:
     """x < 0 is seen only through the mirror: there the augmented policy pushes up (towards 0), while the plain
