@@ -32,13 +32,14 @@ from stable_baselines3.common.vec_env import VecEnv, VecNormalize
 from sb3_dppo.common.checkpoints import (
     CHECKPOINT_NAME,
     AtomicCheckpointCallback,
+    SigtermStop,
     atomic_write,
     ignore_sigterm,
-    interrupt_on_sigterm,
     save_checkpoint,
     save_model_files,
     save_statistics,
     saved_timesteps,
+    stop_on_sigterm,
     vecnormalize_path,
 )
 from sb3_dppo.common.imports import import_object
@@ -269,7 +270,8 @@ class ResumableExperimentManager(ExperimentManager):
 
     def create_callbacks(self) -> None:
         """rl_zoo3's callbacks; ``--save-freq`` checkpoints are atomic and save the VecNormalize statistics too; the
-        run's total steps and TensorBoard folder are recorded (``run.json``) for ``--resume``."""
+        run's total steps and TensorBoard folder are recorded (``run.json``) for ``--resume``; SIGTERM ends ``learn()``
+        at the next step (:class:`SigtermStop`)."""
         super().create_callbacks()
         self.callbacks = [
             AtomicCheckpointCallback(
@@ -283,7 +285,7 @@ class ResumableExperimentManager(ExperimentManager):
             else callback
             for callback in self.callbacks
         ]
-        self.callbacks.append(RunRecord(Path(self.params_path)))
+        self.callbacks += [RunRecord(Path(self.params_path)), SigtermStop()]
 
     def _maybe_normalize(self, env: VecEnv, eval_env: bool) -> VecEnv:
         """rl_zoo3's, except that continuing from a checkpoint loads that checkpoint's statistics, and that continuing
@@ -373,8 +375,8 @@ def train(
     resume_dir: Path | None = None,
 ) -> None:
     """``rl_zoo3 train ARGV`` with :func:`install`'s algorithms and experiment manager; SIGTERM stops it as Ctrl-C
-    does, and rl_zoo3 then saves the model."""
+    does, and rl_zoo3 then saves the model (:func:`stop_on_sigterm`)."""
     install(experiment_manager, keep_checkpoints, resume_dir)
-    interrupt_on_sigterm()
+    stop_on_sigterm()
     sys.argv = ["rl_zoo3 train", *argv]
     rl_zoo3.train.train()

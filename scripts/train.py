@@ -19,7 +19,8 @@ every other argument is rl_zoo3's own (``--help`` lists them), except two of our
 - ``--keep-checkpoints K`` keeps only the newest K ``--save-freq`` checkpoints (default 5; 0 keeps all).
 
 Go2Biped-v0 trains on the batched VecEnv, ``--progress`` shows SB3's progress bar, and Ctrl-C or
-SIGTERM saves the model and exits 0. Checkpoints and the final save are written atomically.
+SIGTERM saves the model and exits 0 (SIGTERM at the end of its rollout and update). Checkpoints and the final save
+are written atomically.
 
 ``-optimize`` tunes with Optuna (DPPO's search space: :func:`sb3_dppo.zoo.sample_dppo_params`). With ``--storage``
 (a journal file ending in ``.log``, or an RDB URL) and ``--study-name``, every process started so works on one

@@ -17,15 +17,19 @@ from pathlib import Path
 import numpy as np
 import pytest
 import yaml
+from stable_baselines3.common.callbacks import BaseCallback
 from tensorboard.backend.event_processing.event_accumulator import EventAccumulator
+from tqdm import tqdm
 
 from sb3_dppo import DPPO
 from sb3_dppo.common.checkpoints import (
     AtomicCheckpointCallback,
+    SigtermStop,
     atomic_write,
     checkpoints,
     newest_complete_checkpoint,
     saved_timesteps,
+    stop_on_sigterm,
 )
 from sb3_dppo.common.scalar_logs import read_scalars
 from sb3_dppo.run_folder import keep_run, resume_arguments, run_gave_up
@@ -166,6 +170,46 @@ def _finish(process: subprocess.Popen) -> str:
     return output
 
 
+class _SigtermInsideTqdmsLock(BaseCallback):
+    """Sends this process SIGTERM at env step ``at_step`` while it holds tqdm's lock, where the progress bar's writes
+    hold it: an exception from the handler there once turned the stop into a crash."""
+
+    def __init__(self, at_step: int) -> None:
+        super().__init__()
+        self.at_step = at_step
+
+    def _on_step(self) -> bool:
+        if self.n_calls == self.at_step:
+            with tqdm.get_lock():
+                os.kill(os.getpid(), signal.SIGTERM)
+        return True
+
+
+@pytest.fixture
+def sigterm_handler_restored():
+    previous = signal.getsignal(signal.SIGTERM)
+    yield
+    signal.signal(signal.SIGTERM, previous)
+    SigtermStop.running = SigtermStop.stop_requested = False
+
+
+def test_sigterm_in_learn_ends_it_after_that_rollout_and_raises_nothing(sigterm_handler_restored) -> None:
+    model = DPPO("MlpPolicy", "CartPole-v1", n_steps=32, batch_size=32, policy_kwargs=dict(net_arch=[8]), seed=0)
+    stop_on_sigterm()
+    updates = []
+    model.train = lambda: updates.append(model.num_timesteps)  # record the updates, skip their cost
+    model.learn(10_000, callback=[_SigtermInsideTqdmsLock(at_step=40), SigtermStop()])
+    # the signal came at step 40, in the second rollout: that rollout and its update end, and nothing after them
+    # (the old handler raised KeyboardInterrupt from inside tqdm's lock)
+    assert model.num_timesteps == 64 and updates == [32, 64]
+    assert signal.getsignal(signal.SIGTERM) is signal.SIG_IGN  # a second SIGTERM cannot cut the save short
+    assert not SigtermStop.running
+    stop_on_sigterm()  # outside learn() (setting up, an Optuna trial), SIGTERM interrupts as Ctrl-C does
+    with pytest.raises(KeyboardInterrupt, match="signal 15"):
+        os.kill(os.getpid(), signal.SIGTERM)
+        time.sleep(1.0)
+
+
 @pytest.mark.slow
 def test_sigterm_saves_and_resume_continues_the_run(tmp_path: Path) -> None:
     logs = tmp_path / "logs"
@@ -202,9 +246,7 @@ def test_sigterm_saves_and_resume_continues_the_run(tmp_path: Path) -> None:
     assert not list((run_dir / "Go2Biped-v0").glob("config_from_*"))  # the same YAML: nothing changed to record
     assert f"rl_model_{stopped.num_timesteps}_steps.zip" in output  # it continued from the newest complete pair
     finished = DPPO.load(run_dir / "Go2Biped-v0.zip")
-    assert (
-        960 <= finished.num_timesteps < 960 + 96
-    )  # T, rounded up to a whole rollout of 4 x 24 (a SIGTERM may stop mid-rollout)
+    assert finished.num_timesteps == 960  # SIGTERM ends a rollout, so T - stopped is whole rollouts of 4 x 24
     assert len(checkpoints(run_dir)) == 3  # the disk stays bounded
     assert yaml.unsafe_load((run_dir / "Go2Biped-v0" / "args.yml").read_text())["n_timesteps"] == 960
     assert sorted(p.name for p in run_dir.glob("*.monitor.csv")) == ["0.monitor.csv", "1.monitor.csv"]

@@ -21,10 +21,10 @@ from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
 from types import FrameType
-from typing import Any
+from typing import Any, ClassVar
 
 from stable_baselines3.common.base_class import BaseAlgorithm
-from stable_baselines3.common.callbacks import CheckpointCallback
+from stable_baselines3.common.callbacks import BaseCallback, CheckpointCallback
 from stable_baselines3.common.vec_env import VecNormalize
 
 from sb3_dppo.safe_format import SafeFormatError, load_normalization, model_files, save_model, save_normalization
@@ -237,17 +237,46 @@ def remove_partial_files(folder: str | Path) -> None:
         partial.unlink(missing_ok=True)
 
 
-def interrupt_on_sigterm() -> None:
-    """Makes SIGTERM (what SLURM, Kubernetes and Ray send) raise ``KeyboardInterrupt`` in the main thread, once.
+class SigtermStop(BaseCallback):
+    """Ends ``learn()`` at the end of the rollout (and its update) in which SIGTERM came (what SLURM, Kubernetes and
+    Ray send), so that the save that follows ``learn()`` runs, as after Ctrl-C; :func:`stop_on_sigterm` installs the
+    signal's handler. The model's steps are then all steps it was trained on, and a resume continues at a rollout's
+    start.
 
-    Training loops that save on Ctrl-C (rl_zoo3's) then save on SIGTERM too. Later SIGTERMs are ignored, so
-    that the save finishes (call :func:`ignore_sigterm` once training is over, for the same reason); SIGKILL
-    still ends the process, and atomic checkpoints keep that safe.
+    While a ``learn()`` with this callback runs, the handler only sets a flag. An exception raised from a signal
+    handler lands wherever the main thread is: inside tqdm's progress-bar lock it turned the stop into a
+    ``RuntimeError`` ("cannot release un-acquired lock") and the run ended unsaved.
+    """
+
+    running: ClassVar[bool] = False
+    stop_requested: ClassVar[bool] = False
+
+    def _on_training_start(self) -> None:
+        SigtermStop.running = True
+
+    def _on_step(self) -> bool:
+        # on-policy algorithms count the rollout's steps in n_steps; the first step of a rollout is 0
+        if not SigtermStop.stop_requested or self.locals.get("n_steps", 0) != 0:
+            return True
+        self.model.num_timesteps -= self.training_env.num_envs  # the step just taken goes into no rollout
+        return False
+
+    def _on_training_end(self) -> None:
+        SigtermStop.running = False
+
+
+def stop_on_sigterm() -> None:
+    """Makes the first SIGTERM stop training: through :class:`SigtermStop` while a ``learn()`` with it runs, and
+    otherwise (setting up, an Optuna search's trials) by raising ``KeyboardInterrupt`` in the main thread, as Ctrl-C
+    does. Later SIGTERMs are ignored, so that the save finishes (call :func:`ignore_sigterm` once training is over,
+    for the same reason); SIGKILL still ends the process, and atomic checkpoints keep that safe.
     """
 
     def handler(signum: int, frame: FrameType | None) -> None:
         ignore_sigterm()
-        raise KeyboardInterrupt(f"signal {signum}")
+        if not SigtermStop.running:
+            raise KeyboardInterrupt(f"signal {signum}")
+        SigtermStop.stop_requested = True
 
     signal.signal(signal.SIGTERM, handler)
 
