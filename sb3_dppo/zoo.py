@@ -271,7 +271,7 @@ class ResumableExperimentManager(ExperimentManager):
     def create_callbacks(self) -> None:
         """rl_zoo3's callbacks; ``--save-freq`` checkpoints are atomic and save the VecNormalize statistics too; the
         run's total steps and TensorBoard folder are recorded (``run.json``) for ``--resume``; SIGTERM ends ``learn()``
-        at the next step (:class:`SigtermStop`)."""
+        after the rollout it comes in (:class:`SigtermStop`)."""
         super().create_callbacks()
         self.callbacks = [
             AtomicCheckpointCallback(
