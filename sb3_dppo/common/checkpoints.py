@@ -253,6 +253,7 @@ class SigtermStop(BaseCallback):
 
     def _on_training_start(self) -> None:
         SigtermStop.running = True
+        SigtermStop.stop_requested = False  # a stop ended an earlier learn() in this process, not this one
 
     def _on_step(self) -> bool:
         # on-policy algorithms count the rollout's steps in n_steps; the first step of a rollout is 0
