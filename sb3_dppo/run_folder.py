@@ -48,7 +48,7 @@ from sb3_dppo.common.checkpoints import (
     saved_timesteps,
     vecnormalize_path,
 )
-from sb3_dppo.common.risk_conditioning import append_alpha
+from sb3_dppo.common.risk_conditioning import conditioned_observations
 from sb3_dppo.common.scalar_logs import read_scalars, write_scalars_csv
 from sb3_dppo.common.stages import recorded_stages, stage_index, staged_env_kwargs
 from sb3_dppo.dppo import DPPO
@@ -230,10 +230,7 @@ class TrainedModel:
         single = np.ndim(batch) == 1
         if single:
             obs = {key: value[None] for key, value in obs.items()} if isinstance(obs, dict) else obs[None]
-        if normalization is not None and normalization.observation_space == self.model.observation_space:
-            normalized = normalization.normalize_obs(append_alpha(obs, alphas))  # the run normalized alpha too
-        else:
-            normalized = append_alpha(obs if normalization is None else normalization.normalize_obs(obs), alphas)
+        normalized = conditioned_observations(obs, alphas, self.model.observation_space, normalization)
         if single:
             return {key: value[0] for key, value in normalized.items()} if isinstance(normalized, dict) else normalized[0]
         return normalized

@@ -167,6 +167,7 @@ def test_a_risk_conditioned_go2_model_is_evaluated_exported_and_deployed_at_a_ch
     from stable_baselines3.common.vec_env import VecNormalize
 
     from go2_biped_env.deploy import Deployment
+    from go2_biped_env.sb3 import HoldMilestone
     from go2_biped_env.symmetry import mirror_batch
     from go2_biped_env.vec_env import make_go2_vec_env
     from sb3_dppo.common.callbacks import OnlineRiskRule
@@ -246,3 +247,17 @@ def test_a_risk_conditioned_go2_model_is_evaluated_exported_and_deployed_at_a_ch
     assert {row["alpha"] for row in rows} == {"0.4"}
     with pytest.raises(SystemExit, match="--alpha"):
         run_main("evaluate", *options, f"--out={tmp_path / 'f'}")
+
+    # the quick check of a run acts at a chosen alpha, and refuses to guess one
+    assert f"| {run} | on vx=0.5 |" in run_main("check_run", str(run), "--alpha=0.4", "--n-envs=2", "--n-steps=5")
+    with pytest.raises(SystemExit, match="check it at an --alpha"):
+        run_main("check_run", str(run), "--n-envs=2", "--n-steps=5")
+
+    # the stage-1 milestone, checked in training, spreads the episodes' alphas over the model's range
+    seen_alphas = []
+    observe = model.observe_with_alpha
+    model.observe_with_alpha = lambda obs, alphas, statistics: seen_alphas.append(alphas) or observe(obs, alphas, statistics)
+    milestone = HoldMilestone(n_episodes=3, seconds=0.1, target=3)
+    milestone.init_callback(model)
+    assert milestone.check() == 3  # from the upright stance a near-zero action holds a tenth of a second
+    assert len(seen_alphas) == 5 and np.allclose(seen_alphas[0], [-0.3, 0.1, 0.5])

@@ -259,7 +259,8 @@ class HoldMilestone(BaseCallback):
     """Issue 31's stage-1 milestone, checked during training: every ``check_every`` steps (at a rollout end), how many
     of ``n_episodes`` episodes that start upright at zero command live ``seconds`` under the deterministic policy, in
     the training env's current settings (its stage's) without pushes or balance assist, through the model's frozen
-    observation statistics.
+    observation statistics. A risk-conditioned model (one with an ``alpha_range``, such as sb3_dppo's DPPO) is checked
+    over the range it trains on: the episodes' alphas spread evenly from its low end to its high end.
 
     Logs ``go2/milestone/held`` (the count), ``go2/milestone/wall_s`` (the run's training wall time: seconds since
     this process started training, plus the ``training_wall_s`` that a resumed model saved, 0 for a model saved without
@@ -383,8 +384,14 @@ class HoldMilestone(BaseCallback):
         kwargs = evaluation_env_kwargs(go2_env.env_kwargs, upright_start_fraction=1.0, command=(0.0, 0.0, 0.0))
         n_steps = round(self.seconds / CONTROL_DT)
 
+        alpha_range = getattr(self.model, "alpha_range", None)
+        alphas = None if alpha_range is None else np.linspace(*alpha_range, self.n_episodes, dtype=np.float32)
+
         def policy(obs: Any) -> np.ndarray:
-            normalized = obs if statistics is None else statistics.normalize_obs(obs)
+            if alphas is not None:  # a risk-conditioned model reads its alpha with the observations
+                normalized = self.model.observe_with_alpha(obs, alphas, statistics)
+            else:
+                normalized = obs if statistics is None else statistics.normalize_obs(obs)
             return self.model.predict(normalized, deterministic=True)[0]
 
         return hold_count(policy, make_go2_vec_env, self.n_episodes, n_steps, self.seed, **kwargs)

@@ -20,7 +20,7 @@ from typing import Any
 import numpy as np
 import torch as th
 from gymnasium import spaces
-from stable_baselines3.common.vec_env import VecEnv, VecEnvWrapper
+from stable_baselines3.common.vec_env import VecEnv, VecEnvWrapper, VecNormalize
 from stable_baselines3.common.vec_env.base_vec_env import VecEnvObs, VecEnvStepReturn
 
 from sb3_dppo.common.risk_measures import DistortionRiskMeasure
@@ -55,6 +55,20 @@ def append_alpha(obs: Observations, alphas: np.ndarray) -> Observations:
     if isinstance(obs, dict):
         return {key: append_alpha(entry, alphas) for key, entry in obs.items()}
     return np.concatenate([obs, alphas.reshape(-1, 1).astype(obs.dtype)], axis=-1)
+
+
+def conditioned_observations(
+    obs: Observations, alphas: np.ndarray, model_space: spaces.Space, normalization: VecNormalize | None = None
+) -> Observations:
+    """A batch of raw env observations as a risk-conditioned model reads them: each row's alpha appended, and
+    normalized by the run's frozen ``normalization`` where it has one, in the run's order. Statistics over
+    ``model_space`` (the model's observation space, alpha included) normalized alpha too (rl_zoo3 wraps the
+    ``vec_env_wrapper`` in ``VecNormalize``); statistics over the env's own observations did not."""
+    if normalization is None:
+        return append_alpha(obs, alphas)
+    if normalization.observation_space == model_space:
+        return normalization.normalize_obs(append_alpha(obs, alphas))
+    return append_alpha(normalization.normalize_obs(obs), alphas)
 
 
 def strip_alpha(obs: Observations) -> tuple[Observations, np.ndarray]:

@@ -9,7 +9,7 @@ from stable_baselines3.common.on_policy_algorithm import OnPolicyAlgorithm
 from stable_baselines3.common.policies import BasePolicy
 from stable_baselines3.common.type_aliases import GymEnv, MaybeCallback, Schedule
 from stable_baselines3.common.utils import FloatSchedule, explained_variance, obs_as_tensor
-from stable_baselines3.common.vec_env import VecEnv, unwrap_vec_wrapper
+from stable_baselines3.common.vec_env import VecEnv, VecNormalize, unwrap_vec_wrapper
 
 from sb3_dppo.common.adaptive_lr import DEFAULT_LEARNING_RATE_BOUNDS, KLAdaptiveLearningRate
 from sb3_dppo.common.buffers import QuantileDictRolloutBuffer, QuantileRolloutBuffer
@@ -19,6 +19,7 @@ from sb3_dppo.common.risk_conditioning import (
     RiskConditionedVecEnv,
     alpha_preserving_mirror,
     check_alpha_range,
+    conditioned_observations,
 )
 from sb3_dppo.common.risk_measures import DistortionRiskMeasure, distorted_expectation, get_risk_measure
 from sb3_dppo.common.symmetry import Mirror, SymmetryAugmentation
@@ -292,6 +293,17 @@ class DPPO(KLAdaptiveLearningRate, SymmetryAugmentation, GradientClipping, OnPol
             )
         if conditioning.alpha_range != self.alpha_range:
             raise ValueError(f"alpha_range={self.alpha_range!r}, but the env draws alpha from {conditioning.alpha_range!r}")
+
+    def observe_with_alpha(
+        self, obs: dict[str, np.ndarray] | np.ndarray, alphas: np.ndarray, normalization: VecNormalize | None = None
+    ) -> dict[str, np.ndarray] | np.ndarray:
+        """A batch of raw env observations as this risk-conditioned model reads them at ``alphas`` (one per row):
+        each row's alpha appended, then normalized by the run's frozen ``normalization`` where it has one (alpha too
+        where the statistics cover it), for ``predict`` on envs that are not wrapped in ``RiskConditionedVecEnv``
+        (a check or an evaluation in other envs)."""
+        if self.alpha_range is None:
+            raise ValueError("observe_with_alpha is for a risk-conditioned model (DPPO with alpha_range)")
+        return conditioned_observations(obs, alphas, self.observation_space, normalization)
 
     def set_env(self, env: GymEnv, force_reset: bool = True) -> None:
         super().set_env(env, force_reset)
