@@ -213,15 +213,35 @@ def fmt(mean_and_std: tuple[float, float | None] | float | None) -> str:
     return f"{mean:.3f}" if std is None else f"{mean:.3f} ± {std:.3f}"
 
 
+def defined_mean(values: list[float]) -> float:
+    """The mean of the finite values; NaN where there are none (a metric taken from standing, of a run that never
+    stood)."""
+    finite = [value for value in values if math.isfinite(value)]
+    return float(np.mean(finite)) if finite else math.nan
+
+
+def defined_runs(per_run: list[float]) -> tuple[list[float], str]:
+    """The runs' finite values, and the note ``" (k of n runs)"`` where some run has none, so that a metric taken from
+    standing averages the runs that stood, and says how many they are."""
+    finite = [value for value in per_run if math.isfinite(value)]
+    return finite, "" if len(finite) == len(per_run) else f" ({len(finite)} of {len(per_run)} runs)"
+
+
 def cell(runs_results: list[list[TrackingResult]], key: str) -> str:
-    """One table cell over runs, each a list of per-velocity results averaged: the mean, ± std over runs (ddof 1),
-    and a 95 % interval: over runs (t) with several, else from the run's episodes."""
-    per_run = [float(np.mean([getattr(r, key) for r in results])) for results in runs_results]
-    mean = float(np.mean(per_run))
+    """One table cell over runs, each a list of per-velocity results averaged (over the velocities where the metric is
+    defined): the mean, ± std over runs (ddof 1), and a 95 % interval: over runs (t) with several, else from the
+    run's episodes. Runs without the metric at any velocity are left out, and counted (:func:`defined_runs`)."""
+    per_run = [defined_mean([getattr(r, key) for r in results]) for results in runs_results]
+    finite, note = defined_runs(per_run)
+    if not finite:
+        return "–" + note
+    mean = float(np.mean(finite))
+    if len(finite) > 1:
+        std = float(np.std(finite, ddof=1))
+        half = float(stats.t.ppf(0.975, len(finite) - 1)) * std / math.sqrt(len(finite))
+        return f"{mean:.3f} ± {std:.3f} [{mean - half:.3f}, {mean + half:.3f}]{note}"
     if len(per_run) > 1:
-        std = float(np.std(per_run, ddof=1))
-        half = float(stats.t.ppf(0.975, len(per_run) - 1)) * std / math.sqrt(len(per_run))
-        return f"{mean:.3f} ± {std:.3f} [{mean - half:.3f}, {mean + half:.3f}]"
+        return f"{mean:.3f}{note}"
     results = runs_results[0]
     bounds = {"success_rate": "success", "x_rmse": "x_rmse"}.get(key)
     if bounds is None:
@@ -256,7 +276,8 @@ def tables(per_method: dict[str, list[Run]], n_episodes: int, randomization: str
         f"Protocol {PAPER_PROTOCOL.name}, randomization {randomization} ({headline}); {n_episodes} episodes per "
         f"velocity and run, each starting on four legs; runs per row: {n_runs}.",
         f"Success: stood up within {STAND_UP_DEADLINE_S:.0f} s, then lived to the time limit on the hind legs. RMSE over "
-        "whole episodes (the paper's); brackets: 95 % intervals (over runs with several, else over episodes).",
+        "whole episodes (the paper's); brackets: 95 % intervals (over runs with several, else over episodes). A metric "
+        "taken from standing averages the runs that stood: (k of n runs) where some never did.",
         "",
         f"Table II (the paper's \\label{{{PAPER_LABELS['II']}}}): mean over the in-distribution velocities "
         f"{', '.join(f'{v:g}' for v in IN_DISTRIBUTION_VX)} m/s",
@@ -352,10 +373,13 @@ def beyond_table(
     where it loads, the official Go2 model; each cell a mean over runs (± std with several)."""
 
     def over_runs(values: list[float]) -> str:
-        return fmt((float(np.mean(values)), float(np.std(values, ddof=1)) if len(values) > 1 else None))
+        finite, note = defined_runs(values)
+        if not finite:
+            return "–" + note
+        return fmt((float(np.mean(finite)), float(np.std(finite, ddof=1)) if len(finite) > 1 else None)) + note
 
     def check(runs: list[Checks], name: str, key: str) -> list[float]:
-        return [float(np.mean([getattr(r, key) for rnd, c, r in run if rnd == randomization and c in name])) for run in runs]
+        return [defined_mean([getattr(r, key) for rnd, c, r in run if rnd == randomization and c in name]) for run in runs]
 
     def survival(runs: list[Run], condition: str) -> list[float]:
         return [
@@ -374,7 +398,7 @@ def beyond_table(
     ] + (["on the official Go2 ↑"] if official else [])
     lines = [
         "",
-        f"Beyond the paper's tables (randomization {randomization}): yaw tracking from the first upright step (turning: "
+        f"Beyond the paper's tables (randomization {randomization}): yaw tracking from the first upright step, of the runs that stood (turning: "
         "half an episode each way; the heading change is the median over episodes), and survival over whole episodes "
         f"at {PUSH_TEST_VX:g} m/s: without pushes, with the task's training pushes"
         + (

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import configparser
+import math
 from pathlib import Path
 
 import numpy as np
@@ -251,6 +252,23 @@ def test_the_tables_name_every_run_that_gave_up(script_module) -> None:
     assert "- PPO = runs/b: gave up at 4,000,000 steps (stuck)" in note
     assert "runs/a" not in note and "runs/c" not in note
     assert evaluate.gave_up_note({"PPO": ["runs/a"]}, {}) == ""
+
+
+def test_a_metric_taken_from_standing_averages_the_runs_that_stood_and_counts_them(script_module) -> None:
+    """A run that never stood has no x_RMSE from standing (NaN): the cell is the mean of the runs that stood, with
+    their count, where a plain mean over runs would print NaN for the whole method (session 27's comparison)."""
+    evaluate = script_module("evaluate")
+
+    def run(*x_rmse_upright: float) -> list[TrackingResult]:
+        return [TrackingResult(0.0, 0.5, 0.2, 0.1, 8, 10, x_rmse_upright=value) for value in x_rmse_upright]
+
+    stood_twice, stood_at_one_speed, never = run(0.1, 0.3), run(math.nan, 0.4), run(math.nan, math.nan)
+    assert evaluate.cell([stood_twice, stood_at_one_speed, never], "x_rmse_upright").startswith("0.300 ± 0.141 [")
+    assert evaluate.cell([stood_twice, stood_at_one_speed, never], "x_rmse_upright").endswith("] (2 of 3 runs)")
+    assert evaluate.cell([stood_twice, never], "x_rmse_upright") == "0.200 (1 of 2 runs)"
+    assert evaluate.cell([never, never], "x_rmse_upright") == "– (0 of 2 runs)"
+    assert evaluate.cell([stood_twice, stood_at_one_speed], "x_rmse_upright").endswith("]")  # all stood: no count
+    assert evaluate.cell([stood_twice, never], "success_rate").startswith("0.500 ± 0.000 [")
 
 
 def test_a_comparison_reuses_only_the_records_of_the_same_model_and_options(script_module, monkeypatch, tmp_path) -> None:
