@@ -398,8 +398,9 @@ def beyond_table(
     ] + (["on the official Go2 ↑"] if official else [])
     lines = [
         "",
-        f"Beyond the paper's tables (randomization {randomization}): yaw tracking from the first upright step, of the runs that stood (turning: "
-        "half an episode each way; the heading change is the median over episodes), and survival over whole episodes "
+        f"Beyond the paper's tables (randomization {randomization}): yaw tracking from the first upright step, of the "
+        "runs that stood (turning: half an episode each way; the heading change is the median over episodes), and "
+        "survival over whole episodes "
         f"at {PUSH_TEST_VX:g} m/s: without pushes, with the task's training pushes"
         + (
             ", and without pushes on the official Go2 model (MENAGERIE_ROOT)"
