@@ -162,6 +162,17 @@ def test_dppo_names_the_missing_wrapper() -> None:
         DPPO("MlpPolicy", wrapped, alpha_range=(-0.5, 1.0), n_steps=8, batch_size=16)
 
 
+def test_a_saved_model_loads_onto_its_env_and_trains_on(tmp_path: Path) -> None:
+    # the zip stores alpha_range as a JSON list; the env's is a tuple (a resume failed on that)
+    def wrapped() -> RiskConditionedVecEnv:
+        return RiskConditionedVecEnv(make_vec_env(Lottery, n_envs=2), alpha_range=(-0.5, 1.0))
+
+    DPPO("MlpPolicy", wrapped(), alpha_range=(-0.5, 1.0), n_steps=8, batch_size=16).learn(16).save(tmp_path / "model.zip")
+    model = DPPO.load(tmp_path / "model.zip", env=wrapped())
+    assert model.alpha_range == (-0.5, 1.0)
+    assert model.learn(16, reset_num_timesteps=False).num_timesteps == 32
+
+
 def test_a_risk_conditioned_go2_model_is_evaluated_exported_and_deployed_at_a_chosen_alpha(tmp_path: Path, run_main) -> None:
     import onnxruntime as ort
     from stable_baselines3.common.vec_env import VecNormalize

@@ -259,6 +259,8 @@ class DPPO(KLAdaptiveLearningRate, SymmetryAugmentation, GradientClipping, OnPol
     def _setup_model(self) -> None:
         # DPPO.load(..., risk_measure="wang") sets the attribute directly, as a name
         self.risk_measure = get_risk_measure(self.risk_measure)
+        # and a saved alpha_range comes back as a list
+        self.alpha_range = None if self.alpha_range is None else check_alpha_range(self.alpha_range)
         self.policy_kwargs = {**self.policy_kwargs, "n_quantiles": self.n_quantiles}
         if self.rollout_buffer_class is None:
             is_dict = isinstance(self.observation_space, spaces.Dict)
