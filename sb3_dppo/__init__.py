@@ -1,5 +1,6 @@
 """Risk-aware distributional PPO (DPPO) for Stable-Baselines3."""
 
+from sb3_dppo.common.branching import StartFrom
 from sb3_dppo.common.callbacks import RiskAdaptiveCallback
 from sb3_dppo.common.risk_conditioning import RiskConditionedVecEnv
 from sb3_dppo.common.risk_measures import (
@@ -33,6 +34,7 @@ __all__ = [
     "PowerRiskMeasure",
     "RiskAdaptiveCallback",
     "RiskConditionedVecEnv",
+    "StartFrom",
     "WangRiskMeasure",
     "__version__",
     "distorted_expectation",

@@ -79,7 +79,9 @@ def test_methods_share_every_hyperparameter_that_applies() -> None:
         "dppo_adaptive_wo_support",
         "dppo_adaptive_wo_balance",
         "dppo_risk_conditioned",
+        "dppo_risk_conditioned_from_adaptive",
     }
+    started = configs.pop("dppo_risk_conditioned_from_adaptive")  # checked against its from-scratch twin below
     reference = configs["dppo_adaptive"]
     method_specific = {"alpha", "callback", "policy", "env_kwargs", "alpha_range", "vec_env_wrapper"}
     for name, config in configs.items():
@@ -108,6 +110,13 @@ def test_methods_share_every_hyperparameter_that_applies() -> None:
     assert get_class_by_name(wrapper) is RiskConditionedVecEnv
     assert wrapper_kwargs["alpha_range"] == risk_conditioned["alpha_range"] == [-0.3, 0.5]
     assert not any("RiskAdaptiveCallback" in str(callback) for callback in risk_conditioned["callback"])
+    # the twin started from the shipped policy: every hyperparameter the same, and the last stage's settings throughout
+    for key in set(risk_conditioned) | set(started):
+        if key not in ("n_timesteps", "env_kwargs", "callback"):
+            assert started[key] == risk_conditioned[key], key
+    assert started["env_kwargs"] == {**risk_conditioned["env_kwargs"], **last["env"]}
+    assert started["callback"][1]["sb3_dppo.StartFrom"]["model"] == "models/dppo_adaptive"
+    assert load_trained(ROOT / "models" / "dppo_adaptive").env_kwargs == started["env_kwargs"]
     assert configs["dppo_adaptive_wo_support"]["env_kwargs"]["reward_scales"] == {"support_polygon": 0.0}
     assert configs["dppo_adaptive_wo_balance"]["env_kwargs"]["reward_scales"] == {"upright_balance": 0.0}
     # the nets' classes resolve as the zoo resolves them: torch's ELU in its faster form, SB3's Adam eps, fused
