@@ -27,15 +27,17 @@ import pickle
 import re
 import shutil
 import zipfile
-from dataclasses import dataclass
+from dataclasses import asdict, dataclass, field
 from pathlib import Path
 from typing import Any
 
 import numpy as np
+import torch as th
 import yaml
 from stable_baselines3.common.base_class import BaseAlgorithm
 from stable_baselines3.common.vec_env import VecNormalize
 
+from sb3_dppo.common.callbacks import OnlineRiskRule
 from sb3_dppo.common.checkpoints import (
     CHECKPOINT_NAME,
     Checkpoint,
@@ -201,13 +203,19 @@ class TrainedModel:
 
     A risk-conditioned model (DPPO with ``alpha_range``, :mod:`sb3_dppo.common.risk_conditioning`) reads its risk
     parameter as its last observation entry: set ``alpha`` to deploy it at one, and :meth:`act` appends it to the
-    env's observations (before the normalization when the run normalized it, after it otherwise).
+    env's observations (before the normalization when the run normalized it, after it otherwise). Or set
+    ``alpha_rule`` (:class:`sb3_dppo.common.callbacks.OnlineRiskRule`, eq. (8) at the end of training): each state
+    then gets the alpha that the rule sets from the CV of the model's own predicted quantiles there, the critic
+    reading the rule's risk-neutral ``alpha_0``; :attr:`rule_alphas` and :attr:`rule_cvs` keep what it set and read.
     """
 
     model: BaseAlgorithm
     env_kwargs: dict[str, Any]
     obs_normalization: VecNormalize | None
     alpha: float | None = None
+    alpha_rule: OnlineRiskRule | None = None
+    rule_alphas: list[float] = field(default_factory=list)
+    rule_cvs: list[float] = field(default_factory=list)
 
     @property
     def alpha_range(self) -> tuple[float, float] | None:
@@ -220,20 +228,32 @@ class TrainedModel:
         normalization = self.obs_normalization
         if self.alpha_range is None:
             return obs if normalization is None else normalization.normalize_obs(obs)
-        if self.alpha is None:
+        if self.alpha is None and self.alpha_rule is None:
             raise ValueError(
                 f"the model is risk-conditioned (alpha_range={self.alpha_range!r}): set the alpha to act with "
-                "(TrainedModel.alpha, scripts' --alpha)"
+                "(TrainedModel.alpha or alpha_rule, scripts' --alpha)"
             )
         batch = obs if not isinstance(obs, dict) else next(iter(obs.values()))
-        alphas = np.full(np.shape(batch)[0] if np.ndim(batch) > 1 else 1, self.alpha, dtype=np.float32)
         single = np.ndim(batch) == 1
         if single:
             obs = {key: value[None] for key, value in obs.items()} if isinstance(obs, dict) else obs[None]
+        rows = np.shape(batch)[0] if not single else 1
+        alphas = self._rule(obs, rows) if self.alpha_rule is not None else np.full(rows, self.alpha, dtype=np.float32)
         normalized = conditioned_observations(obs, alphas, self.model.observation_space, normalization)
         if single:
             return {key: value[0] for key, value in normalized.items()} if isinstance(normalized, dict) else normalized[0]
         return normalized
+
+    def _rule(self, obs: Any, rows: int) -> np.ndarray:
+        """Each row's alpha by ``alpha_rule``, from the quantiles that the critic predicts at the rule's ``alpha_0``."""
+        neutral = np.full(rows, self.alpha_rule.alpha_0, dtype=np.float32)
+        critic_obs = conditioned_observations(obs, neutral, self.model.observation_space, self.obs_normalization)
+        with th.no_grad():
+            quantiles = self.model.policy.predict_quantiles(self.model.policy.obs_to_tensor(critic_obs)[0]).cpu().numpy()
+        alphas, cvs = zip(*(self.alpha_rule(row) for row in quantiles), strict=True)
+        self.rule_alphas.extend(alphas)
+        self.rule_cvs.extend(cvs)
+        return np.asarray(alphas, dtype=np.float32)
 
     def act(self, obs: Any) -> np.ndarray:
         """Deterministic actions for raw observations."""
@@ -258,6 +278,8 @@ class TrainedModel:
             options = (normalization.norm_obs, normalization.norm_obs_keys, normalization.clip_obs, normalization.epsilon)
             digest.update(repr(options).encode())
         settings = {"env_kwargs": self.env_kwargs, "alpha": self.alpha}
+        if self.alpha_rule is not None:
+            settings["alpha_rule"] = asdict(self.alpha_rule)
         digest.update(json.dumps(settings, sort_keys=True, default=repr).encode())
         return digest.hexdigest()
 

@@ -32,16 +32,7 @@ from pathlib import Path
 from go2_biped_env.commands import fixed_command
 from go2_biped_env.core import TASK_REVISIONS, TASK_VERSION
 from go2_biped_env.deploy import Deployment, DeployReport
-
-
-def alpha_argument(value: str) -> float | str:
-    """``--alpha``: a number, or ``cv``."""
-    if value == "cv":
-        return value
-    try:
-        return float(value)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"--alpha {value!r} must be a number or 'cv'") from None
+from sb3_dppo.common.risk_conditioning import alpha_argument
 
 
 def main(argv: list[str] | None = None) -> DeployReport:

@@ -31,7 +31,10 @@ results, as it finishes, to ``--out/per_model/<digest>.json``. With ``--reuse``,
 same weights, statistics and env settings, evaluated with the same options, seed and protocol) is read back
 instead of evaluated again: a comparison of many seeds can be evaluated a few models at a time, or go on after an
 interruption, and its tables are those of one call. A risk-conditioned
-model (DPPO with ``alpha_range``) is evaluated at ``--alpha A`` (recorded in every row), and refused without it.
+model (DPPO with ``alpha_range``) is evaluated at ``--alpha A`` (recorded in every row), and refused without it;
+``--alpha cv`` gives each state the alpha of eq. (8) at the end of training from the CV of the model's own predicted
+return there (:class:`sb3_dppo.common.callbacks.OnlineRiskRule`, its critic reading the neutral alpha 0), and prints
+the alphas it set and the CVs it read.
 
     python scripts/evaluate.py --scenario cart --model DPPO_adaptive=logs/dppo/Go2Biped-v0_1
 
@@ -89,7 +92,9 @@ from go2_biped_env.evaluation import (
 from go2_biped_env.robot import official_model_available
 from go2_biped_env.scenarios import run_scenario_episodes, scenario_env_kwargs
 from go2_biped_env.vec_env import make_go2_vec_env
+from sb3_dppo.common.callbacks import OnlineRiskRule
 from sb3_dppo.common.checkpoints import atomic_write
+from sb3_dppo.common.risk_conditioning import alpha_argument
 from sb3_dppo.run_folder import ALLOW_PICKLE_HELP, PickleRefusedError, TrainedModel, load_trained
 
 NO_FORCE, FOREARM = "none", "forearm_10N"
@@ -201,6 +206,15 @@ def read_record(path: Path) -> tuple[Run, Checks]:
 PAPER_TABLES = paper_tables()
 #: Our Tables II-IV are the paper's Tables II-IV of its PDF, which its LaTeX source numbers III-V.
 PAPER_LABELS = {"II": "tab: average", "III": "tab: robustness_ood_vel", "IV": "tab: robustness_force"}
+
+
+def rule_summary(trained: TrainedModel) -> str:
+    """The alphas that ``--alpha cv`` set over every state it saw, and the CVs it read."""
+    alphas, cvs = np.asarray(trained.rule_alphas), np.asarray(trained.rule_cvs)
+    return (
+        f"--alpha cv set alpha median {np.median(alphas):.3f} (5-95 %: {np.percentile(alphas, 5):.3f} to "
+        f"{np.percentile(alphas, 95):.3f}) from CV median {np.median(cvs):.3f} over {len(alphas)} states"
+    )
 
 
 def fmt(mean_and_std: tuple[float, float | None] | float | None) -> str:
@@ -554,7 +568,11 @@ def main(argv: list[str] | None = None) -> None:
         "statistics, settings) with the same options, seed and protocol, instead of evaluating it again",
     )
     parser.add_argument(
-        "--alpha", type=float, default=None, help="the risk input of risk-conditioned models (DPPO with alpha_range)"
+        "--alpha",
+        type=alpha_argument,
+        default=None,
+        help="the risk input of risk-conditioned models (DPPO with alpha_range): a number, or cv (eq. (8) online, "
+        "from the CV of the model's own predicted return at each state)",
     )
     args = parser.parse_args(argv)
     if not 1 <= args.n_envs <= 4000:
@@ -571,7 +589,10 @@ def main(argv: list[str] | None = None) -> None:
         if args.alpha is not None:
             if trained.alpha_range is None:
                 raise ValueError(f"--alpha {args.alpha}: the model has no risk input (it trained without alpha_range)")
-            trained.alpha = args.alpha
+            if args.alpha == "cv":
+                trained.alpha_rule = OnlineRiskRule()
+            else:
+                trained.alpha = args.alpha
         return trained
 
     if args.scenario:
@@ -624,6 +645,8 @@ def main(argv: list[str] | None = None) -> None:
                         write_record(record, path, settings, run, checks)
                         if bar.disable:
                             print(f"evaluated {method} = {path}", file=sys.stderr, flush=True)
+                        if trained.alpha_rule is not None:
+                            print(f"{method} = {path}: {rule_summary(trained)}", file=sys.stderr, flush=True)
                 except (ValueError, PickleRefusedError) as error:
                     raise SystemExit(f"--model {method}={path}: {error}") from error
                 per_method[method].append(run)

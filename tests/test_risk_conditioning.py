@@ -258,6 +258,17 @@ def test_a_risk_conditioned_go2_model_is_evaluated_exported_and_deployed_at_a_ch
     assert {row["alpha"] for row in rows} == {"0.4"}
     with pytest.raises(SystemExit, match="--alpha"):
         run_main("evaluate", *options, f"--out={tmp_path / 'f'}")
+    # and with the rule: each state's alpha from the critic's quantiles there, the critic reading alpha 0
+    trained.alpha, trained.alpha_rule = None, OnlineRiskRule()
+    with th.no_grad():
+        neutral = model.policy.obs_to_tensor(env.normalize_obs(append_alpha(obs, np.zeros(3, np.float32))))[0]
+        rule_alphas = np.array([OnlineRiskRule()(row)[0] for row in model.policy.predict_quantiles(neutral).numpy()])
+    expected = model.predict(env.normalize_obs(append_alpha(obs, rule_alphas.astype(np.float32))), deterministic=True)[0]
+    np.testing.assert_allclose(trained.act(obs), expected, atol=1e-6)
+    np.testing.assert_allclose(trained.rule_alphas, rule_alphas, atol=1e-6)
+    assert len(set(np.round(rule_alphas, 6))) == 3  # one alpha per state
+    assert "--alpha cv set alpha median -0." in run_main("evaluate", *options, "--alpha=cv", f"--out={tmp_path / 'g'}")
+    assert {row["alpha"] for row in csv.DictReader((tmp_path / "g" / "results.csv").open())} == {"cv"}
 
     # the quick check of a run acts at a chosen alpha, and refuses to guess one
     assert f"| {run} | on vx=0.5 |" in run_main("check_run", str(run), "--alpha=0.4", "--n-envs=2", "--n-steps=5")

@@ -14,6 +14,7 @@ keeps the layout the policy trained on.
 
 from __future__ import annotations
 
+import argparse
 from collections.abc import Callable, Sequence
 from typing import Any
 
@@ -37,6 +38,16 @@ def check_alpha_range(alpha_range: Any) -> tuple[float, float]:
     if not (np.isfinite(low) and np.isfinite(high) and low <= high):
         raise ValueError(f"alpha_range={alpha_range!r} must be finite with low <= high")
     return low, high
+
+
+def alpha_argument(value: str) -> float | str:
+    """A command line's ``--alpha``: a number, or ``cv``, eq. (8) online (``OnlineRiskRule``)."""
+    if value == "cv":
+        return value
+    try:
+        return float(value)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"--alpha {value!r} must be a number or 'cv'") from None
 
 
 def with_alpha_space(space: spaces.Space, alpha_range: tuple[float, float]) -> spaces.Space:
