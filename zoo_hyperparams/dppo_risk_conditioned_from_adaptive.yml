@@ -7,7 +7,7 @@
 # tests/test_experiments.py checks it. Sources: [paper] arXiv 2507.20382, [wtw] walk-these-ways, [ours] CPU tuning.
 Go2Biped-v0:
   n_envs: 64                      # [ours] one batched Go2BipedVecEnv (the paper: 4000 envs on a GPU)
-  n_timesteps: !!float 1e7        # [ours] issue 33's budget: 25 M steps, 8 M of them spent on two seeds from scratch
+  n_timesteps: !!float 8e6        # [ours] issue 33's budget, 25 M steps: 8 M spent on two seeds from scratch, 8 M for each of two seeds from here
   env_kwargs:
     task_version: 3               # [ours] the task's revision (go2_biped_env.core.TASK_REVISIONS); recorded so that the run evaluates as trained
     privileged_obs: true          # [paper] asymmetric actor-critic: the critic also reads the privileged "critic" key
