@@ -34,7 +34,9 @@ interruption, and its tables are those of one call. A risk-conditioned
 model (DPPO with ``alpha_range``) is evaluated at ``--alpha A`` (recorded in every row), and refused without it;
 ``--alpha cv`` gives each state the alpha of eq. (8) at the end of training from the CV of the model's own predicted
 return there (:class:`sb3_dppo.common.callbacks.OnlineRiskRule`, its critic reading the neutral alpha 0), and prints
-the alphas it set and the CVs it read.
+the alphas it set and the CVs it read. Several, ``--alpha -0.2 0 0.2 0.5 cv``, evaluate each model at each (rows
+``METHOD (alpha=A)``) and draw the trade-off, ``alpha_tradeoff.png``: robustness (Table IV, the training pushes)
+and tracking (Table II) against alpha.
 
     python scripts/evaluate.py --scenario cart --model DPPO_adaptive=logs/dppo/Go2Biped-v0_1
 
@@ -468,6 +470,61 @@ def plot_fig5(per_method: dict[str, list[Run]], path: Path, randomization: str) 
     plt.close(fig)
 
 
+def plot_alpha_tradeoff(
+    per_method: dict[str, list[Run]], alphas: dict[str, float | str | None], path: Path, randomization: str
+) -> None:
+    """The trade-off against alpha of each risk-conditioned method evaluated at several: (a) robustness, Table IV's
+    success under the forearm force and survival under the training pushes; (b) its cost, Table II's success and
+    x_RMSE. Means over runs; ``cv`` (the rule's alpha at each state) is drawn apart, right of the numbers."""
+
+    def mean_of(runs: list[Run], force: str, key: str, vxs: tuple[float, ...] | None = None) -> float:
+        per_run = [
+            defined_mean(
+                [
+                    getattr(r, key)
+                    for rnd, f, r in run
+                    if rnd == randomization and f == force and (vxs is None or r.target_vx in vxs)
+                ]
+            )
+            for run in runs
+        ]
+        return defined_mean(per_run)
+
+    groups: dict[str, list[tuple[float | str, list[Run]]]] = defaultdict(list)
+    for name, runs in per_method.items():
+        groups[name.rsplit(" (alpha=", 1)[0]].append((alphas[name], runs))
+    fig, axes = plt.subplots(1, 2, figsize=(10, 4))
+    twin = axes[1].twinx()
+    for index, (method, points) in enumerate(groups.items()):  # a colour per method, a line style per measure
+        numeric = sorted((a, runs) for a, runs in points if a != "cv")
+        rule = [runs for a, runs in points if a == "cv"]
+        xs = [a for a, _ in numeric]
+        cv_x = (max(xs) + 0.15) if xs else 0.0
+        curves = (
+            (axes[0], "Table IV success", FOREARM, "success_rate", None, "o-"),
+            (axes[0], "push survival", TRAINING_PUSH, "survival_rate", None, "s--"),
+            (axes[1], "Table II success", NO_FORCE, "success_rate", IN_DISTRIBUTION_VX, "o-"),
+            (twin, "Table II x_RMSE", NO_FORCE, "x_rmse", IN_DISTRIBUTION_VX, "^:"),
+        )
+        for ax, label, force, key, vxs, style in curves:
+            values = [mean_of(runs, force, key, vxs) for _, runs in numeric]
+            ax.plot(xs, values, style, color=f"C{index}", label=f"{method}: {label}")
+            if rule:
+                ax.plot([cv_x], [mean_of(rule[0], force, key, vxs)], style[0], color=f"C{index}", mfc="none", ms=9)
+    axes[0].set(xlabel="alpha (hollow: --alpha cv)", ylabel="rate", title=f"(a) Robustness, randomization {randomization}")
+    axes[1].set(xlabel="alpha (hollow: --alpha cv)", ylabel="success rate", title="(b) Tracking")
+    twin.set_ylabel("x_RMSE [m/s]")
+    for ax in axes:
+        ax.grid(alpha=0.3)
+        ax.set_ylim(-0.02, 1.02)
+    axes[0].legend(fontsize=7)
+    handles = axes[1].get_legend_handles_labels()[0] + twin.get_legend_handles_labels()[0]
+    axes[1].legend(handles, [h.get_label() for h in handles], fontsize=7)
+    fig.tight_layout()
+    fig.savefig(path, dpi=120)
+    plt.close(fig)
+
+
 def evaluate_scenario(
     name: str,
     methods: dict[str, list[str]],
@@ -541,6 +598,72 @@ def parse_models(specs: list[str]) -> dict[str, list[str]]:
     return methods
 
 
+def at_alpha(trained: TrainedModel, alpha: float | str | None) -> TrainedModel:
+    """``trained`` set to act at ``alpha``: a number, ``cv`` (:class:`OnlineRiskRule`), or None for a model without
+    a risk input."""
+    if alpha is None:
+        return trained
+    if trained.alpha_range is None:
+        raise ValueError(f"--alpha {alpha}: the model has no risk input (it trained without alpha_range)")
+    if alpha == "cv":
+        trained.alpha_rule = OnlineRiskRule()
+    else:
+        trained.alpha = float(alpha)
+    return trained
+
+
+def at_alphas(
+    methods: dict[str, list[str]], alphas: list[float | str] | None
+) -> tuple[dict[str, list[str]], dict[str, float | str | None]]:
+    """The methods to evaluate, and each one's alpha: as given with one ``--alpha`` (or none), else each method at each
+    alpha, named ``METHOD (alpha=A)``."""
+    if not alphas or len(alphas) == 1:
+        alpha = alphas[0] if alphas else None
+        return methods, dict.fromkeys(methods, alpha)
+    if len(set(alphas)) != len(alphas):
+        raise SystemExit(f"--alpha {' '.join(map(str, alphas))}: each alpha once")
+    named = {f"{method} (alpha={alpha})": (paths, alpha) for method, paths in methods.items() for alpha in alphas}
+    return {name: paths for name, (paths, _) in named.items()}, {name: alpha for name, (_, alpha) in named.items()}
+
+
+def write_rows(
+    out: Path,
+    base_seed: int,
+    methods: dict[str, list[str]],
+    alphas: dict[str, float | str | None],
+    per_method: dict[str, list[Run]],
+    checks_per_method: dict[str, list[Checks]],
+) -> None:
+    """``results.csv`` and ``results.json``, one row per model, condition and velocity, and ``headings.json``."""
+    rows = [
+        {
+            "method": method,
+            "model": path,
+            "protocol": PAPER_PROTOCOL.name,
+            "seed": run_seed(base_seed, path),
+            "randomization": randomization,
+            "force": force,
+            **result.as_dict(),
+            "alpha": alphas[method],
+        }
+        for method, runs in per_method.items()
+        for path, run in zip(methods[method], runs, strict=True)
+        for randomization, force, result in run
+    ]
+    with open(out / "results.csv", "w", newline="") as f:
+        writer = csv.DictWriter(f, fieldnames=list(rows[0]))
+        writer.writeheader()
+        writer.writerows(rows)
+    (out / "results.json").write_text(json.dumps(rows, indent=1))
+    heading_rows = [
+        {"method": method, "model": path, "randomization": randomization, "check": check, **result.as_dict()}
+        for method, runs in checks_per_method.items()
+        for path, checks in zip(methods[method], runs, strict=True)
+        for randomization, check, result in checks
+    ]
+    (out / "headings.json").write_text(json.dumps(heading_rows, indent=1))
+
+
 def main(argv: list[str] | None = None) -> None:
     parser = argparse.ArgumentParser(
         description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter, allow_abbrev=False
@@ -570,34 +693,34 @@ def main(argv: list[str] | None = None) -> None:
     parser.add_argument(
         "--alpha",
         type=alpha_argument,
+        nargs="+",
         default=None,
         help="the risk input of risk-conditioned models (DPPO with alpha_range): a number, or cv (eq. (8) online, "
-        "from the CV of the model's own predicted return at each state)",
+        "from the CV of the model's own predicted return at each state); several evaluate each model at each, as "
+        "rows 'METHOD (alpha=A)', and plot the trade-off",
     )
     args = parser.parse_args(argv)
     if not 1 <= args.n_envs <= 4000:
         raise SystemExit(f"--n-envs {args.n_envs} must be in [1, 4000]")
-    methods = parse_models(args.model)
+    methods, alphas = at_alphas(parse_models(args.model), args.alpha)
 
     gave_up: dict[str, dict] = {}  # by path: the runs that ended for good short of their steps (their ``gave_up``)
 
-    def load(path: str) -> TrainedModel:
-        """A model as the options say: pickles only if allowed, a risk-conditioned one at ``--alpha``."""
+    def load(path: str, alpha: float | str | None = None) -> TrainedModel:
+        """A model as the options say: pickles only if allowed, a risk-conditioned one at ``alpha``."""
         trained = load_trained(path, allow_pickle=args.allow_pickle)
         if getattr(trained.model, "gave_up", None):
             gave_up[path] = trained.model.gave_up
-        if args.alpha is not None:
-            if trained.alpha_range is None:
-                raise ValueError(f"--alpha {args.alpha}: the model has no risk input (it trained without alpha_range)")
-            if args.alpha == "cv":
-                trained.alpha_rule = OnlineRiskRule()
-            else:
-                trained.alpha = args.alpha
-        return trained
+        return at_alpha(trained, alpha)
 
     if args.scenario:
+        if len(set(alphas.values())) > 1:
+            raise SystemExit("--scenario takes one --alpha")
+        alpha = next(iter(alphas.values()))
         try:
-            evaluate_scenario(args.scenario, methods, args.n_episodes, args.n_steps, args.seed, args.out, load)
+            evaluate_scenario(
+                args.scenario, methods, args.n_episodes, args.n_steps, args.seed, args.out, lambda path: load(path, alpha)
+            )
         except (ValueError, PickleRefusedError) as error:
             raise SystemExit(str(error)) from error
         return
@@ -623,7 +746,7 @@ def main(argv: list[str] | None = None) -> None:
             per_method[method], checks_per_method[method] = [], []
             for path in paths:
                 try:
-                    trained = load(path)
+                    trained = load(path, alphas[method])
                     settings = {**evaluation_settings, "seed": run_seed(args.seed, path)}
                     record = record_path(args.out, trained, settings)
                     if args.reuse and record.is_file():
@@ -652,33 +775,7 @@ def main(argv: list[str] | None = None) -> None:
                 per_method[method].append(run)
                 checks_per_method[method].append(checks)
     args.out.mkdir(parents=True, exist_ok=True)
-    rows = [
-        {
-            "method": method,
-            "model": path,
-            "protocol": PAPER_PROTOCOL.name,
-            "seed": run_seed(args.seed, path),
-            "randomization": randomization,
-            "force": force,
-            **result.as_dict(),
-            "alpha": args.alpha,
-        }
-        for method, runs in per_method.items()
-        for path, run in zip(methods[method], runs, strict=True)
-        for randomization, force, result in run
-    ]
-    with open(args.out / "results.csv", "w", newline="") as f:
-        writer = csv.DictWriter(f, fieldnames=list(rows[0]))
-        writer.writeheader()
-        writer.writerows(rows)
-    (args.out / "results.json").write_text(json.dumps(rows, indent=1))
-    heading_rows = [
-        {"method": method, "model": path, "randomization": randomization, "check": check, **result.as_dict()}
-        for method, runs in checks_per_method.items()
-        for path, checks in zip(methods[method], runs, strict=True)
-        for randomization, check, result in checks
-    ]
-    (args.out / "headings.json").write_text(json.dumps(heading_rows, indent=1))
+    write_rows(args.out, args.seed, methods, alphas, per_method, checks_per_method)
     report = "\n".join(
         tables(per_method, args.n_envs, randomization) + beyond_table(per_method, checks_per_method, randomization, official)
         for randomization in randomizations
@@ -686,8 +783,12 @@ def main(argv: list[str] | None = None) -> None:
     report += gave_up_note(methods, gave_up)
     (args.out / "tables.md").write_text(report)
     plot_fig5(per_method, args.out / "fig5_tracking.png", randomizations[0])
+    written = "results.csv, results.json, headings.json, tables.md, fig5_tracking.png"
+    if len(set(alphas.values())) > 1:
+        plot_alpha_tradeoff(per_method, alphas, args.out / "alpha_tradeoff.png", randomizations[0])
+        written += ", alpha_tradeoff.png"
     print(report)
-    print(f"wrote {args.out}/results.csv, results.json, headings.json, tables.md, fig5_tracking.png")
+    print(f"wrote {args.out}/{written}")
 
 
 if __name__ == "__main__":

@@ -267,8 +267,17 @@ def test_a_risk_conditioned_go2_model_is_evaluated_exported_and_deployed_at_a_ch
     np.testing.assert_allclose(trained.act(obs), expected, atol=1e-6)
     np.testing.assert_allclose(trained.rule_alphas, rule_alphas, atol=1e-6)
     assert len(set(np.round(rule_alphas, 6))) == 3  # one alpha per state
-    assert "--alpha cv set alpha median -0." in run_main("evaluate", *options, "--alpha=cv", f"--out={tmp_path / 'g'}")
-    assert {row["alpha"] for row in csv.DictReader((tmp_path / "g" / "results.csv").open())} == {"cv"}
+    # several alphas: each a row of its own, and the trade-off drawn
+    printed = run_main("evaluate", *options, "--alpha", "-0.3", "0.5", "cv", f"--out={tmp_path / 'g'}")
+    assert "RC (alpha=cv) = " in printed and "--alpha cv set alpha median -0." in printed
+    rows = list(csv.DictReader((tmp_path / "g" / "results.csv").open()))
+    assert {(row["method"], row["alpha"]) for row in rows} == {
+        ("RC (alpha=-0.3)", "-0.3"),
+        ("RC (alpha=0.5)", "0.5"),
+        ("RC (alpha=cv)", "cv"),
+    }
+    assert "| RC (alpha=0.5) |" in (tmp_path / "g" / "tables.md").read_text()
+    assert (tmp_path / "g" / "alpha_tradeoff.png").stat().st_size > 10_000
 
     # the quick check of a run acts at a chosen alpha, and refuses to guess one
     assert f"| {run} | on vx=0.5 |" in run_main("check_run", str(run), "--alpha=0.4", "--n-envs=2", "--n-steps=5")
