@@ -706,6 +706,7 @@ class Go2BipedTask:
         tracking_error = state.lin_vel[:, :2] - self.command[:, :2]
         yaw_rate_error = (state.yaw_rate - self.command[:, 2]).tolist()
         heading = np.arctan2(state.heading[:, 1], state.heading[:, 0]).tolist()
+        base_height = state.base_height.tolist()
         command, push_force = self.command.copy(), self.push_force.copy()
         forearm_force = self.acting_forearm_force.copy()
         return [
@@ -719,6 +720,7 @@ class Go2BipedTask:
                 "tracking_error": tracking_error[i],
                 "yaw_rate_error": yaw_rate_error[i],
                 "heading": heading[i],
+                "base_height": base_height[i],
                 "command": command[i],
                 "push_force": push_force[i],
                 "forearm_force": forearm_force[i],

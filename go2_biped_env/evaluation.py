@@ -219,6 +219,8 @@ class TrackingResult:
     success_high: float = math.nan
     x_rmse_low: float = math.nan
     x_rmse_high: float = math.nan
+    base_height: float = math.nan
+    forward_speed: float = math.nan
 
     def as_dict(self) -> dict[str, float]:
         return asdict(self)
@@ -293,13 +295,16 @@ def tracking_metrics(
     front_feet_down: np.ndarray | None = None,
     control_dt: float = CONTROL_DT,
     stand_up_deadline_s: float = STAND_UP_DEADLINE_S,
+    base_height: np.ndarray | None = None,
 ) -> TrackingResult:
     """Metrics from per-step tracking errors (T, N, 2) and termination flags (T, N) of one episode per env.
 
     Live steps are those up to and including each env's first termination. With ``upright`` (T, N), whether the
     base was upright at each step, success requires the stand-up within ``stand_up_deadline_s`` and, with
     ``front_feet_down`` (T, N), no front foot on the floor from the first upright step on; without ``upright``
-    (scenarios), success is survival.
+    (scenarios), success is survival. From standing on (the live steps from each episode's first upright one),
+    ``forward_speed`` is the mean forward velocity (the target plus the x error) and ``base_height`` the mean of
+    ``base_height`` (T, N) [m], where given.
     """
     errors, terminated = np.asarray(errors, dtype=np.float64), np.asarray(terminated, dtype=bool)
     if errors.ndim != 3 or errors.shape[2] != 2 or terminated.shape != errors.shape[:2]:
@@ -328,7 +333,11 @@ def tracking_metrics(
         sse_upright = (np.where(after[..., None], errors, 0.0) ** 2).sum(axis=(0, 1))
         n_after = after.sum()
         x_up, y_up = np.sqrt(sse_upright / n_after) if n_after else (math.nan, math.nan)
-        metrics = {
+        if n_after:
+            metrics["forward_speed"] = float(target_vx + errors[..., 0][after].mean())
+            if base_height is not None:
+                metrics["base_height"] = float(np.asarray(base_height, dtype=np.float64)[after].mean())
+        metrics |= {
             "x_rmse_upright": float(x_up),
             "y_rmse_upright": float(y_up),
             "upright_fraction": float(np.mean(upright.sum(axis=0) / n_live)),
@@ -374,17 +383,19 @@ def run_protocol(
         terminated = np.zeros((n_steps, n_envs), dtype=bool)
         upright = np.zeros((n_steps, n_envs), dtype=bool)
         front_feet_down = np.zeros((n_steps, n_envs), dtype=bool)
+        base_height = np.zeros((n_steps, n_envs))
         for t in range(n_steps):
             obs, _, dones, infos = env.step(policy(obs))
             errors[t] = [info["tracking_error"] for info in infos]
             terminated[t] = dones & ~np.array([info.get("TimeLimit.truncated", False) for info in infos])
             upright[t] = [info["is_upright"] for info in infos]
             front_feet_down[t] = [info["front_feet_contacts"] > 0 for info in infos]
+            base_height[t] = [info["base_height"] for info in infos]
             if progress is not None:
                 progress(1)
     finally:
         env.close()
-    return tracking_metrics(errors, terminated, target_vx, upright, front_feet_down)
+    return tracking_metrics(errors, terminated, target_vx, upright, front_feet_down, base_height=base_height)
 
 
 @dataclass(frozen=True)

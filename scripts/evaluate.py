@@ -470,6 +470,43 @@ def plot_fig5(per_method: dict[str, list[Run]], path: Path, randomization: str) 
     plt.close(fig)
 
 
+def alpha_table(per_method: dict[str, list[Run]], randomization: str) -> str:
+    """Each row's robustness beside its tracking and its gait: Table IV's success, survival under the training
+    pushes, Table II's success and x_RMSE, and from standing at PUSH_TEST_VX without pushes the base height and the
+    forward speed; a risk-conditioned model evaluated at several alphas has a row for each."""
+
+    def select(runs: list[Run], force: str, vxs: tuple[float, ...]) -> list[list[TrackingResult]]:
+        return [[r for rnd, f, r in run if rnd == randomization and f == force and r.target_vx in vxs] for run in runs]
+
+    header = [
+        "Table IV success ↑",
+        f"survival with the training pushes at {PUSH_TEST_VX:g} m/s ↑",
+        "Table II success ↑",
+        "Table II x_RMSE ↓",
+        f"base height at {PUSH_TEST_VX:g} m/s [m]",
+        f"forward speed at {PUSH_TEST_VX:g} m/s [m/s]",
+    ]
+    lines = [
+        "",
+        f"The risk trade-off (randomization {randomization}): robustness, tracking and gait; height and speed from "
+        "standing, without pushes",
+        "",
+        "| Method | " + " | ".join(header) + " |",
+        "|---|" + "---|" * len(header),
+    ]
+    for method, runs in per_method.items():
+        cells = [
+            cell(select(runs, FOREARM, (FOREARM_TEST_VX,)), "success_rate"),
+            cell(select(runs, TRAINING_PUSH, (PUSH_TEST_VX,)), "survival_rate"),
+            cell(select(runs, NO_FORCE, IN_DISTRIBUTION_VX), "success_rate"),
+            cell(select(runs, NO_FORCE, IN_DISTRIBUTION_VX), "x_rmse"),
+            cell(select(runs, NO_FORCE, (PUSH_TEST_VX,)), "base_height"),
+            cell(select(runs, NO_FORCE, (PUSH_TEST_VX,)), "forward_speed"),
+        ]
+        lines.append(f"| {method} | " + " | ".join(cells) + " |")
+    return "\n".join(lines) + "\n"
+
+
 def plot_alpha_tradeoff(
     per_method: dict[str, list[Run]], alphas: dict[str, float | str | None], path: Path, randomization: str
 ) -> None:
@@ -780,11 +817,14 @@ def main(argv: list[str] | None = None) -> None:
         tables(per_method, args.n_envs, randomization) + beyond_table(per_method, checks_per_method, randomization, official)
         for randomization in randomizations
     )
+    several_alphas = len(set(alphas.values())) > 1
+    if several_alphas:
+        report += "".join(alpha_table(per_method, randomization) for randomization in randomizations)
     report += gave_up_note(methods, gave_up)
     (args.out / "tables.md").write_text(report)
     plot_fig5(per_method, args.out / "fig5_tracking.png", randomizations[0])
     written = "results.csv, results.json, headings.json, tables.md, fig5_tracking.png"
-    if len(set(alphas.values())) > 1:
+    if several_alphas:
         plot_alpha_tradeoff(per_method, alphas, args.out / "alpha_tradeoff.png", randomizations[0])
         written += ", alpha_tradeoff.png"
     print(report)

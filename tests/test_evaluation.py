@@ -79,7 +79,11 @@ def test_success_requires_standing_up_in_time_and_staying_on_the_hind_legs() -> 
     front_feet[150, 4] = True
     errors = np.zeros((n_steps, 5, 2))
     errors[:50, :, 0] = 1.0  # the first second tracks badly, the rest perfectly
-    result = tracking_metrics(errors, np.zeros((n_steps, 5), bool), 0.0, upright, front_feet, control_dt=dt)
+    heights = np.where(upright, 0.5, 0.25)  # on four legs low, on the hind legs high
+    heights[:, 4] += 0.1
+    result = tracking_metrics(
+        errors, np.zeros((n_steps, 5), bool), 0.0, upright, front_feet, control_dt=dt, base_height=heights
+    )
     assert result.survival_rate == 1.0
     assert result.success_rate == pytest.approx(2 / 5)
     assert result.success_low < 0.4 < result.success_high
@@ -88,6 +92,9 @@ def test_success_requires_standing_up_in_time_and_staying_on_the_hind_legs() -> 
     assert result.x_rmse == pytest.approx(np.sqrt(50 / 200))
     # from the first upright step on: episode 0 has 30 bad steps of 180, 4 has 40 of 190, the others none
     assert result.x_rmse_upright == pytest.approx(np.sqrt(70 / (180 + 101 + 100 + 190)))
+    # and so are the speed (the target 0 plus the x error) and the base height, never the four-legged steps
+    assert result.forward_speed == pytest.approx(70 / (180 + 101 + 100 + 190))
+    assert result.base_height == pytest.approx((0.5 * (180 + 101 + 100) + 0.6 * 190) / (180 + 101 + 100 + 190))
     assert result.x_rmse_low == result.x_rmse == result.x_rmse_high  # every episode alike: no spread to resample
 
 
@@ -96,6 +103,13 @@ def test_a_policy_that_stays_on_four_legs_scores_zero() -> None:
     quiet = dict(randomization={"enabled": False}, perturbations={"push_force_max": 0}, init_joint_noise=0.0)
     result = run_protocol(lambda obs: np.zeros((len(obs), 12), np.float32), make_go2_vec_env, 0.0, 2, 120, **quiet)
     assert result.survival_rate == 1.0 and result.success_rate == 0.0 and result.upright_fraction == 0.0
+    assert math.isnan(result.base_height) and math.isnan(result.forward_speed)  # it never stood
+    # from upright starts it stands from the first step: the height of the loaded stance, which sinks back at rest
+    upright = run_protocol(
+        lambda obs: np.zeros((len(obs), 12), np.float32), make_go2_vec_env, 0.0, 2, 5,
+        upright_start_fraction=1.0, upright_start_pose="loaded_stance", **quiet,
+    )  # fmt: skip
+    assert upright.upright_fraction == 1.0 and 0.45 < upright.base_height < 0.52 and upright.forward_speed < -0.1
 
 
 def test_wilson_interval() -> None:

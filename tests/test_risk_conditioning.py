@@ -276,7 +276,8 @@ def test_a_risk_conditioned_go2_model_is_evaluated_exported_and_deployed_at_a_ch
         ("RC (alpha=0.5)", "0.5"),
         ("RC (alpha=cv)", "cv"),
     }
-    assert "| RC (alpha=0.5) |" in (tmp_path / "g" / "tables.md").read_text()
+    report = (tmp_path / "g" / "tables.md").read_text()
+    assert "| RC (alpha=0.5) |" in report and "The risk trade-off (randomization off)" in report
     assert (tmp_path / "g" / "alpha_tradeoff.png").stat().st_size > 10_000
 
     # the quick check of a run acts at a chosen alpha, and refuses to guess one
