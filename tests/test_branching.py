@@ -24,7 +24,8 @@ ALPHA_RANGE = (-0.3, 0.5)
 def _model(env: VecNormalize, net: list[int], **kwargs) -> DPPO:
     return DPPO(
         "MultiInputPolicy", env, n_steps=8, batch_size=16, n_epochs=1, n_quantiles=8, seed=0,
-        policy_kwargs=dict(net_arch=net), symmetry_augmentation=mirror_batch, **kwargs,
+        policy_kwargs=dict(net_arch=net), symmetry_augmentation=mirror_batch, learning_rate=1e-3, desired_kl=0.01,
+        critic_learning_rate=1e-3, **kwargs,
     )  # fmt: skip
 
 
@@ -68,6 +69,17 @@ def test_a_risk_conditioned_start_acts_and_predicts_at_every_alpha_as_its_source
         np.testing.assert_allclose(rms.mean[-1], 0.1, atol=1e-12)
         np.testing.assert_allclose(rms.var[-1], 0.8**2 / 12, atol=1e-12)
         np.testing.assert_array_equal(rms.mean[:-1], source_env.obs_rms[key].mean)
+    # the KL rule's rate and Adam's moments go on from the source's, not from a fresh start
+    assert target.current_learning_rate == source.current_learning_rate != 1e-3
+    source_state, target_state = source.policy.optimizer.state_dict()["state"], target.policy.optimizer.state_dict()["state"]
+    by_id = {id(parameter): name for name, parameter in target.policy.named_parameters()}
+    names = [by_id[id(p)] for group in target.policy.optimizer.param_groups for p in group["params"]]  # state's order
+    first_layer, log_std = names.index("mlp_extractor.policy_net.0.weight"), names.index("log_std")
+    for key in ("exp_avg", "exp_avg_sq"):
+        th.testing.assert_close(target_state[log_std][key], source_state[log_std][key])
+        widened = target_state[first_layer][key]
+        assert th.all(widened[:, -1] == 0) and th.equal(widened[:, :-1], source_state[first_layer][key])
+    assert target_state[first_layer]["step"] == source_state[first_layer]["step"] > 0
     # and it trains on: the zero weights of alpha's columns move
     columns = target.policy.mlp_extractor.policy_net[0].weight[:, -1]
     assert th.all(columns == 0)

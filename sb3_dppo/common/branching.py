@@ -63,10 +63,20 @@ def alpha_feature_columns(
     return kept, alpha_columns
 
 
+def _widened(old: th.Tensor, like: th.Tensor, kept: np.ndarray) -> th.Tensor:
+    """``old`` (out, in) in the kept columns of a zero tensor shaped as ``like`` (out, in + the alpha columns)."""
+    new = th.zeros_like(like)
+    new[:, th.as_tensor(kept)] = old.to(like.dtype)
+    return new
+
+
 def copy_policy_weights(source: ActorCriticPolicy, target: ActorCriticPolicy) -> list[str]:
     """Copies every weight of ``source`` into ``target``, which must have the same modules; where ``target``'s
     observation also holds alpha, the first layer of its actor and of its critic gets zero weights in alpha's
-    columns. Returns the names of the widened weights; a ValueError names any other that does not fit."""
+    columns. The optimizer's state (Adam's moments) goes with the weights, zero in alpha's columns, so that the first
+    updates are as large as the source's next ones would have been: a fresh Adam's first steps are as large as its
+    rate, whatever the gradient. Returns the names of the widened weights; a ValueError names any other that does
+    not fit."""
     readers = {
         "pi": alpha_feature_columns(
             source.pi_features_extractor, target.pi_features_extractor, source.observation_space, target.observation_space
@@ -89,12 +99,37 @@ def copy_policy_weights(source: ActorCriticPolicy, target: ActorCriticPolicy) ->
         kept, alpha_columns = readers[reader]
         if old.ndim != 2 or weight.shape != (old.shape[0], old.shape[1] + len(alpha_columns)) or not len(alpha_columns):
             raise ValueError(f"weight {name!r} is {tuple(old.shape)} in the source and {tuple(weight.shape)} in the target")
-        new = th.zeros_like(weight)
-        new[:, th.as_tensor(kept)] = old
-        new_weights[name] = new
-        widened.append(name)
+        new_weights[name] = _widened(old, weight, kept)
+        widened.append((name, reader))
     target.load_state_dict(new_weights)
-    return widened
+    _copy_optimizer_state(source, target, {name: readers[reader][0] for name, reader in widened})
+    return [name for name, _ in widened]
+
+
+def _copy_optimizer_state(source: ActorCriticPolicy, target: ActorCriticPolicy, widened: dict[str, np.ndarray]) -> None:
+    """The source optimizer's per-parameter state, by parameter name, in the target's optimizer (its own groups
+    and rates); a widened parameter's state is widened as its weight was."""
+
+    def names_in_order(policy: ActorCriticPolicy) -> list[str]:
+        by_id = {id(parameter): name for name, parameter in policy.named_parameters()}
+        return [by_id[id(parameter)] for group in policy.optimizer.param_groups for parameter in group["params"]]
+
+    source_state = source.optimizer.state_dict()["state"]
+    source_index = {name: index for index, name in enumerate(names_in_order(source))}
+    target_dict = target.optimizer.state_dict()
+    parameters = dict(target.named_parameters())
+    state = {}
+    for index, name in enumerate(names_in_order(target)):
+        if name not in source_index:
+            raise ValueError(f"the source model's optimizer has no state for {name!r}")
+        entry = source_state.get(source_index[name])
+        if entry is None:  # (never stepped)
+            continue
+        state[index] = {
+            key: _widened(value, parameters[name], widened[name]) if name in widened and value.ndim == 2 else value.clone()
+            for key, value in entry.items()
+        }
+    target.optimizer.load_state_dict({"state": state, "param_groups": target_dict["param_groups"]})
 
 
 def _widened_statistics(source: RunningMeanStd, target_size: int, alpha_range: tuple[float, float] | None) -> RunningMeanStd:
@@ -132,8 +167,10 @@ def copy_observation_statistics(
 
 class StartFrom(BaseCallback):
     """Starts a new run from a trained model (a zoo run folder or a model file, read without pickle): its policy's
-    weights (:func:`copy_policy_weights`) and its observation statistics (:func:`copy_observation_statistics`),
-    the optimizer fresh. A run that resumes (at a step count above 0) keeps its own.
+    weights and optimizer state (:func:`copy_policy_weights`), its observation statistics
+    (:func:`copy_observation_statistics`) and, where both adapt it to the KL (``desired_kl``), its learning rate.
+    Its step count and schedules are not copied: the new run counts from 0. A run that resumes (at a step count
+    above 0) keeps its own.
 
     :param model: The trained model's run folder or model file (``.safetensors``/``.json`` pair)
     :param verbose: 1 prints what was copied
@@ -150,6 +187,10 @@ class StartFrom(BaseCallback):
 
         trained = load_trained(self.source)
         widened = copy_policy_weights(trained.model.policy, self.model.policy)
+        # the KL rule's rate goes on from where the source left it (a trained policy's is at its floor, not at the start)
+        rate = getattr(trained.model, "current_learning_rate", None)
+        if rate is not None and getattr(self.model, "desired_kl", None) is not None:
+            self.model._set_learning_rate(rate)  # type: ignore[attr-defined]
         normalization = unwrap_vec_normalize(self.training_env)
         if (normalization is None) != (trained.obs_normalization is None):
             raise ValueError(f"{self.source} and the new run must both normalize observations, or neither")
@@ -157,7 +198,10 @@ class StartFrom(BaseCallback):
             copy_observation_statistics(trained.obs_normalization, normalization, getattr(self.model, "alpha_range", None))
             self.model._last_obs = normalization.normalize_obs(normalization.get_original_obs())  # type: ignore[assignment]
         if self.verbose:
-            print(f"Started from {self.source} ({trained.model.num_timesteps} steps); alpha's columns added to {widened}")
+            print(
+                f"Started from {self.source} ({trained.model.num_timesteps} steps, the KL rule's rate {rate}); "
+                f"alpha's columns added to {widened}"
+            )
 
     def _on_step(self) -> bool:
         return True
