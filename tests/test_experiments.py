@@ -115,8 +115,8 @@ def test_methods_share_every_hyperparameter_that_applies() -> None:
         if key not in ("n_timesteps", "env_kwargs", "callback"):
             assert started[key] == risk_conditioned[key], key
     assert started["env_kwargs"] == {**risk_conditioned["env_kwargs"], **last["env"]}
-    assert started["callback"][1]["sb3_dppo.StartFrom"]["model"] == "models/dppo_adaptive"
-    assert load_trained(ROOT / "models" / "dppo_adaptive").env_kwargs == started["env_kwargs"]
+    assert started["callback"][1]["sb3_dppo.StartFrom"]["model"] == "models/dppo_adaptive_v3"  # its settings: the ones above
+    assert load_trained(ROOT / "models" / "dppo_adaptive_v3").env_kwargs == started["env_kwargs"]
     assert configs["dppo_adaptive_wo_support"]["env_kwargs"]["reward_scales"] == {"support_polygon": 0.0}
     assert configs["dppo_adaptive_wo_balance"]["env_kwargs"]["reward_scales"] == {"upright_balance": 0.0}
     # the nets' classes resolve as the zoo resolves them: torch's ELU in its faster form, SB3's Adam eps, fused

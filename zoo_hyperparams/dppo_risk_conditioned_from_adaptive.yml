@@ -1,7 +1,7 @@
-# DPPO_risk_conditioned started from the shipped DPPO_adaptive (issue 33, beyond the paper): dppo_risk_conditioned.yml's
-# policy over alpha in [-0.3, 0.5], trained on in the recipe's last stage from models/dppo_adaptive (seed 6 at 23 M)
-# instead of from scratch, whose stage 1 passed in 0 of 2 seeds (RESULTS.md, session 28). alpha's input weights start at 0,
-# so the start acts at every alpha as the shipped policy does (sb3_dppo.common.branching).
+# DPPO_risk_conditioned started from a DPPO_adaptive that walks (issue 33, beyond the paper): dppo_risk_conditioned.yml's
+# policy over alpha in [-0.3, 0.5], trained on in the recipe's last stage from models/dppo_adaptive_v3 (DPPO_adaptive seed 6
+# at 23 M, shipped in sessions 24-27) instead of from scratch, whose stage 1 passed in 0 of 2 seeds (RESULTS.md, session 28).
+# alpha's input weights start at 0, so the start acts at every alpha as seed 6 does (sb3_dppo.common.branching).
 # rl_zoo3 hyperparameters for Go2Biped-v0: python scripts/train.py --algo dppo --env Go2Biped-v0 --conf-file zoo_hyperparams/dppo_risk_conditioned_from_adaptive.yml
 # Every method of the paper's Table I shares every hyperparameter that applies (paper, section V);
 # tests/test_experiments.py checks it. Sources: [paper] arXiv 2507.20382, [wtw] walk-these-ways, [ours] CPU tuning.
@@ -48,6 +48,6 @@ Go2Biped-v0:
         alpha_range: [-0.3, 0.5]
   callback:
     - go2_biped_env.sb3.Go2TrainingCallback
-    - sb3_dppo.StartFrom:         # the weights and observation statistics of a policy that walks (its settings: the ones above)
-        model: models/dppo_adaptive
+    - sb3_dppo.StartFrom:         # the weights, optimizer state, KL-rule rate and observation statistics of a policy that walks
+        model: models/dppo_adaptive_v3
         verbose: 1

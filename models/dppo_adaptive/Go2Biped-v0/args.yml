@@ -20,7 +20,7 @@
   - - hyperparams
     - null
   - - log_folder
-    - runs/dppo_adaptive_s6
+    - runs/dppo_adaptive_s10
   - - log_interval
     - -1
   - - max_total_trials
@@ -56,13 +56,13 @@
   - - save_replay_buffer
     - false
   - - seed
-    - 6
+    - 10
   - - storage
     - null
   - - study_name
     - null
   - - tensorboard_log
-    - runs/dppo_adaptive_s6/tb
+    - runs/dppo_adaptive_s10/tb
   - - track
     - false
   - - trained_agent

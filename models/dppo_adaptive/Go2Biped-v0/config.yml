@@ -17,6 +17,7 @@
                 target_episode_s: 2.0
             - go2_biped_env.sb3.HoldMilestone:
                 give_up_steps: 4000000
+                give_up_steps_unassisted: 5000000
             env:
               command:
               - 0.0
