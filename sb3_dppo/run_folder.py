@@ -250,10 +250,10 @@ class TrainedModel:
         critic_obs = conditioned_observations(obs, neutral, self.model.observation_space, self.obs_normalization)
         with th.no_grad():
             quantiles = self.model.policy.predict_quantiles(self.model.policy.obs_to_tensor(critic_obs)[0]).cpu().numpy()
-        alphas, cvs = zip(*(self.alpha_rule(row) for row in quantiles), strict=True)
-        self.rule_alphas.extend(alphas)
-        self.rule_cvs.extend(cvs)
-        return np.asarray(alphas, dtype=np.float32)
+        alphas, cvs = self.alpha_rule.batch(quantiles)
+        self.rule_alphas.extend(alphas.tolist())
+        self.rule_cvs.extend(cvs.tolist())
+        return alphas.astype(np.float32)
 
     def act(self, obs: Any) -> np.ndarray:
         """Deterministic actions for raw observations."""

@@ -36,7 +36,8 @@ model (DPPO with ``alpha_range``) is evaluated at ``--alpha A`` (recorded in eve
 return there (:class:`sb3_dppo.common.callbacks.OnlineRiskRule`, its critic reading the neutral alpha 0), and prints
 the alphas it set and the CVs it read. Several, ``--alpha -0.2 0 0.2 0.5 cv``, evaluate each model at each (rows
 ``METHOD (alpha=A)``) and draw the trade-off, ``alpha_tradeoff.png``: robustness (Table IV, the training pushes)
-and tracking (Table II) against alpha.
+and tracking (Table II) against alpha. ``--robustness-episodes N`` runs N episodes (not ``--n-envs``) under the forearm
+force and under the training pushes, the trade-off's robustness figures, for tighter intervals there at little cost.
 
     python scripts/evaluate.py --scenario cart --model DPPO_adaptive=logs/dppo/Go2Biped-v0_1
 
@@ -102,6 +103,8 @@ from sb3_dppo.run_folder import ALLOW_PICKLE_HELP, PickleRefusedError, TrainedMo
 NO_FORCE, FOREARM = "none", "forearm_10N"
 #: The conditions beyond the paper's tables at PUSH_TEST_VX: the training pushes, and the official Go2 model.
 TRAINING_PUSH, OFFICIAL = "training_pushes", "official_go2"
+#: The conditions that ``--robustness-episodes`` runs longer: the forearm force and the training pushes.
+ROBUSTNESS = (FOREARM, TRAINING_PUSH)
 #: The heading checks: turning both ways (half an episode each) and walking straight.
 HEADING_CHECKS = {
     "turn_left": (0.0, 0.0, TURN_YAW_RATE),
@@ -141,25 +144,29 @@ def evaluate_run(
     allow_other_task: bool = False,
     env_kwargs: dict | None = None,
     official: bool = False,
+    robustness_envs: int | None = None,
 ) -> tuple[Run, Checks]:
     """All protocol conditions for one model, [(randomization, condition, result)], and the heading checks; with
-    ``official``, the walk at PUSH_TEST_VX on the official Go2 model too."""
+    ``official``, the walk at PUSH_TEST_VX on the official Go2 model too. ``robustness_envs`` episodes (default
+    ``n_envs``) run under the forearm force and under the training pushes."""
     recorded = trained.env_kwargs or env_kwargs
     results: Run = []
     checks: Checks = []
     for randomization in randomizations:
         judged = judged_env_kwargs(recorded, RANDOMIZATIONS[randomization], allow_other_task=allow_other_task)
 
-        def run(vx: float, judged: dict = judged, **overrides: object) -> TrackingResult:
+        def run(vx: float, judged: dict = judged, episodes: int = n_envs, **overrides: object) -> TrackingResult:
             kwargs = {**judged, **overrides}
             return run_protocol(
-                trained.act, make_go2_vec_env, vx, n_envs=n_envs, n_steps=n_steps, seed=seed, progress=bar.update, **kwargs
+                trained.act, make_go2_vec_env, vx, n_envs=episodes, n_steps=n_steps, seed=seed, progress=bar.update, **kwargs
             )
+
+        robust = robustness_envs or n_envs
 
         forearm = {"perturbations": {**judged["perturbations"], "forearm_force": FOREARM_TEST_FORCE}}
         results += [(randomization, NO_FORCE, run(vx)) for vx in sorted(IN_DISTRIBUTION_VX + OUT_OF_DISTRIBUTION_VX)]
-        results.append((randomization, FOREARM, run(FOREARM_TEST_VX, **forearm)))
-        results.append((randomization, TRAINING_PUSH, run(PUSH_TEST_VX, **TRAINING_PUSHES)))
+        results.append((randomization, FOREARM, run(FOREARM_TEST_VX, episodes=robust, **forearm)))
+        results.append((randomization, TRAINING_PUSH, run(PUSH_TEST_VX, episodes=robust, **TRAINING_PUSHES)))
         if official:
             results.append((randomization, OFFICIAL, run(PUSH_TEST_VX, **OFFICIAL_ROBOT)))
         for check, command in HEADING_CHECKS.items():
@@ -325,7 +332,7 @@ def tables(per_method: dict[str, list[Run]], n_episodes: int, randomization: str
         "",
         f"Table IV (the paper's \\label{{{PAPER_LABELS['IV']}}}): {abs(FOREARM_TEST_FORCE[2]):.0f} N down on each "
         f"forearm at {FOREARM_TEST_VX} m/s, from the first upright step; the drop is against Table III's "
-        f"{FOREARM_TEST_VX} m/s",
+        f"{FOREARM_TEST_VX} m/s" + robustness_episodes_note(per_method, randomization, n_episodes),
         "",
         "| Method | Success Rate ↑ | Success Rate Drop ↓ | x_RMSE ↓ | y_RMSE ↓ |",
         "|---|---|---|---|---|",
@@ -344,6 +351,21 @@ def tables(per_method: dict[str, list[Run]], n_episodes: int, randomization: str
     }
     lines += claim_rows(forced_outcomes)
     return "\n".join(lines) + "\n"
+
+
+def robustness_episodes_note(per_method: dict[str, list[Run]], randomization: str, n_episodes: int) -> str:
+    """``"; N episodes per run"`` where the forearm-force and push conditions ran another number of episodes than
+    the velocities (``--robustness-episodes``), else nothing."""
+    counts = {
+        r.n_envs
+        for runs in per_method.values()
+        for run in runs
+        for rnd, f, r in run
+        if rnd == randomization and f in ROBUSTNESS
+    }
+    if counts <= {n_episodes}:
+        return ""
+    return f"; {', '.join(map(str, sorted(counts)))} episodes per run under the forearm force and the training pushes"
 
 
 #: The method whose Table IV success the paper claims is higher than every other's.
@@ -470,7 +492,7 @@ def plot_fig5(per_method: dict[str, list[Run]], path: Path, randomization: str) 
     plt.close(fig)
 
 
-def alpha_table(per_method: dict[str, list[Run]], randomization: str) -> str:
+def alpha_table(per_method: dict[str, list[Run]], randomization: str, n_episodes: int) -> str:
     """Each row's robustness beside its tracking and its gait: Table IV's success, survival under the training
     pushes, Table II's success and x_RMSE, and from standing at PUSH_TEST_VX without pushes the base height and the
     forward speed; a risk-conditioned model evaluated at several alphas has a row for each."""
@@ -489,7 +511,7 @@ def alpha_table(per_method: dict[str, list[Run]], randomization: str) -> str:
     lines = [
         "",
         f"The risk trade-off (randomization {randomization}): robustness, tracking and gait; height and speed from "
-        "standing, without pushes",
+        "standing, without pushes" + robustness_episodes_note(per_method, randomization, n_episodes),
         "",
         "| Method | " + " | ".join(header) + " |",
         "|---|" + "---|" * len(header),
@@ -701,7 +723,8 @@ def write_rows(
     (out / "headings.json").write_text(json.dumps(heading_rows, indent=1))
 
 
-def main(argv: list[str] | None = None) -> None:
+def parse_args(argv: list[str] | None) -> argparse.Namespace:
+    """The command line's options, checked."""
     parser = argparse.ArgumentParser(
         description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter, allow_abbrev=False
     )
@@ -736,9 +759,22 @@ def main(argv: list[str] | None = None) -> None:
         "from the CV of the model's own predicted return at each state); several evaluate each model at each, as "
         "rows 'METHOD (alpha=A)', and plot the trade-off",
     )
+    parser.add_argument(
+        "--robustness-episodes",
+        type=int,
+        default=None,
+        help="episodes under the forearm force and under the training pushes (default: --n-envs): the trade-off "
+        "against alpha turns on them, and they are a small part of the evaluation's time",
+    )
     args = parser.parse_args(argv)
-    if not 1 <= args.n_envs <= 4000:
-        raise SystemExit(f"--n-envs {args.n_envs} must be in [1, 4000]")
+    for option, value in (("--n-envs", args.n_envs), ("--robustness-episodes", args.robustness_episodes)):
+        if value is not None and not 1 <= value <= 4000:
+            raise SystemExit(f"{option} {value} must be in [1, 4000]")
+    return args
+
+
+def main(argv: list[str] | None = None) -> None:
+    args = parse_args(argv)
     methods, alphas = at_alphas(parse_models(args.model), args.alpha)
 
     gave_up: dict[str, dict] = {}  # by path: the runs that ended for good short of their steps (their ``gave_up``)
@@ -775,6 +811,8 @@ def main(argv: list[str] | None = None) -> None:
         "allow_other_task": args.allow_other_task,
         "env_kwargs": args.env_kwargs,
     }
+    if args.robustness_episodes not in (None, args.n_envs):  # absent otherwise: earlier records keep their digests
+        evaluation_settings["robustness_episodes"] = args.robustness_episodes
     per_method: dict[str, list[Run]] = {}
     checks_per_method: dict[str, list[Checks]] = {}
     # On a terminal, a live bar; in a log (stderr not a terminal), no bar and one line per evaluated model.
@@ -801,6 +839,7 @@ def main(argv: list[str] | None = None) -> None:
                             args.allow_other_task,
                             args.env_kwargs,
                             official,
+                            args.robustness_episodes,
                         )
                         write_record(record, path, settings, run, checks)
                         if bar.disable:
@@ -819,7 +858,7 @@ def main(argv: list[str] | None = None) -> None:
     )
     several_alphas = len(set(alphas.values())) > 1
     if several_alphas:
-        report += "".join(alpha_table(per_method, randomization) for randomization in randomizations)
+        report += "".join(alpha_table(per_method, randomization, args.n_envs) for randomization in randomizations)
     report += gave_up_note(methods, gave_up)
     (args.out / "tables.md").write_text(report)
     plot_fig5(per_method, args.out / "fig5_tracking.png", randomizations[0])

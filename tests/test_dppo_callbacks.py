@@ -151,3 +151,15 @@ def test_the_online_rule_is_eq8_at_the_end_of_training_for_one_state():
     assert rule(np.full(8, 5.0)) == (pytest.approx(ALPHA_T), 0.0)  # certain: CV 0 clipped to cv_min, alpha_T
     uncertain_alpha, uncertain_cv = rule(np.array([-1.0, 1.0]))  # mu 0 floored: CV 1e6, alpha_0
     assert uncertain_cv == pytest.approx(1e6) and uncertain_alpha == pytest.approx(ALPHA_0, abs=1e-6)
+
+
+def test_the_online_rule_on_a_batch_gives_each_row_its_own_alpha():
+    from sb3_dppo.common.callbacks import OnlineRiskRule
+
+    rule = OnlineRiskRule(alpha_0=ALPHA_0, alpha_T=ALPHA_T)
+    rows = np.array([[1.0, 3.0], [-1.0, -3.0], [5.0, 5.0], [-1.0, 1.0], [0.5, 4.5]])  # CV 0.5, 0.5, 0, mu 0, 0.8
+    alphas, cvs = rule.batch(rows)
+    assert alphas.shape == cvs.shape == (5,)
+    np.testing.assert_allclose(cvs[[0, 1, 2, 4]], [0.5, 0.5, 0.0, 0.8])
+    np.testing.assert_allclose(alphas, [eq8(1000, 1000, cv) for cv in (0.5, 0.5, 1e-6, 1e6, 0.8)], atol=1e-9)
+    assert [rule(row) for row in rows] == [pytest.approx((a, c)) for a, c in zip(alphas, cvs, strict=True)]

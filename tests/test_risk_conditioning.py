@@ -279,6 +279,17 @@ def test_a_risk_conditioned_go2_model_is_evaluated_exported_and_deployed_at_a_ch
     report = (tmp_path / "g" / "tables.md").read_text()
     assert "| RC (alpha=0.5) |" in report and "The risk trade-off (randomization off)" in report
     assert (tmp_path / "g" / "alpha_tradeoff.png").stat().st_size > 10_000
+    # more episodes under the forearm force and the pushes only, said in the tables
+    run_main("evaluate", *options, "--alpha", "0", "0.5", "--robustness-episodes=3", f"--out={tmp_path / 'h'}")
+    rows = list(csv.DictReader((tmp_path / "h" / "results.csv").open()))
+    episodes = {row["force"]: int(row["n_envs"]) for row in rows}
+    assert episodes == {"none": 2, "forearm_10N": 3, "training_pushes": 3} | (
+        {"official_go2": 2} if "official_go2" in episodes else {}
+    )
+    report = (tmp_path / "h" / "tables.md").read_text()
+    assert report.count("; 3 episodes per run under the forearm force and the training pushes") == 2  # Table IV, trade-off
+    with pytest.raises(SystemExit, match="--robustness-episodes 0 must be in"):
+        run_main("evaluate", *options, "--alpha=0", "--robustness-episodes=0", f"--out={tmp_path / 'i'}")
 
     # the quick check of a run acts at a chosen alpha, and refuses to guess one
     assert f"| {run} | on vx=0.5 |" in run_main("check_run", str(run), "--alpha=0.4", "--n-envs=2", "--n-steps=5")

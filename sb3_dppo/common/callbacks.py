@@ -1,8 +1,8 @@
 """Eq. (8) of Zhang et al. (2025), the risk-adaptive alpha: the callback that schedules it in training, and its
 online form at deployment."""
 
-import math
 from dataclasses import dataclass
+from typing import TypeVar
 
 import numpy as np
 import torch as th
@@ -11,20 +11,22 @@ from stable_baselines3.common.callbacks import BaseCallback
 from sb3_dppo.common.risk_measures import WangRiskMeasure
 from sb3_dppo.common.utils import coefficient_of_variation
 
+ArrayOrFloat = TypeVar("ArrayOrFloat", float, np.ndarray)
+
 #: How ``RiskAdaptiveCallback`` reduces the per-state CVs of a rollout to the ``CV_t`` of eq. (8).
 CV_REDUCTIONS = ("median", "mean", "ratio_of_means")
 
 
-def adaptive_alpha(progress: float, cv: float, alpha_0: float = 0.0, alpha_T: float = -0.2) -> float:
+def adaptive_alpha(progress: float, cv: ArrayOrFloat, alpha_0: float = 0.0, alpha_T: float = -0.2) -> ArrayOrFloat:
     """
-    Eq. (8): ``alpha = (alpha_0 - alpha_T) * exp(-progress / cv) + alpha_T``.
+    Eq. (8): ``alpha = (alpha_0 - alpha_T) * exp(-progress / cv) + alpha_T``, for one ``cv`` or an array of them.
 
     :param progress: ``t / T``, the fraction of training done (1 at its end, and at deployment)
-    :param cv: The coefficient of variation of the predicted return, positive
+    :param cv: The coefficient of variation of the predicted return, positive (a float or an array)
     :param alpha_0: The risk parameter at ``t = 0`` (or at ``cv`` -> infinity)
     :param alpha_T: The one that ``alpha`` approaches as ``progress / cv`` grows
     """
-    return (alpha_0 - alpha_T) * math.exp(-progress / cv) + alpha_T
+    return (alpha_0 - alpha_T) * np.exp(-progress / cv) + alpha_T
 
 
 @dataclass(frozen=True)
@@ -48,8 +50,16 @@ class OnlineRiskRule:
         :param quantiles: One state's predicted quantiles, shape ``(N,)``, in return units
         :return: ``alpha`` and the (unclipped) ``CV``
         """
-        cv = float(coefficient_of_variation(th.as_tensor(np.asarray(quantiles, dtype=np.float64)), self.mu_floor))
-        return adaptive_alpha(1.0, float(np.clip(cv, self.cv_min, self.cv_max)), self.alpha_0, self.alpha_T), cv
+        alphas, cvs = self.batch(np.asarray(quantiles)[None])
+        return float(alphas[0]), float(cvs[0])
+
+    def batch(self, quantiles: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """
+        :param quantiles: Several states' predicted quantiles, shape ``(B, N)``, in return units
+        :return: Each state's ``alpha`` and (unclipped) ``CV``, shape ``(B,)`` each
+        """
+        cvs = coefficient_of_variation(th.as_tensor(np.asarray(quantiles, dtype=np.float64)), self.mu_floor).numpy()
+        return adaptive_alpha(1.0, np.clip(cvs, self.cv_min, self.cv_max), self.alpha_0, self.alpha_T), cvs
 
 
 class RiskAdaptiveCallback(BaseCallback):
@@ -126,7 +136,7 @@ class RiskAdaptiveCallback(BaseCallback):
         """
         :return: ``alpha_t`` of eq. (8) for a (clipped) ``cv``
         """
-        return adaptive_alpha(timestep / total_timesteps, cv, self.alpha_0, self.alpha_T)
+        return float(adaptive_alpha(timestep / total_timesteps, cv, self.alpha_0, self.alpha_T))
 
     def rollout_cv(self) -> float:
         """
