@@ -530,13 +530,14 @@ def alpha_table(per_method: dict[str, list[Run]], randomization: str, n_episodes
 
 
 def plot_alpha_tradeoff(
-    per_method: dict[str, list[Run]], alphas: dict[str, float | str | None], path: Path, randomization: str
+    per_method: dict[str, list[Run]], alphas: dict[str, float | str | None], path: Path, randomizations: list[str]
 ) -> None:
-    """The trade-off against alpha of each risk-conditioned method evaluated at several: (a) robustness, Table IV's
-    success under the forearm force and survival under the training pushes; (b) its cost, Table II's success and
-    x_RMSE. Means over runs; ``cv`` (the rule's alpha at each state) is drawn apart, right of the numbers."""
+    """The trade-off against alpha of each risk-conditioned method evaluated at several, a row of panels per
+    randomization condition: (a) robustness, Table IV's success under the forearm force and survival under the
+    training pushes; (b) its cost, Table II's success and x_RMSE. Means over runs; ``cv`` (the rule's alpha at each
+    state) is drawn apart, right of the numbers."""
 
-    def mean_of(runs: list[Run], force: str, key: str, vxs: tuple[float, ...] | None = None) -> float:
+    def mean_of(runs: list[Run], randomization: str, force: str, key: str, vxs: tuple[float, ...] | None) -> float:
         per_run = [
             defined_mean(
                 [
@@ -552,33 +553,37 @@ def plot_alpha_tradeoff(
     groups: dict[str, list[tuple[float | str, list[Run]]]] = defaultdict(list)
     for name, runs in per_method.items():
         groups[name.rsplit(" (alpha=", 1)[0]].append((alphas[name], runs))
-    fig, axes = plt.subplots(1, 2, figsize=(10, 4))
-    twin = axes[1].twinx()
-    for index, (method, points) in enumerate(groups.items()):  # a colour per method, a line style per measure
-        numeric = sorted((a, runs) for a, runs in points if a != "cv")
-        rule = [runs for a, runs in points if a == "cv"]
-        xs = [a for a, _ in numeric]
-        cv_x = (max(xs) + 0.15) if xs else 0.0
-        curves = (
-            (axes[0], "Table IV success", FOREARM, "success_rate", None, "o-"),
-            (axes[0], "push survival", TRAINING_PUSH, "survival_rate", None, "s--"),
-            (axes[1], "Table II success", NO_FORCE, "success_rate", IN_DISTRIBUTION_VX, "o-"),
-            (twin, "Table II x_RMSE", NO_FORCE, "x_rmse", IN_DISTRIBUTION_VX, "^:"),
+    fig, grid = plt.subplots(len(randomizations), 2, figsize=(10, 4 * len(randomizations)), squeeze=False)
+    for randomization, axes in zip(randomizations, grid, strict=True):
+        twin = axes[1].twinx()
+        for index, (method, points) in enumerate(groups.items()):  # a colour per method, a line style per measure
+            numeric = sorted((a, runs) for a, runs in points if a != "cv")
+            rule = [runs for a, runs in points if a == "cv"]
+            xs = [a for a, _ in numeric]
+            cv_x = (max(xs) + 0.15) if xs else 0.0
+            curves = (
+                (axes[0], "Table IV success", FOREARM, "success_rate", None, "o-"),
+                (axes[0], "push survival", TRAINING_PUSH, "survival_rate", None, "s--"),
+                (axes[1], "Table II success", NO_FORCE, "success_rate", IN_DISTRIBUTION_VX, "o-"),
+                (twin, "Table II x_RMSE", NO_FORCE, "x_rmse", IN_DISTRIBUTION_VX, "^:"),
+            )
+            for ax, label, force, key, vxs, style in curves:
+                values = [mean_of(runs, randomization, force, key, vxs) for _, runs in numeric]
+                ax.plot(xs, values, style, color=f"C{index}", label=f"{method}: {label}")
+                if rule:
+                    value = mean_of(rule[0], randomization, force, key, vxs)
+                    ax.plot([cv_x], [value], style[0], color=f"C{index}", mfc="none", ms=9)
+        axes[0].set(xlabel="alpha (hollow: --alpha cv)", ylabel="rate", title=f"(a) Robustness, randomization {randomization}")
+        axes[1].set(
+            xlabel="alpha (hollow: --alpha cv)", ylabel="success rate", title=f"(b) Tracking, randomization {randomization}"
         )
-        for ax, label, force, key, vxs, style in curves:
-            values = [mean_of(runs, force, key, vxs) for _, runs in numeric]
-            ax.plot(xs, values, style, color=f"C{index}", label=f"{method}: {label}")
-            if rule:
-                ax.plot([cv_x], [mean_of(rule[0], force, key, vxs)], style[0], color=f"C{index}", mfc="none", ms=9)
-    axes[0].set(xlabel="alpha (hollow: --alpha cv)", ylabel="rate", title=f"(a) Robustness, randomization {randomization}")
-    axes[1].set(xlabel="alpha (hollow: --alpha cv)", ylabel="success rate", title="(b) Tracking")
-    twin.set_ylabel("x_RMSE [m/s]")
-    for ax in axes:
-        ax.grid(alpha=0.3)
-        ax.set_ylim(-0.02, 1.02)
-    axes[0].legend(fontsize=7)
-    handles = axes[1].get_legend_handles_labels()[0] + twin.get_legend_handles_labels()[0]
-    axes[1].legend(handles, [h.get_label() for h in handles], fontsize=7)
+        twin.set_ylabel("x_RMSE [m/s]")
+        for ax in axes:
+            ax.grid(alpha=0.3)
+            ax.set_ylim(-0.02, 1.02)
+        axes[0].legend(fontsize=7)
+        handles = axes[1].get_legend_handles_labels()[0] + twin.get_legend_handles_labels()[0]
+        axes[1].legend(handles, [h.get_label() for h in handles], fontsize=7)
     fig.tight_layout()
     fig.savefig(path, dpi=120)
     plt.close(fig)
@@ -864,7 +869,7 @@ def main(argv: list[str] | None = None) -> None:
     plot_fig5(per_method, args.out / "fig5_tracking.png", randomizations[0])
     written = "results.csv, results.json, headings.json, tables.md, fig5_tracking.png"
     if several_alphas:
-        plot_alpha_tradeoff(per_method, alphas, args.out / "alpha_tradeoff.png", randomizations[0])
+        plot_alpha_tradeoff(per_method, alphas, args.out / "alpha_tradeoff.png", randomizations)
         written += ", alpha_tradeoff.png"
     print(report)
     print(f"wrote {args.out}/{written}")
