@@ -287,6 +287,28 @@ def success_difference(
     return mean_a - mean_b, float(low), float(high)
 
 
+def trend_test(strata: Sequence[Mapping[float, tuple[int, int]]]) -> tuple[float, float]:
+    """The Cochran-Armitage test for a linear trend of a rate against a numeric level (here alpha), stratified: each
+    stratum (a run) maps its levels to (successes, episodes), and the strata's statistics and variances add.
+
+    :return: ``z`` (negative: the rate falls as the level rises) and its two-sided p-value; NaN where no stratum varies
+    """
+    statistic = variance = 0.0
+    for counts in strata:
+        levels = np.array(list(counts), dtype=np.float64)
+        successes, episodes = np.asarray(list(counts.values()), dtype=np.float64).reshape(-1, 2).T
+        if (episodes < 1).any() or (successes < 0).any() or (successes > episodes).any():
+            raise ValueError(f"counts {dict(counts)!r} must be (successes, episodes) with 0 <= successes <= episodes >= 1")
+        rate = successes.sum() / episodes.sum()
+        centred = levels - (episodes * levels).sum() / episodes.sum()
+        statistic += float((successes * centred).sum())
+        variance += rate * (1.0 - rate) * float((episodes * centred**2).sum())
+    if variance <= 0.0:
+        return math.nan, math.nan
+    z = statistic / math.sqrt(variance)
+    return z, float(2.0 * stats.norm.sf(abs(z)))
+
+
 def tracking_metrics(
     errors: np.ndarray,
     terminated: np.ndarray,

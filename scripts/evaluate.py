@@ -36,7 +36,8 @@ model (DPPO with ``alpha_range``) is evaluated at ``--alpha A`` (recorded in eve
 return there (:class:`sb3_dppo.common.callbacks.OnlineRiskRule`, its critic reading the neutral alpha 0), and prints
 the alphas it set and the CVs it read. Several, ``--alpha -0.2 0 0.2 0.5 cv``, evaluate each model at each (rows
 ``METHOD (alpha=A)``) and draw the trade-off, ``alpha_tradeoff.png``: robustness (Table IV, the training pushes)
-and tracking (Table II) against alpha. ``--robustness-episodes N`` runs N episodes (not ``--n-envs``) under the forearm
+and tracking (Table II) against alpha, with each robustness figure's trend against alpha (a Cochran-Armitage test, the
+runs as strata). ``--robustness-episodes N`` runs N episodes (not ``--n-envs``) under the forearm
 force and under the training pushes, the trade-off's robustness figures, for tighter intervals there at little cost.
 
     python scripts/evaluate.py --scenario cart --model DPPO_adaptive=logs/dppo/Go2Biped-v0_1
@@ -91,6 +92,7 @@ from go2_biped_env.evaluation import (
     run_protocol,
     success_difference,
     success_rate_drop,
+    trend_test,
 )
 from go2_biped_env.robot import official_model_available
 from go2_biped_env.scenarios import run_scenario_episodes, scenario_env_kwargs
@@ -492,10 +494,53 @@ def plot_fig5(per_method: dict[str, list[Run]], path: Path, randomization: str) 
     plt.close(fig)
 
 
-def alpha_table(per_method: dict[str, list[Run]], randomization: str, n_episodes: int) -> str:
+def by_method(per_method: dict[str, list[Run]], alphas: dict[str, float | str | None]) -> dict[str, list[tuple]]:
+    """The rows of :func:`at_alphas` (``METHOD (alpha=A)``) grouped back by method: [(alpha, runs)] per method."""
+    groups: dict[str, list[tuple[float | str, list[Run]]]] = defaultdict(list)
+    for name, runs in per_method.items():
+        groups[name.rsplit(" (alpha=", 1)[0]].append((alphas[name], runs))
+    return groups
+
+
+def alpha_trends(groups: dict[str, list[tuple]], randomization: str) -> list[str]:
+    """Per method, the linear trend against alpha of each robustness figure (:func:`trend_test`, the runs as strata;
+    ``cv`` left out): Table IV's success and survival under the training pushes."""
+    figures = (
+        ("Table IV success", FOREARM, FOREARM_TEST_VX, "success_rate"),
+        ("push survival", TRAINING_PUSH, PUSH_TEST_VX, "survival_rate"),
+    )
+    lines = []
+    for method, points in groups.items():
+        numeric = [(float(alpha), runs) for alpha, runs in points if alpha not in ("cv", None)]
+        if len(numeric) < 2:
+            continue
+        cells = []
+        for label, force, vx, key in figures:
+            strata = [
+                {
+                    alpha: (round(getattr(r, key) * r.n_envs), r.n_envs)
+                    for alpha, runs in numeric
+                    for rnd, f, r in runs[index]
+                    if rnd == randomization and f == force and r.target_vx == vx
+                }
+                for index in range(len(numeric[0][1]))
+            ]
+            z, p = trend_test(strata)
+            cells.append(f"{label} z {z:+.2f} (p {p:.3g})")
+        lines.append(
+            f"Trend against alpha, {method} (Cochran-Armitage, its runs as strata; z < 0: falls as alpha rises): "
+            + "; ".join(cells)
+        )
+    return ["", *lines] if lines else []
+
+
+def alpha_table(
+    per_method: dict[str, list[Run]], alphas: dict[str, float | str | None], randomization: str, n_episodes: int
+) -> str:
     """Each row's robustness beside its tracking and its gait: Table IV's success, survival under the training
     pushes, Table II's success and x_RMSE, and from standing at PUSH_TEST_VX without pushes the base height and the
-    forward speed; a risk-conditioned model evaluated at several alphas has a row for each."""
+    forward speed; a risk-conditioned model evaluated at several alphas has a row for each, and the robustness
+    figures' trend against alpha (:func:`alpha_trends`) follows."""
 
     def select(runs: list[Run], force: str, vxs: tuple[float, ...]) -> list[list[TrackingResult]]:
         return [[r for rnd, f, r in run if rnd == randomization and f == force and r.target_vx in vxs] for run in runs]
@@ -526,6 +571,7 @@ def alpha_table(per_method: dict[str, list[Run]], randomization: str, n_episodes
             cell(select(runs, NO_FORCE, (PUSH_TEST_VX,)), "forward_speed"),
         ]
         lines.append(f"| {method} | " + " | ".join(cells) + " |")
+    lines += alpha_trends(by_method(per_method, alphas), randomization)
     return "\n".join(lines) + "\n"
 
 
@@ -550,9 +596,7 @@ def plot_alpha_tradeoff(
         ]
         return defined_mean(per_run)
 
-    groups: dict[str, list[tuple[float | str, list[Run]]]] = defaultdict(list)
-    for name, runs in per_method.items():
-        groups[name.rsplit(" (alpha=", 1)[0]].append((alphas[name], runs))
+    groups = by_method(per_method, alphas)
     fig, grid = plt.subplots(len(randomizations), 2, figsize=(10, 4 * len(randomizations)), squeeze=False)
     for randomization, axes in zip(randomizations, grid, strict=True):
         twin = axes[1].twinx()
@@ -863,7 +907,7 @@ def main(argv: list[str] | None = None) -> None:
     )
     several_alphas = len(set(alphas.values())) > 1
     if several_alphas:
-        report += "".join(alpha_table(per_method, randomization, args.n_envs) for randomization in randomizations)
+        report += "".join(alpha_table(per_method, alphas, randomization, args.n_envs) for randomization in randomizations)
     report += gave_up_note(methods, gave_up)
     (args.out / "tables.md").write_text(report)
     plot_fig5(per_method, args.out / "fig5_tracking.png", randomizations[0])

@@ -258,6 +258,22 @@ def test_the_success_difference_interval_widens_with_the_spread_between_seeds() 
         success_difference([], [(1, 32)])
 
 
+def test_the_trend_test_against_alpha_is_cochran_armitage_stratified_over_runs() -> None:
+    from go2_biped_env.evaluation import trend_test
+
+    rising = {0.0: (10, 100), 1.0: (20, 100), 2.0: (30, 100)}  # pooled rate 0.2, levels centred on 1
+    z, p = trend_test([rising])
+    assert z == pytest.approx(20 / math.sqrt(0.2 * 0.8 * 200)) and p == pytest.approx(4.07e-4, rel=0.01)
+    assert trend_test([{-level: counts for level, counts in rising.items()}])[0] == pytest.approx(-z)
+    assert trend_test([rising, rising])[0] == pytest.approx(z * math.sqrt(2))  # two like runs: the evidence adds
+    flat, falling = {0.0: (20, 100), 1.0: (20, 100)}, {0.0: (30, 100), 1.0: (10, 100)}
+    assert trend_test([flat])[0] == 0.0
+    assert abs(trend_test([rising, falling])[0]) < z  # runs that disagree weaken the trend
+    assert all(math.isnan(value) for value in trend_test([{0.0: (0, 50), 0.5: (0, 50)}]))  # no variation
+    with pytest.raises(ValueError, match=r"\(51, 50\)"):
+        trend_test([{0.0: (51, 50), 0.5: (0, 50)}])
+
+
 def test_the_tables_name_every_run_that_gave_up(script_module) -> None:
     evaluate = script_module("evaluate")
     note = evaluate.gave_up_note(

@@ -278,6 +278,7 @@ def test_a_risk_conditioned_go2_model_is_evaluated_exported_and_deployed_at_a_ch
     }
     report = (tmp_path / "g" / "tables.md").read_text()
     assert "| RC (alpha=0.5) |" in report and "The risk trade-off (randomization off)" in report
+    assert "Trend against alpha, RC (Cochran-Armitage, its runs as strata" in report
     assert (tmp_path / "g" / "alpha_tradeoff.png").stat().st_size > 10_000
     # more episodes under the forearm force and the pushes only, said in the tables
     run_main("evaluate", *options, "--alpha", "0", "0.5", "--robustness-episodes=3", f"--out={tmp_path / 'h'}")
