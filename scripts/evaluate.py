@@ -356,8 +356,8 @@ def tables(per_method: dict[str, list[Run]], n_episodes: int, randomization: str
 
 
 def robustness_episodes_note(per_method: dict[str, list[Run]], randomization: str, n_episodes: int) -> str:
-    """``"; N episodes per run"`` where the forearm-force and push conditions ran another number of episodes than
-    the velocities (``--robustness-episodes``), else nothing."""
+    """``"; N episodes per run under the forearm force and the training pushes"`` where those conditions ran another
+    number of episodes than the velocities (``--robustness-episodes``), else nothing."""
     counts = {
         r.n_envs
         for runs in per_method.values()
